@@ -1,0 +1,30 @@
+# The two commands a new user needs: `make up` (the main job) and `make test`.
+# Both create .venv/ and install the pinned project first if needed.
+PYTHON ?= $(shell command -v python3.11 || command -v python3)
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: install test up bench clean
+
+install: $(STAMP)
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade "pip==26.3"
+	# torch first: the pinned CPU build (a bare `torch` would pull a multi-GB CUDA build)
+	$(BIN)/python -m pip install --quiet "torch==2.13.0"
+	$(BIN)/python -m pip install --quiet -e ".[dev]"
+	touch $(STAMP)
+
+test: install
+	$(BIN)/python -m pytest -q
+
+up: install
+	$(BIN)/l2s up
+
+bench: install
+	$(BIN)/l2s bench planner --json artifacts/bench_planner.json
+
+clean:
+	rm -rf $(VENV) artifacts .pytest_cache

@@ -1,0 +1,37 @@
+import json
+import subprocess
+import sys
+
+from l2s.cli import main
+
+
+def test_bench_planner_json_shape(tmp_path):
+    out = tmp_path / "bench.json"
+    assert main(["bench", "planner", "--json", str(out), "--reps", "3", "--warmup", "1"]) == 0
+    res = json.loads(out.read_text())
+    assert set(res["scenes"]) == {"straight4", "curve4", "straight1"}
+    row = res["scenes"]["straight4"]["B800"]
+    for key in ("candidates", "feasible", "invalid", "kinematic", "boundary", "obstacle",
+                "median_ms", "p95_ms"):
+        assert key in row
+    assert row["candidates"] == 800
+    assert sum(row[k] for k in ("feasible", "invalid", "kinematic", "boundary", "obstacle")) == 800
+    assert [res["scenes"]["straight4"][s]["candidates"] for s in ("RL", "RL1", "RL2", "RL3")] == \
+        [1, 27, 125, 343]
+    assert res["ratios"]["frenetix_800_over_l2s_B800"][0] > 1
+
+
+def test_plan_writes_png(tmp_path):
+    png = tmp_path / "plan.png"
+    assert main(["plan", "--scene", "curve4", "--setting", "RL2", "--png", str(png)]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_cli_errors_are_one_line_not_tracebacks():
+    proc = subprocess.run([sys.executable, "-m", "l2s.cli", "plan", "--setting", "B0"],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert "unknown setting" in proc.stderr and "Traceback" not in proc.stderr
+    proc = subprocess.run([sys.executable, "-m", "l2s.cli", "plan", "--setting", "RL",
+                           "--goal", "9,1,1"], capture_output=True, text=True)
+    assert proc.returncode == 2 and "goal.d" in proc.stderr

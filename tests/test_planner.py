@@ -1,0 +1,181 @@
+import numpy as np
+import pytest
+
+from l2s.action import ActionError
+from l2s.boxes import box_corners, sat_overlap
+from l2s.geometry import RoadBounds, arc_polyline, poses_along, reference_path, straight_polyline
+from services.planner import checks
+from services.planner.buffers import COS, SIN, X, Y
+from services.planner.collision import obstacle_table
+from services.planner.config import PlannerConfig
+from services.planner.planner import Planner
+from services.planner.problem import FrenetState, Obstacles, PlanningProblem, ProblemError
+from services.planner.scenes import SCENES, scene
+
+T = np.arange(31) * 0.1
+
+
+def problem(length=200.0, ego=FrenetState(s=10.0, s_dot=10.0), bounds=(5.25, -1.75),
+            obstacles=(), path=None):
+    path = path or reference_path(straight_polyline(length))
+    road = RoadBounds.constant(path, *bounds)
+    if obstacles:
+        poses = np.stack([poses_along(path, s + v * T, d) for s, d, v in obstacles])
+        obs = Obstacles(poses, np.tile([4.5, 1.8], (len(obstacles), 1)))
+    else:
+        obs = Obstacles()
+    return PlanningProblem(path=path, road=road, ego=ego, obstacles=obs, desired_speed=10.0)
+
+
+def classify_one(prob, goal):
+    planner = Planner()
+    timer = {}
+    ev = planner.evaluate(prob, np.array([goal], float), timer,
+                          obstacle_table(prob.obstacles.poses, prob.obstacles.dims))
+    return checks.CLASSES[ev["classes"][0]]
+
+
+@pytest.mark.parametrize("case, goal, expected", [
+    (dict(), (0.0, 10.0, 1.5), "feasible"),
+    (dict(length=10.0, ego=FrenetState(s=10.0, s_dot=12.0)), (0.0, 12.0, 1.5), "invalid"),
+    (dict(), (0.0, 15.0, 0.3), "kinematic"),
+    (dict(), (3.5, 10.0, 0.3), "kinematic"),
+    (dict(bounds=(1.0, -1.0)), (-0.6, 10.0, 1.5), "boundary"),
+    (dict(obstacles=[(30.0, 0.0, 0.0)]), (0.0, 10.0, 1.5), "obstacle"),
+    (dict(obstacles=[(16.0, 0.0, 10.0)]), (0.0, 10.0, 1.5), "feasible"),   # same speed, 1.5 m gap
+    (dict(obstacles=[(17.0, 0.0, 5.0)]), (0.0, 10.0, 1.5), "obstacle"),    # slower car ahead
+])
+def test_hand_built_case_lands_in_its_class(case, goal, expected):
+    assert classify_one(problem(**case), goal) == expected
+
+
+def test_class_order_first_failing_check_wins():
+    # kinematically infeasible AND colliding -> kinematic
+    prob = problem(obstacles=[(30.0, 0.0, 0.0)])
+    assert classify_one(prob, (0.0, 15.0, 0.3)) == "kinematic"
+
+
+@pytest.mark.parametrize("name", SCENES)
+@pytest.mark.parametrize("setting", ["B800", "B125", "RL2", "random"])
+def test_every_candidate_gets_exactly_one_class(name, setting):
+    res = Planner().plan(scene(name), setting, (1.0, 9.0, 1.2))
+    assert res.classes.shape == (res.stats.candidates,)
+    assert set(np.unique(res.classes)) <= set(range(len(checks.CLASSES)))
+    assert sum(res.stats.counts.values()) == res.stats.candidates
+
+
+def test_obstacle_screen_agrees_with_pairwise_sat():
+    prob = scene("straight4")
+    planner = Planner()
+    obs_t = obstacle_table(prob.obstacles.poses, prob.obstacles.dims)
+    ev = planner.evaluate(prob, np.array(Planner().plan(prob, "B800").goals), {}, obs_t)
+    b, v = ev["buf"], planner.config.vehicle
+    hit = sat_overlap(b[X][:, :, None], b[Y][:, :, None], b[COS][:, :, None], b[SIN][:, :, None],
+                      v.half_length, v.half_width,
+                      obs_t[None, :, :, 0].transpose(0, 2, 1), obs_t[None, :, :, 1].transpose(0, 2, 1),
+                      obs_t[None, :, :, 2].transpose(0, 2, 1), obs_t[None, :, :, 3].transpose(0, 2, 1),
+                      obs_t[None, :, :, 4].transpose(0, 2, 1), obs_t[None, :, :, 5].transpose(0, 2, 1)
+                      ).any(axis=(1, 2))
+    earlier = np.isin(ev["classes"], [checks.INVALID, checks.KINEMATIC, checks.BOUNDARY])
+    assert np.array_equal((ev["classes"] == checks.OBSTACLE), hit & ~earlier)
+    assert hit.sum() > 10
+
+
+def test_boundary_check_agrees_with_exact_corner_projection():
+    path = reference_path(arc_polyline(60.0, 150.0))
+    prob = problem(path=path, bounds=(3.0, -1.75))
+    planner = Planner()
+    goals = np.array(planner.plan(prob, "B800").goals)
+    ev = planner.evaluate(prob, goals, {}, obstacle_table(prob.obstacles.poses, prob.obstacles.dims))
+    b, v = ev["buf"], planner.config.vehicle
+    corners = box_corners(b[X], b[Y], b[COS], b[SIN], v.half_length, v.half_width)
+    s, d = path.to_curvilinear(corners[..., 0], corners[..., 1])
+    exact = ((d > 3.0) | (d < -1.75)).any(axis=(1, 2))
+    cls = ev["classes"]
+    considered = ~np.isin(cls, [checks.INVALID, checks.KINEMATIC])
+    ours = cls == checks.BOUNDARY
+    disagree = (ours != exact) & considered
+    # second-order corner model: disagreements only within millimetres of the boundary
+    margin = np.minimum(np.abs(d - 3.0), np.abs(d + 1.75)).min(axis=(1, 2))
+    assert np.all(margin[disagree] < 5e-3)
+    assert considered.sum() > 50 and ours.sum() > 10
+
+
+def test_chosen_trajectory_is_the_feasible_argmin():
+    prob = scene("straight4")
+    planner = Planner()
+    res = planner.plan(prob, "B125")
+    ev = planner.evaluate(prob, np.array(res.goals), {}, obstacle_table(prob.obstacles.poses,
+                                                                     prob.obstacles.dims))
+    feasible = np.flatnonzero(ev["classes"] == checks.FEASIBLE)
+    best = feasible[np.argmin(ev["cost"][feasible])]
+    assert np.allclose(res.stats.chosen_goal, ev["goals"][best])
+    assert res.stats.chosen_cost["total"] == pytest.approx(ev["cost"][best])
+    assert res.stats.chosen_class == "feasible" and res.stats.fcl_verified
+
+
+def test_choice_does_not_depend_on_which_goal_proposed_it():
+    prob = scene("straight4")
+    a = Planner().plan(prob, "RL3", (2.0, 9.0, 1.5))
+    b = Planner().plan(prob, "RL3", (2.0, 9.0, 1.5))
+    assert a.stats.chosen_goal == b.stats.chosen_goal
+    # the chosen goal re-planned as a single RL goal is feasible and costs the same
+    c = Planner().plan(prob, "RL", a.stats.chosen_goal)
+    assert c.stats.chosen_cost["total"] == pytest.approx(a.stats.chosen_cost["total"])
+
+
+def test_uniform_fallback_when_proposal_is_infeasible():
+    res = Planner().plan(scene("straight4"), "RL", (5.0, 15.0, 0.3))
+    assert res.stats.counts["kinematic"] == 1
+    assert res.stats.fallback == "uniform"
+    assert res.stats.fallback_candidates == 800 and res.stats.fallback_feasible > 0
+    assert res.stats.chosen_class == "feasible"
+
+
+def test_brake_fallback_when_nothing_is_feasible():
+    wall = [(14.0, d, 0.0) for d in (-1.0, 0.8, 2.6, 4.4)]   # road blocked 4 m ahead
+    res = Planner().plan(problem(obstacles=wall), "B125")
+    assert res.stats.counts["feasible"] == 0
+    assert res.stats.fallback == "brake" and res.stats.fallback_feasible == 0
+    assert res.trajectory["s_dot"][-1] == pytest.approx(0.0, abs=1e-9)
+    assert np.all(np.diff(res.trajectory["s_dot"]) <= 1e-9)
+
+
+def test_empty_obstacle_list_and_zero_speed_are_defined():
+    res = Planner().plan(problem(ego=FrenetState(s=10.0, s_dot=0.0)), "B125")
+    assert res.stats.chosen_class == "feasible"
+    assert res.stats.min_obstacle_distance is None
+    assert np.all(np.isfinite(res.trajectory["x"]))
+    assert res.trajectory["s_dot"][-1] > 0
+
+
+@pytest.mark.parametrize("bad, match", [
+    (dict(ego=FrenetState(s=np.nan, s_dot=1.0)), "ego.s"),
+    (dict(ego=FrenetState(s=0.0, s_dot=-3.0)), "ego.s_dot"),
+])
+def test_bad_problem_is_rejected_with_the_field(bad, match):
+    with pytest.raises(ProblemError, match=match):
+        Planner().plan(problem(**bad), "B125")
+
+
+def test_bad_obstacle_shapes_and_goal_are_rejected():
+    prob = problem()
+    bad = PlanningProblem(prob.path, prob.road, prob.ego,
+                          Obstacles(np.zeros((1, 5, 3)), np.ones((1, 2))))
+    with pytest.raises(ProblemError, match="obstacles.poses"):
+        Planner().plan(bad, "B125")
+    with pytest.raises(ActionError, match="goal.tau"):
+        Planner().plan(prob, "RL2", (0.0, 5.0, 9.0))
+
+
+def test_stats_record_is_complete():
+    st = Planner().plan(scene("straight4"), "RL2", (2.0, 9.0, 1.5)).stats.to_dict()
+    assert set(st["runtime_ms"]) >= {"generate", "check", "collide", "cost", "total"}
+    assert st["min_obstacle_distance"] > 0
+    assert set(st["chosen_cost"]) == {"jerk_lat", "jerk_lon", "speed", "offset", "clearance",
+                                      "total"}
+
+
+def test_config_is_recorded():
+    d = PlannerConfig().to_dict()
+    assert d["vehicle"]["length"] == pytest.approx(4.508) and d["horizon"] == 3.0

@@ -1,0 +1,81 @@
+import numpy as np
+import pytest
+
+from l2s.action import ACTION_HIGH, ACTION_LOW, ActionError, from_unit, to_unit, validate_goal
+from services.planner.sampling import (SettingError, candidate_count, grid_shape,
+                                       neighbourhood_offsets, sample_goals, uniform_goals)
+
+COUNTS = {"B800": 800, "B605": 605, "B236": 236, "B125": 125, "B1": 1, "random": 1,
+          "RL": 1, "RL1": 27, "RL2": 125, "RL3": 343}
+
+
+@pytest.mark.parametrize("setting, n", COUNTS.items())
+def test_candidate_counts_are_exact(setting, n):
+    goal = (4.9, 14.9, 1.45)   # near the domain corner: clipping must not drop any
+    goals = sample_goals(setting, goal if setting.startswith("RL") else None,
+                         np.random.default_rng(0))
+    assert goals.shape == (n, 3)
+    assert candidate_count(setting) == n
+    assert np.all(goals >= ACTION_LOW - 1e-12) and np.all(goals <= ACTION_HIGH + 1e-12)
+
+
+def test_grids_where_counts_factor():
+    assert grid_shape(800) == (10, 10, 8)
+    assert grid_shape(605) == (11, 11, 5)
+    assert grid_shape(125) == (5, 5, 5)
+    assert grid_shape(236) is None            # 2 * 2 * 59: stratified design instead
+    g = uniform_goals(125)
+    assert sorted(set(np.round(g[:, 0], 9))) == [-5.0, -2.5, 0.0, 2.5, 5.0]
+
+
+def test_stratified_design_is_deterministic_and_stratified():
+    a, b = uniform_goals(236), uniform_goals.__wrapped__(236)
+    assert np.array_equal(a, b)
+    unit = (a - ACTION_LOW) / (ACTION_HIGH - ACTION_LOW)
+    for axis in range(3):   # Latin hypercube: one sample per stratum in every axis
+        strata = np.floor(unit[:, axis] * 236).astype(int)
+        assert sorted(strata.tolist()) == list(range(236))
+
+
+def test_neighbourhood_layers_grow_and_keep_goal_first():
+    off = neighbourhood_offsets(3)
+    assert off.shape == (343, 3) and np.all(off[0] == 0)
+    d_levels = np.unique(np.abs(off[:, 0]))
+    steps = np.diff(d_levels)
+    assert np.all(steps[1:] > steps[:-1])          # offsets grow with each layer
+    g = np.array([0.0, 7.0, 0.9])
+    goals = sample_goals("RL2", g)
+    assert np.allclose(goals[0], g)
+
+
+def test_random_setting_uses_the_generator():
+    a = sample_goals("random", rng=np.random.default_rng(5))
+    b = sample_goals("random", rng=np.random.default_rng(5))
+    c = sample_goals("random", rng=np.random.default_rng(6))
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+
+
+@pytest.mark.parametrize("name", ["B0", "B-3", "RLx", "b800", "", "RL99", "uniform"])
+def test_unknown_settings_are_rejected(name):
+    with pytest.raises(SettingError, match="setting"):
+        sample_goals(name, (0, 5, 1))
+
+
+def test_rl_needs_a_goal():
+    with pytest.raises(SettingError, match="needs a goal"):
+        sample_goals("RL1")
+
+
+@pytest.mark.parametrize("goal, field", [((7.0, 5.0, 1.0), "goal.d"), ((0.0, -1.0, 1.0), "goal.s_dot"),
+                                         ((0.0, 5.0, 2.0), "goal.tau"), ((0.0, np.nan, 1.0), "goal.s_dot"),
+                                         ((0.0, 5.0), "shape")])
+def test_goal_outside_domain_names_the_field(goal, field):
+    with pytest.raises(ActionError, match=field):
+        validate_goal(goal)
+
+
+def test_unit_mapping_round_trip():
+    g = np.array([1.5, 3.0, 0.7])
+    assert np.allclose(from_unit(to_unit(g)), g)
+    assert np.allclose(from_unit([-1, -1, -1]), ACTION_LOW)
+    assert np.allclose(from_unit([1, 1, 1]), ACTION_HIGH)
