@@ -108,3 +108,17 @@ def _tf(x, y, psi):
     c, s = np.cos(psi), np.sin(psi)
     rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     return fcl.Transform(rot, np.array([x, y, 0.0]))
+
+
+def footprint_collides(x: float, y: float, psi: float, length: float, width: float,
+                       poses: np.ndarray, dims: np.ndarray) -> bool:
+    """Exact check of one footprint against K obstacle boxes (poses (K, 3), dims (K, 2)):
+    python-fcl decides every pair whose circumscribed circles intersect."""
+    if poses.shape[0] == 0:
+        return False
+    reach = np.hypot(length, width) / 2 + np.hypot(dims[:, 0], dims[:, 1]) / 2
+    near = np.flatnonzero((poses[:, 0] - x) ** 2 + (poses[:, 1] - y) ** 2 <= reach ** 2)
+    if near.size == 0:
+        return False
+    return bool(fcl_overlap(x, y, psi, length, width, poses[near, 0], poses[near, 1],
+                            poses[near, 2], dims[near, 0], dims[near, 1]).any())

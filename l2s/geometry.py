@@ -95,9 +95,9 @@ class ReferencePath:
         return (lp(self.x, i, f) - d * lp(self.sin, i, f),
                 lp(self.y, i, f) + d * lp(self.cos, i, f))
 
-    def to_curvilinear(self, x: np.ndarray, y: np.ndarray, iterations: int = 8
-                       ) -> tuple[np.ndarray, np.ndarray]:
-        """(x, y) -> (s, d): nearest grid point as a start, then Newton on the forward map.
+    def to_curvilinear(self, x, y, s_hint=None) -> tuple[np.ndarray, np.ndarray]:
+        """(x, y) -> (s, d): a start guess (the nearest grid point, or `s_hint` where the
+        caller knows the branch, e.g. the ego's last s), then Newton on the forward map.
 
         Where the path comes close to itself the nearest branch wins (documented limit).
         Points beyond the grid ends get s clipped to the grid, so they fall outside D_Gamma.
@@ -105,41 +105,18 @@ class ReferencePath:
         x = np.asarray(x, dtype=float)
         y = np.asarray(y, dtype=float)
         shape = np.broadcast(x, y).shape
-        px = np.broadcast_to(x, shape).ravel()
-        py = np.broadcast_to(y, shape).ravel()
+        px = np.ascontiguousarray(np.broadcast_to(x, shape)).ravel()
+        py = np.ascontiguousarray(np.broadcast_to(y, shape)).ravel()
         if not (np.all(np.isfinite(px)) and np.all(np.isfinite(py))):
             raise GeometryError("to_curvilinear: x and y must be finite")
-        if not self._tree:
-            self._tree.append(cKDTree(np.column_stack([self.x, self.y])))
-        _, nearest = self._tree[0].query(np.column_stack([px, py]))
-        s = self.s[nearest].astype(float)
-        n = self.s.shape[0] - 1
-        for _ in range(iterations):
-            i, f = self.locate(s)
-            rx = self.x[i] + f * (self.x[i + 1] - self.x[i])
-            ry = self.y[i] + f * (self.y[i + 1] - self.y[i])
-            tc = self.cos[i] + f * (self.cos[i + 1] - self.cos[i])
-            ts = self.sin[i] + f * (self.sin[i + 1] - self.sin[i])
-            ex, ey = px - rx, py - ry
-            resid = ex * tc + ey * ts
-            # derivative of resid w.r.t. s (segment direction and tangent rotation)
-            drx = (self.x[i + 1] - self.x[i]) / self.ds
-            dry = (self.y[i + 1] - self.y[i]) / self.ds
-            dtc = (self.cos[i + 1] - self.cos[i]) / self.ds
-            dts = (self.sin[i + 1] - self.sin[i]) / self.ds
-            deriv = -(drx * tc + dry * ts) + ex * dtc + ey * dts
-            step = resid / np.where(np.abs(deriv) > 1e-9, deriv, -1.0)
-            step = np.clip(step, -5.0, 5.0)
-            s = np.clip(s - step, self.s[0], self.s[0] + n * self.ds)
-            if np.max(np.abs(step)) < 1e-12:
-                break
-        i, f = self.locate(s)
-        rx = self.x[i] + f * (self.x[i + 1] - self.x[i])
-        ry = self.y[i] + f * (self.y[i + 1] - self.y[i])
-        nc = self.cos[i] + f * (self.cos[i + 1] - self.cos[i])
-        ns = self.sin[i] + f * (self.sin[i + 1] - self.sin[i])
-        norm2 = nc * nc + ns * ns
-        d = ((px - rx) * -ns + (py - ry) * nc) / norm2
+        if s_hint is None:
+            if not self._tree:
+                self._tree.append(cKDTree(np.column_stack([self.x, self.y])))
+            _, nearest = self._tree[0].query(np.column_stack([px, py]))
+            s0 = self.s[nearest].astype(float)
+        else:
+            s0 = np.ascontiguousarray(np.broadcast_to(np.asarray(s_hint, float), shape)).ravel()
+        s, d = _project(self.table, self.s_min, 1.0 / self.ds, px, py, s0.copy())
         return s.reshape(shape), d.reshape(shape)
 
     # ------------------------------------------------------------------ domain
@@ -158,6 +135,49 @@ class ReferencePath:
     def heading_at(self, s: np.ndarray) -> np.ndarray:
         i, f = self.locate(s)
         return self.lerp(self.theta, i, f)
+
+
+@njit(cache=True)
+def _project(table, s_min, inv_ds, px, py, s):
+    """Newton on f(s) = (P - r(s)) . t(s) with r, t linearly interpolated (exact inverse of
+    `to_cartesian`); then d = (P - r(s)) . n(s) / |n(s)|^2."""
+    n = table.shape[1] - 1
+    ds = 1.0 / inv_ds
+    s_hi = s_min + n * ds
+    d = np.empty_like(s)
+    for k in range(px.shape[0]):
+        sk = s[k]
+        for _ in range(20):
+            u = (sk - s_min) * inv_ds
+            u = min(max(u, 0.0), n - 1e-9)
+            i = int(u)
+            f = u - i
+            rx = table[0, i] + f * (table[0, i + 1] - table[0, i])
+            ry = table[1, i] + f * (table[1, i + 1] - table[1, i])
+            tc = table[2, i] + f * (table[2, i + 1] - table[2, i])
+            ts = table[3, i] + f * (table[3, i + 1] - table[3, i])
+            ex, ey = px[k] - rx, py[k] - ry
+            resid = ex * tc + ey * ts
+            drx = (table[0, i + 1] - table[0, i]) * inv_ds
+            dry = (table[1, i + 1] - table[1, i]) * inv_ds
+            dtc = (table[2, i + 1] - table[2, i]) * inv_ds
+            dts = (table[3, i + 1] - table[3, i]) * inv_ds
+            deriv = -(drx * tc + dry * ts) + ex * dtc + ey * dts
+            step = resid / deriv if abs(deriv) > 1e-9 else -resid
+            step = min(max(step, -5.0), 5.0)
+            sk = min(max(sk - step, s_min), s_hi)
+            if abs(step) < 1e-12:
+                break
+        u = min(max((sk - s_min) * inv_ds, 0.0), n - 1e-9)
+        i = int(u)
+        f = u - i
+        rx = table[0, i] + f * (table[0, i + 1] - table[0, i])
+        ry = table[1, i] + f * (table[1, i + 1] - table[1, i])
+        nc = table[2, i] + f * (table[2, i + 1] - table[2, i])
+        ns = table[3, i] + f * (table[3, i + 1] - table[3, i])
+        d[k] = ((px[k] - rx) * -ns + (py[k] - ry) * nc) / (nc * nc + ns * ns)
+        s[k] = sk
+    return s, d
 
 
 def reference_path(points, spacing: float = 0.2, smoothing_m: float = 1.0,

@@ -19,8 +19,8 @@ class Vehicle:
     max_steering: float = 1.066          # rad
     a_max: float = 11.5                  # m/s^2, friction-circle bound on |a|
     v_switch: float = 7.319              # m/s, above it a_lon <= a_max * v_switch / v
-    kappa_dot_max: float = 0.4           # 1/(m s), see docs/planner.md
-    yaw_rate_max: float = 1.0            # rad/s
+    kappa_dot_max: float = 1.0           # 1/(m s), evasive-manoeuvre limit, docs/planner.md
+    yaw_rate_max: float = 1.5            # rad/s, evasive-manoeuvre limit
 
     @property
     def kappa_max(self) -> float:

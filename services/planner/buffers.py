@@ -5,6 +5,9 @@ buffer, and each field is a contiguous (N, T) slab.
 """
 from __future__ import annotations
 
+import os
+
+import numba
 import numpy as np
 from numba import njit
 
@@ -33,5 +36,19 @@ PARALLEL_MIN_CANDIDATES = 200
 
 
 def pick(serial, parallel, n: int):
-    """The parallel variant pays a thread wake-up; it only wins for larger candidate sets."""
-    return parallel if n >= PARALLEL_MIN_CANDIDATES else serial
+    """The parallel variant pays a thread wake-up; it only wins for larger candidate sets and
+    when numba may use more than one thread (NUMBA_NUM_THREADS / L2S_PLANNER_THREADS)."""
+    return parallel if n >= PARALLEL_MIN_CANDIDATES and numba.get_num_threads() > 1 else serial
+
+
+def set_planner_threads(n: int | None = None) -> int:
+    """Threads for the parallel kernels: `n`, else $L2S_PLANNER_THREADS, else all cores.
+    Several busy processes on one small machine should each use 1 (numba's pool spins)."""
+    if n is None:
+        n = int(os.environ.get("L2S_PLANNER_THREADS", "0")) or numba.config.NUMBA_NUM_THREADS
+    n = max(1, min(int(n), numba.config.NUMBA_NUM_THREADS))
+    numba.set_num_threads(n)
+    return n
+
+
+set_planner_threads()

@@ -10,10 +10,10 @@ from l2s.vehicle import Vehicle
 class CostWeights:
     """Weights of the named cost terms (see services/planner/cost.py for the terms)."""
 
-    jerk_lat: float = 0.02
-    jerk_lon: float = 0.02
+    jerk_lat: float = 0.005
+    jerk_lon: float = 0.005
     speed: float = 1.0
-    offset: float = 0.5
+    offset: float = 1.0
     clearance: float = 20.0
 
 

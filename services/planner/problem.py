@@ -28,7 +28,7 @@ class FrenetState:
             v = getattr(self, name)
             if not np.isfinite(v):
                 raise ProblemError(f"ego.{name} must be finite, got {v}")
-        if self.s_dot < -1e-6:
+        if self.s_dot < -0.01:
             raise ProblemError(f"ego.s_dot must be >= 0 (no reversing), got {self.s_dot}")
         return self
 
