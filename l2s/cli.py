@@ -23,6 +23,11 @@ def _goal(text: str | None):
 
 
 def cmd_bench(args) -> int:
+    if args.what == "env":
+        from services.simulator import bench_env
+
+        bench_env.main(args.json, args.setting, args.steps)
+        return 0
     if args.what == "planner":
         from services.planner import bench
 
@@ -51,6 +56,102 @@ def cmd_plan(args) -> int:
     return 0
 
 
+def scenario_factories(args):
+    """(factories, source, total) from --scenario FILE.xml|suite:seed:index or --suite/--n/--seed."""
+    from services.simulator.commonroad_io import load_commonroad
+    from services.simulator.generator import SUITE_ID, generate_scenario
+
+    if getattr(args, "scenario", None):
+        spec = args.scenario
+        if spec.endswith(".xml"):
+            return [lambda: load_commonroad(spec)], f"file:{spec}", 1
+        parts = spec.split(":")
+        if len(parts) != 3 or parts[0] not in SUITE_ID:
+            raise CliError(f"--scenario: expected FILE.xml or suite:seed:index, got {spec!r}")
+        try:
+            seed, index = int(parts[1]), int(parts[2])
+        except ValueError:
+            raise CliError(f"--scenario: seed and index must be integers, got {spec!r}") from None
+        return [lambda: generate_scenario(parts[0], seed, index)], f"gen:{spec}", 1
+    if args.suite not in SUITE_ID:
+        raise CliError(f"--suite: unknown suite {args.suite!r}; choose one of {', '.join(SUITE_ID)}")
+    if not 1 <= args.n <= 100000:
+        raise CliError(f"--n must be in [1, 100000], got {args.n}")
+    facs = [(lambda i=i: generate_scenario(args.suite, args.seed, i)) for i in range(args.n)]
+    return facs, f"suite:{args.suite}:{args.n}:{args.seed}", args.n
+
+
+def episode_config(args):
+    from services.planner.sampling import parse_setting
+    from services.simulator.episode import EpisodeConfig
+
+    parse_setting(args.setting)
+    return EpisodeConfig(setting=args.setting, replan_steps=args.replan_steps,
+                         tracking=args.tracking).validate()
+
+
+def proposer_for(args):
+    """The world model's goal proposer for RL settings (None for uniform settings)."""
+    if not args.setting.startswith("RL"):
+        return None, ""
+    from services.world_model.inference import load_proposer
+
+    proposer = load_proposer(args.checkpoint, device=getattr(args, "device", None))
+    return proposer, proposer.checkpoint_id
+
+
+def cmd_eval(args) -> int:
+    from services.simulator.evaluate import evaluate
+
+    factories, source, total = scenario_factories(args)
+    config = episode_config(args)
+    proposer, pid = proposer_for(args)
+    res = evaluate(factories, config, source, args.json, proposer, pid,
+                   progress=not args.quiet, total=total)
+    brief = {k: v for k, v in res.items() if k not in ("episodes_detail", "run")}
+    print(json.dumps(brief, indent=1))
+    return 0
+
+
+def cmd_render(args) -> int:
+    from services.planner.planner import Planner
+    from services.simulator.evaluate import run_episode
+    from services.simulator.render import render_gif, render_png
+
+    factories, _, _ = scenario_factories(args)
+    config = episode_config(args)
+    proposer, _ = proposer_for(args)
+    ep = run_episode(factories[0](), config, Planner(config.planner), proposer)
+    if args.out.endswith(".gif"):
+        render_gif(ep, args.out)
+    elif args.out.endswith(".png"):
+        render_png(ep, args.out)
+    else:
+        raise CliError(f"--out must end in .png or .gif, got {args.out!r}")
+    if args.solution:
+        from services.simulator.commonroad_io import export_solution
+
+        export_solution(ep, args.solution)
+        print(f"wrote {args.solution}")
+    print(json.dumps({k: v for k, v in ep.summary().items() if k != "runtime_ms"}))
+    print(f"wrote {args.out}")
+    return 0
+
+
+def cmd_scenarios(args) -> int:
+    import os
+
+    from services.simulator.commonroad_io import export_commonroad
+    from services.simulator.generator import generate_scenario
+
+    os.makedirs(args.out, exist_ok=True)
+    for i in range(args.n):
+        sc = generate_scenario(args.suite, args.seed, i)
+        export_commonroad(sc, os.path.join(args.out, f"{sc.name}.xml"))
+    print(f"wrote {args.n} scenarios to {args.out}")
+    return 0
+
+
 def cmd_up(args) -> int:
     """The main job. Until the service stack lands it runs the planner demo."""
     import os
@@ -68,11 +169,46 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     b = sub.add_parser("bench", help="benchmarks with JSON output")
-    b.add_argument("what", choices=["planner"])
+    b.add_argument("what", choices=["planner", "env"])
     b.add_argument("--json", help="write the full result here")
-    b.add_argument("--reps", type=int, default=200)
+    b.add_argument("--reps", type=int, default=200, help="planner: repetitions per setting")
     b.add_argument("--warmup", type=int, default=20)
+    b.add_argument("--setting", default="RL", help="env: the planner setting")
+    b.add_argument("--steps", type=int, default=5000, help="env: timed steps")
     b.set_defaults(func=cmd_bench)
+
+    def scenario_args(q, with_suite=True):
+        q.add_argument("--setting", default="B800")
+        q.add_argument("--scenario", help="FILE.xml (CommonRoad) or suite:seed:index")
+        if with_suite:
+            q.add_argument("--suite", default="test")
+            q.add_argument("--n", type=int, default=300)
+            q.add_argument("--seed", type=int, default=0)
+        q.add_argument("--checkpoint", default="checkpoints/default",
+                       help="world-model checkpoint for RL settings")
+        q.add_argument("--device", default=None, help="cpu or cuda (default: cuda if present)")
+        q.add_argument("--tracking", default="perfect", choices=["perfect", "single_track"])
+        q.add_argument("--replan-steps", type=int, default=1, dest="replan_steps")
+
+    ev = sub.add_parser("eval", help="closed-loop evaluation with the paper's metrics")
+    scenario_args(ev)
+    ev.add_argument("--json", help="write the result here (resumable)")
+    ev.add_argument("--quiet", action="store_true", help="no progress bar")
+    ev.set_defaults(func=cmd_eval)
+
+    rd = sub.add_parser("render", help="drive one scenario and draw it (PNG or GIF)")
+    scenario_args(rd, with_suite=False)
+    rd.add_argument("--out", required=True)
+    rd.add_argument("--solution", help="also write a CommonRoad solution file")
+    rd.set_defaults(func=cmd_render)
+
+    sc = sub.add_parser("scenarios", help="scenario suites")
+    sc.add_argument("action", choices=["export"])
+    sc.add_argument("--suite", default="test")
+    sc.add_argument("--n", type=int, default=300)
+    sc.add_argument("--seed", type=int, default=0)
+    sc.add_argument("--out", required=True)
+    sc.set_defaults(func=cmd_scenarios)
 
     pl = sub.add_parser("plan", help="plan one cycle on a fixed scene and draw it")
     pl.add_argument("--scene", default="straight4")

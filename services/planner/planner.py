@@ -8,7 +8,7 @@ trajectory along Gamma (flagged `brake`) that the caller executes regardless.
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -43,7 +43,14 @@ class CycleStats:
     runtime_ms: dict[str, float] = field(default_factory=dict)
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        # flat and shallow: dataclasses.asdict deep-copies and costs ~0.2 ms per cycle
+        return {"setting": self.setting, "candidates": self.candidates,
+                "counts": dict(self.counts), "chosen_goal": list(self.chosen_goal),
+                "chosen_class": self.chosen_class, "chosen_cost": dict(self.chosen_cost),
+                "fallback": self.fallback, "fallback_candidates": self.fallback_candidates,
+                "fallback_feasible": self.fallback_feasible,
+                "min_obstacle_distance": self.min_obstacle_distance,
+                "fcl_verified": self.fcl_verified, "runtime_ms": dict(self.runtime_ms)}
 
 
 @dataclass

@@ -116,7 +116,18 @@ class Episode:
         else:
             obstacles = Obstacles(np.zeros((0, self.n_plan, 3)), np.zeros((0, 2)))
         return PlanningProblem(path=self.path, road=self.road, ego=FrenetState(*self.frenet),
-                               obstacles=obstacles, desired_speed=self.scenario.desired_speed)
+                               obstacles=obstacles, desired_speed=self.desired_speed())
+
+    def desired_speed(self) -> float:
+        """The scenario's desired speed; for a goal with a time window opening later
+        (CommonRoad benchmarks) the speed that reaches the goal region's middle at the
+        window's middle, capped by the desired speed."""
+        v = self.scenario.desired_speed
+        g = self.goal
+        if g.t_lo > 0.0:
+            dt_left = max(0.5 * (g.t_lo + g.t_hi) - self.t, 0.5)
+            v = float(np.clip((0.5 * (g.s_lo + g.s_hi) - self.frenet[0]) / dt_left, 0.0, v))
+        return v
 
     def observation(self) -> dict[str, np.ndarray]:
         sc = self.scenario
@@ -221,14 +232,15 @@ class Episode:
                 reward -= 1.0
             terminated = outcome != "timelimit"
         self.last_reward = float(reward)
-        info = {"stats": stats, "outcome": outcome, "t": self.t, "s": self.frenet[0],
-                "d": self.frenet[3]}
+        # timings stay in self.cycles: step info must be deterministic (gymnasium's checker)
+        info = {"stats": {k: v for k, v in stats.items() if k != "runtime_ms"},
+                "outcome": outcome, "t": self.t, "s": self.frenet[0], "d": self.frenet[3]}
         return float(reward), terminated, truncated, info
 
     def _log_row(self) -> dict:
         c = self.cart
         return {"t": round(self.t, 6), "x": c["x"], "y": c["y"], "psi": c["psi"], "v": c["v"],
-                "a": c["a"], "s": self.frenet[0], "d": self.frenet[3]}
+                "a": c["a"], "kappa": c["kappa"], "s": self.frenet[0], "d": self.frenet[3]}
 
     # --------------------------------------------------------------- summary
     def summary(self) -> dict:

@@ -15,8 +15,9 @@ Solvability rule (checked at construction, never by running a planner):
       vehicle is faster than 0.8 x the ego's start speed;
   R2  at every 0.5 s until the time limit, a corridor of width >= ego width + 2 x 0.3 m runs
       continuously along Gamma from the ego's start to the end of the goal region, inside
-      the drivable area and outside every vehicle footprint (each footprint's s-extent is
-      widened by the distance it moves in 0.25 s so the check covers the steps between);
+      the drivable area and outside every vehicle footprint (footprints in Gamma's frame, their
+      s-extent widened by 0.3 m and by the distance they move in 0.25 s so the check covers
+      the steps between); `corridor_exists` checks it on the finished scenario;
   R3  the time limit allows the distance at 60 % of the desired speed plus 8 s;
   R4  no vehicle's footprint enters the goal region (its s-range in the goal lane) before
       the time limit.
@@ -151,19 +152,6 @@ def _draw(rng: np.random.Generator, dt: float) -> Scenario | None:
         in_d = np.abs(d_t[:n_lim] - k1 * w) < 0.5 * w + 0.5 * CAR[1]
         if np.any(in_s & in_d):
             return None
-    # R2: corridor check in the base frame (Gamma's offset known analytically)
-    req = ego_vehicle.width + 2 * MARGIN
-    every = int(round(CHECK_DT / dt))
-    tk = np.arange(0, int(round(time_limit / dt)) + 1, every)
-    s_samples = np.arange(s0, goal_hi + 1e-9, 1.0)
-    obs_s = np.array(track_s)[:, tk]
-    obs_d = np.array(track_d)[:, tk]
-    speeds = np.array([sp[2] for sp in specs])
-    half_s = 0.5 * CAR[0] + MARGIN + speeds * 0.5 * CHECK_DT
-    ok = _corridor_everywhere(s_samples, obs_s, obs_d, half_s, 0.5 * CAR[1], road.d_right,
-                              road.d_left, req)
-    if not ok:
-        return None
     ego_pose = poses_along(road.base, np.array([s0]), np.array([k0 * w]))[0]
     lanes = lanes_of(road)
     scenario = Scenario(
@@ -179,13 +167,38 @@ def _draw(rng: np.random.Generator, dt: float) -> Scenario | None:
     ends = road.base.to_cartesian(np.array([goal_lo, goal_hi]), np.full(2, k1 * w))
     g_s, _ = scenario.path.to_curvilinear(*ends)
     scenario.goal = Goal(float(g_s[0]), float(g_s[1]), -0.5 * w, 0.5 * w, 0.0, time_limit)
-    return scenario
+    return scenario if corridor_exists(scenario) else None
+
+
+def corridor_exists(sc: Scenario, margin: float = MARGIN) -> bool:
+    """Rule R2 on a prepared scenario, in Gamma's frame: at every CHECK_DT until the time
+    limit a corridor >= ego width + 2 margin wide runs from s = 0 to the goal's s_hi."""
+    ego_w = Vehicle().width
+    every = int(round(CHECK_DT / sc.dt))
+    steps = np.arange(0, sc.steps + 1, every)
+    s_samples = np.arange(0.0, sc.goal.s_hi + 1e-9, 1.0)
+    left, right = sc.road.at(sc.path, s_samples)
+    k = len(sc.obstacles)
+    obs_s = np.full((k, steps.size), -1e9)
+    obs_d = np.zeros((k, steps.size))
+    half_s = np.zeros(k)
+    for i, ob in enumerate(sc.obstacles):
+        p = sc._poses[i, steps]
+        pres = sc._present[i, steps]
+        s, d = sc.path.to_curvilinear(p[:, 0], p[:, 1])
+        obs_s[i] = np.where(pres, s, -1e9)
+        obs_d[i] = d
+        half_s[i] = 0.5 * ob.length + margin + float(np.max(ob.speed)) * 0.5 * CHECK_DT
+    half_d = np.array([0.5 * ob.width for ob in sc.obstacles])
+    return bool(_corridor_everywhere(s_samples, obs_s, obs_d, half_s, half_d, right, left,
+                                     ego_w + 2 * margin))
 
 
 @njit(cache=True)
 def _corridor_everywhere(s_samples, obs_s, obs_d, half_s, half_d, d_right, d_left, req):
     """R2: for every checked time, a chain of free lateral intervals >= req wide, each
-    overlapping the next by >= req, from the first to the last s sample."""
+    overlapping the next by >= req, from the first to the last s sample. d_right/d_left are
+    the road bounds at each s sample; half_s/half_d each obstacle's half extents."""
     n_obs, n_t = obs_s.shape
     n_s = s_samples.shape[0]
     lo = np.empty(n_obs + 1)
@@ -202,12 +215,12 @@ def _corridor_everywhere(s_samples, obs_s, obs_d, half_s, half_d, d_right, d_lef
             nb = 0
             for k in range(n_obs):
                 if abs(s - obs_s[k, j]) <= half_s[k]:
-                    blo[nb] = obs_d[k, j] - half_d
-                    bhi[nb] = obs_d[k, j] + half_d
+                    blo[nb] = obs_d[k, j] - half_d[k]
+                    bhi[nb] = obs_d[k, j] + half_d[k]
                     nb += 1
             order = np.argsort(blo[:nb])
             n_free = 0
-            cur = d_right
+            cur = d_right[i]
             for m in range(nb):
                 a, b = blo[order[m]], bhi[order[m]]
                 if a - cur >= req:
@@ -215,9 +228,9 @@ def _corridor_everywhere(s_samples, obs_s, obs_d, half_s, half_d, d_right, d_lef
                     hi[n_free] = a
                     n_free += 1
                 cur = max(cur, b)
-            if d_left - cur >= req:
+            if d_left[i] - cur >= req:
                 lo[n_free] = cur
-                hi[n_free] = d_left
+                hi[n_free] = d_left[i]
                 n_free += 1
             # keep only intervals reachable from the previous sample
             n_keep = 0

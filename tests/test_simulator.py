@@ -1,0 +1,200 @@
+import json
+
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+from l2s.geometry import poses_along
+from services.planner.planner import PlanResult
+from services.planner.generation import trajectory
+from services.planner.planner import CycleStats
+from services.simulator.env import BatchedEnv, L2SEnv
+from services.simulator.episode import Episode, EpisodeConfig
+from services.simulator.evaluate import evaluate, run_episode
+from services.simulator.generator import (SUITE_ID, corridor_exists, generate_scenario,
+                                          generate_suite)
+from services.simulator.roads import lanes_of, make_road
+from services.simulator.scenario import EgoStart, Goal, Obstacle, Scenario
+from services.planner.planner import Planner
+
+
+def straight_scenario(obstacles=(), lanes=1, width=3.5, goal=(80.0, 100.0), time_limit=20.0,
+                      v0=10.0, desired=10.0, length=160.0):
+    road = make_road("straight", length, lanes, width)
+    n = int(round((time_limit + 3.0) / 0.1)) + 1
+    t = np.arange(n) * 0.1
+    obs = []
+    for k, (s, d, v, first) in enumerate(obstacles):
+        poses = poses_along(road.base, s + v * t[: n - first], d)
+        obs.append(Obstacle(id=k + 1, length=4.5, width=1.8, poses=poses,
+                            speed=np.full(n - first, v), first_step=first))
+    s_ref = np.arange(5.0, length + 1e-9, 2.0)      # Gamma starts 5 m into the road
+    ref = np.column_stack(road.base.to_cartesian(s_ref, np.zeros_like(s_ref)))
+    return Scenario(name="hand", lanes=lanes_of(road), reference=ref, obstacles=obs,
+                    ego=EgoStart(5.0, 0.0, 0.0, v0), goal=Goal(goal[0], goal[1], -1.75, 1.75,
+                                                                0.0, time_limit),
+                    time_limit=time_limit, desired_speed=desired)
+
+
+def forced_plan(ep: Episode, goal) -> PlanResult:
+    """A plan that ignores every check (to trigger the simulator's own outcome checks)."""
+    tr = trajectory(ep.path, ep.frenet, goal, ep.planner.t)
+    st = CycleStats("forced", 1, {"feasible": 1, "invalid": 0, "kinematic": 0, "boundary": 0,
+                                  "obstacle": 0}, list(goal), "feasible", {"total": 0.0},
+                    runtime_ms={"total": 0.0})
+    return PlanResult(tr, st, np.array([goal]), np.zeros(1, np.int8))
+
+
+def run_until_done(ep, goal_fn):
+    while not ep.done:
+        r, te, tr, info = ep.apply(forced_plan(ep, goal_fn(ep)))
+    return ep.outcome
+
+
+def test_generator_is_deterministic_and_suites_are_disjoint():
+    a, b = generate_scenario("test", 7, 3), generate_scenario("test", 7, 3)
+    assert np.array_equal(a.reference, b.reference)
+    assert all(np.array_equal(x.poses, y.poses) for x, y in zip(a.obstacles, b.obstacles))
+    assert a.meta == b.meta and a.goal == b.goal
+    c = generate_scenario("train", 7, 3)
+    assert not np.array_equal(a.reference[:5], c.reference[:5]) or a.meta != c.meta
+    suite = generate_suite("val", 3, 1)
+    assert [s.name for s in suite] == ["val-1-0000", "val-1-0001", "val-1-0002"]
+    with pytest.raises(ValueError, match="unknown suite"):
+        generate_suite("bogus", 1, 0)
+
+
+@pytest.mark.parametrize("suite", list(SUITE_ID))
+def test_generated_scenarios_follow_the_solvability_rule(suite):
+    for i in range(15):
+        sc = generate_scenario(suite, 0, i)
+        assert corridor_exists(sc)                      # R2 on the finished scenario
+        assert 1 <= len(sc.obstacles) <= 4
+        v0 = sc.ego.v
+        for ob in sc.obstacles:                         # R1 speeds; R4 goal region free
+            assert ob.speed.max() <= 0.8 * v0 + 1e-9
+            s, d = sc.path.to_curvilinear(ob.poses[: sc.steps, 0], ob.poses[: sc.steps, 1])
+            inside = ((s + 2.25 >= sc.goal.s_lo) & (s - 2.25 <= sc.goal.s_hi)
+                      & (np.abs(d) < sc.goal.d_hi + 0.9))
+            assert not inside.any()
+        first = sc.obstacles[0]
+        s0, d0 = sc.path.to_curvilinear(first.poses[0, 0], first.poses[0, 1])
+        assert s0 >= 29.0 and abs(d0) < 0.5 * 1.61 + 0.9          # blocks Gamma
+
+
+def test_corridor_rule_rejects_a_blocked_road():
+    sc = straight_scenario(obstacles=[(40.0, 0.0, 0.0, 0)], lanes=1, width=3.5).prepare()
+    assert not corridor_exists(sc)
+    sc2 = straight_scenario(obstacles=[(40.0, 0.0, 0.0, 0)], lanes=2).prepare()
+    assert corridor_exists(sc2)
+
+
+def test_outcome_success_and_reward_sums_to_one_plus_sparse():
+    ep = Episode(straight_scenario(), EpisodeConfig(setting="B125"))
+    rewards = []
+    while not ep.done:
+        r, *_ = ep.run_cycle()
+        rewards.append(r)
+    assert ep.outcome == "success"
+    assert sum(rewards) == pytest.approx(2.0, abs=0.02)
+
+
+def test_outcome_collision_with_an_unpredicted_obstacle():
+    # a car that appears (enters the scene) right beside the ego path at step 20
+    sc = straight_scenario(obstacles=[(26.0, 0.0, 0.0, 20)])
+    ep = Episode(sc, EpisodeConfig(setting="B125"))
+    assert run_until_done(ep, lambda e: (0.0, 10.0, 1.5)) == "collision"
+
+
+def test_outcome_collision_when_driving_into_a_parked_car():
+    ep = Episode(straight_scenario(obstacles=[(30.0, 0.0, 0.0, 0)], lanes=2))
+    assert run_until_done(ep, lambda e: (0.0, 10.0, 1.5)) == "collision"
+    assert ep.last_reward < 0
+
+
+def test_outcome_boundary_when_leaving_the_road():
+    ep = Episode(straight_scenario(lanes=1))
+    assert run_until_done(ep, lambda e: (-3.0, 10.0, 1.5)) == "boundary"
+
+
+def test_outcome_timelimit():
+    ep = Episode(straight_scenario(time_limit=4.0), EpisodeConfig(setting="B125"))
+    while not ep.done:
+        _, te, tr, _ = ep.run_cycle()
+    assert ep.outcome == "timelimit" and tr and not te
+
+
+def test_outcome_planner_failure_when_the_road_is_walled_off():
+    wall = [(20.0, d, 0.0, 0) for d in (-1.2, 0.6, 2.4, 4.2)]
+    ep = Episode(straight_scenario(obstacles=wall, lanes=2, v0=12.0), EpisodeConfig(setting="B125"))
+    while not ep.done:
+        ep.run_cycle()
+    assert ep.outcome == "planner_failure"
+
+
+def test_single_track_tracking_follows_the_plan():
+    ep = Episode(straight_scenario(), EpisodeConfig(setting="B125", tracking="single_track"))
+    while not ep.done:
+        ep.run_cycle()
+    assert ep.outcome == "success"
+    assert max(abs(r["d"]) for r in ep.ego_log) < 0.3
+
+
+def test_observation_sets_do_not_depend_on_obstacle_order():
+    obstacles = [(30.0, 0.2, 0.0, 0), (60.0, 3.5, 3.0, 0), (45.0, -0.5, 1.0, 0)]
+    a = Episode(straight_scenario(obstacles=obstacles, lanes=2)).observation()
+    b = Episode(straight_scenario(obstacles=obstacles[::-1], lanes=2)).observation()
+    for key in a:
+        assert np.array_equal(a[key], b[key]), key
+    assert a["obstacles_mask"].sum() == 3 and a["lanelets_mask"].sum() >= 2
+
+
+def test_check_env_passes():
+    env = L2SEnv(suite="train", seed=0, setting="RL")
+    check_env(env, skip_render_check=True)
+    obs, _ = env.reset(seed=3)
+    assert env.observation_space.contains(obs)
+
+
+def test_env_reset_is_seeded():
+    e1, e2 = L2SEnv(seed=0), L2SEnv(seed=0)
+    o1, i1 = e1.reset(seed=11)
+    o2, i2 = e2.reset(seed=11)
+    assert i1 == i2 and all(np.array_equal(o1[k], o2[k]) for k in o1)
+
+
+def test_batched_env_steps_and_autoresets():
+    env = BatchedEnv(3, suite="train", seed=1, setting="RL")
+    obs = env.reset()
+    assert obs["ego"].shape == (3, 14)
+    finished = 0
+    for _ in range(30):
+        acts = np.tile([5.0, 15.0, 0.3], (3, 1))       # infeasible: ends episodes at once
+        obs, rew, term, trunc, infos = env.step(acts)
+        finished += int(np.sum(term | trunc))
+        assert obs["ego"].shape == (3, 14)
+    assert finished >= 3
+    assert any("final_observation" in i for i in infos) or finished > 0
+
+
+def test_b800_solves_a_small_test_suite():
+    planner = Planner()
+    outcomes = [run_episode(generate_scenario("test", 0, i), EpisodeConfig("B800"), planner).outcome
+                for i in range(10)]
+    assert outcomes.count("success") >= 9
+
+
+def test_eval_is_resumable(tmp_path):
+    facs = [lambda i=i: generate_scenario("test", 0, i) for i in range(3)]
+    out = tmp_path / "r.json"
+    res = evaluate(facs[:2], EpisodeConfig("B125"), "s", str(out), progress=False)
+    res2 = evaluate(facs, EpisodeConfig("B125"), "s", str(out), progress=False)
+    lines = (tmp_path / "r.json.episodes.jsonl").read_text().splitlines()
+    assert len(lines) == 3                            # only the new episode was run
+    assert res2["episodes_detail"][:2] == res["episodes_detail"]
+    data = json.loads(out.read_text())
+    for key in ("success_rate", "collision_rate", "boundary_rate", "timelimit_rate",
+                "planner_failure_rate", "samples_per_cycle", "feasible_share", "outcome_shares",
+                "min_obstacle_distance_m", "runtime_ms", "episodes_detail"):
+        assert key in data
+    assert set(data["episodes_detail"][0]["speed_at_s"]) == {"3", "5", "7"}
