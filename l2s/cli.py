@@ -152,6 +152,29 @@ def cmd_scenarios(args) -> int:
     return 0
 
 
+def cmd_train(args) -> int:
+    from services.world_model import train
+
+    overrides = {}
+    for item in args.set or []:
+        key, _, value = item.partition("=")
+        if not key or not value:
+            raise CliError(f"--set: expected key=value, got {item!r}")
+        try:
+            overrides[key] = json.loads(value)
+        except json.JSONDecodeError:
+            raise CliError(f"--set {key}: value must be a JSON number/bool, got {value!r}") from None
+    from services.world_model.config import WMConfig
+
+    unknown = set(overrides) - set(WMConfig().to_dict())
+    if unknown:
+        raise CliError(f"--set: unknown setting(s) {sorted(unknown)}")
+    if args.minutes <= 0:
+        raise CliError(f"--minutes must be positive, got {args.minutes}")
+    train.main(args.minutes, args.out, args.device, args.seed, args.resume, overrides)
+    return 0
+
+
 def cmd_up(args) -> int:
     """The main job. Until the service stack lands it runs the planner demo."""
     import os
@@ -216,6 +239,15 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--goal", help="d,s_dot,tau for RL settings (default: the bench goal)")
     pl.add_argument("--png", help="write a bird's-eye PNG here")
     pl.set_defaults(func=cmd_plan)
+
+    tr = sub.add_parser("train", help="train the world model and agent (setting RL)")
+    tr.add_argument("--minutes", type=float, required=True, help="total wall-clock budget")
+    tr.add_argument("--out", required=True, help="checkpoint directory")
+    tr.add_argument("--device", default=None, help="cpu or cuda (default: cuda if present)")
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--resume", action="store_true")
+    tr.add_argument("--set", action="append", help="override a WMConfig field, key=value")
+    tr.set_defaults(func=cmd_train)
 
     up = sub.add_parser("up", help="the main job (planner demo for now)")
     up.add_argument("--out", default="artifacts")

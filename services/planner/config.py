@@ -14,7 +14,7 @@ class CostWeights:
     jerk_lon: float = 0.005
     speed: float = 1.0
     offset: float = 1.0
-    clearance: float = 20.0
+    clearance: float = 100.0
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,6 @@ import numpy as np
 from gymnasium import spaces
 
 from l2s.action import ACTION_HIGH, ACTION_LOW
-from services.planner.config import PlannerConfig
 from services.planner.planner import Planner
 from services.simulator import observation as om
 from services.simulator.episode import Episode, EpisodeConfig
@@ -33,9 +32,10 @@ def observation_space() -> spaces.Dict:
 
 
 def training_config(setting: str = "RL") -> EpisodeConfig:
-    """The environment's default: no uniform fallback, so an infeasible proposal ends the
-    episode as a planner failure (-1), the paper's "counted as a failure" made a signal."""
-    return EpisodeConfig(setting=setting, planner=PlannerConfig(fallback_setting=""))
+    """The environment's default: an infeasible proposal costs -1 (the paper's "error"
+    reward) and the planner's uniform fallback drives that cycle, so episodes continue and
+    the agent also sees the later, evasive part of every scenario."""
+    return EpisodeConfig(setting=setting, fallback_penalty=1.0)
 
 
 class L2SEnv(gym.Env):
@@ -51,7 +51,8 @@ class L2SEnv(gym.Env):
         super().__init__()
         base = config or training_config(setting)
         self.config = EpisodeConfig(setting=setting, replan_steps=base.replan_steps,
-                                    tracking=base.tracking, planner=base.planner).validate()
+                                    tracking=base.tracking, planner=base.planner,
+                                    fallback_penalty=base.fallback_penalty).validate()
         self.planner = planner or Planner(self.config.planner)
         self.suite, self.suite_seed = suite, int(seed)
         self.scenarios = scenarios

@@ -17,7 +17,8 @@ Outcomes (checked after every executed 0.1 s step, in this order):
   (its braking trajectory is not executed; the episode ends before the step).
 Reward (paper): r = ds * (1 - |d|)^2 + {+1 success, -1 collision/boundary/planner_failure},
 ds = progress along Gamma over the cycle divided by the goal's s_lo (so it sums to 1 at the
-goal), d = lateral offset / 5 m clipped to [-1, 1].
+goal), d = lateral offset / 5 m clipped to [-1, 1]. With `fallback_penalty` p > 0 (training),
+a cycle that needed the uniform fallback also costs p (an "error" that does not end the run).
 """
 from __future__ import annotations
 
@@ -45,6 +46,10 @@ class EpisodeConfig:
     replan_steps: int = 1
     tracking: str = "perfect"
     planner: PlannerConfig = field(default_factory=PlannerConfig)
+    # reward for a cycle whose own candidates were all infeasible (the planner had to fall
+    # back to uniform sampling): the paper's "error" penalty without ending the episode.
+    # 0 in evaluation (the paper's reward); the training environment uses 1.
+    fallback_penalty: float = 0.0
 
     def validate(self) -> "EpisodeConfig":
         if self.tracking not in TRACKING_MODES:
@@ -231,6 +236,8 @@ class Episode:
             else:
                 reward -= 1.0
             terminated = outcome != "timelimit"
+        if stats["fallback"] == "uniform":
+            reward -= self.config.fallback_penalty
         self.last_reward = float(reward)
         # timings stay in self.cycles: step info must be deterministic (gymnasium's checker)
         info = {"stats": {k: v for k, v in stats.items() if k != "runtime_ms"},

@@ -1,0 +1,105 @@
+"""Inference: load a checkpoint, keep the recurrent state per run, propose goals.
+
+`BatchProposer` serves many concurrent runs with one forward pass (the world-model service
+batches every live run's observation); `Proposer` is the single-run view that `l2s eval`
+uses. Proposals are the actor's mode (deterministic evaluation) mapped to the goal domain.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+
+import numpy as np
+import torch
+
+from l2s.action import from_unit
+from services.world_model.config import WMConfig
+from services.world_model.rssm import RSSM
+from services.world_model.train import build, select_device
+
+OBS_KEYS = ("ego", "obstacles", "obstacles_mask", "lanelets", "lanelets_mask")
+
+
+class CheckpointError(ValueError):
+    """A checkpoint directory that is missing or unreadable."""
+
+
+def load_checkpoint(path: str, device=None):
+    file = os.path.join(path, "model.pt") if os.path.isdir(path) else path
+    if not os.path.exists(file):
+        raise CheckpointError(f"checkpoint: no model.pt at {path!r} (train one with "
+                              "`l2s train --minutes M --out DIR`)")
+    dev = select_device(device)
+    try:
+        blob = torch.load(file, map_location=dev, weights_only=False)
+        cfg = WMConfig(**blob["config"])
+        wm, ac = build(cfg, dev)
+        wm.load_state_dict(blob["wm"])
+        ac.load_state_dict(blob["ac"])
+    except (KeyError, RuntimeError, TypeError, EOFError) as exc:
+        raise CheckpointError(f"checkpoint {file!r} is unreadable: {exc}") from None
+    wm.eval()
+    ac.eval()
+    with open(file, "rb") as fh:
+        digest = hashlib.sha256(fh.read()).hexdigest()[:12]
+    return wm, ac, cfg, dev, digest, blob.get("counters", {})
+
+
+class BatchProposer:
+    def __init__(self, path: str, device=None):
+        self.wm, self.ac, self.cfg, self.device, self.checkpoint_id, self.counters = \
+            load_checkpoint(path, device)
+        self.states: dict[str, dict[str, torch.Tensor]] = {}
+        self.prev: dict[str, torch.Tensor] = {}
+
+    def drop(self, run_id: str) -> None:
+        self.states.pop(run_id, None)
+        self.prev.pop(run_id, None)
+
+    @torch.inference_mode()
+    def propose(self, run_ids: list[str], observations: list[dict], is_first: list[bool]
+                ) -> np.ndarray:
+        """Goals (n, 3) in the domain for n runs, one forward pass; updates each run's state."""
+        n = len(run_ids)
+        dev = self.device
+        obs = {k: torch.as_tensor(np.stack([o[k] for o in observations]), dtype=torch.float32,
+                                  device=dev) for k in OBS_KEYS}
+        init = self.wm.rssm.initial(1, dev)
+        zero = torch.zeros(3, device=dev)
+        state = {k: torch.cat([self.states.get(r, init)[k] if not f else init[k]
+                               for r, f in zip(run_ids, is_first)], 0) for k in ("h", "z")}
+        prev = torch.stack([zero if f else self.prev.get(r, zero)
+                            for r, f in zip(run_ids, is_first)], 0)
+        first = torch.as_tensor([float(f) for f in is_first], device=dev)
+        post, _ = self.wm.rssm.obs_step(state, prev, self.wm.encode(obs), first, sample=False)
+        action = self.ac.actor.mode(RSSM.feat(post))
+        for i, r in enumerate(run_ids):
+            self.states[r] = {"h": post["h"][i:i + 1], "z": post["z"][i:i + 1]}
+            self.prev[r] = action[i]
+        return from_unit(action.cpu().numpy())
+
+
+class Proposer:
+    """One run at a time (what `l2s eval` needs): reset per episode, a goal per cycle."""
+
+    RUN = "run"
+
+    def __init__(self, path: str, device=None):
+        self.batch = BatchProposer(path, device)
+        self.checkpoint_id = self.batch.checkpoint_id
+
+    def reset(self) -> None:
+        self.batch.drop(self.RUN)
+
+    def __call__(self, observation: dict, reward: float, is_first: bool) -> np.ndarray:
+        return self.batch.propose([self.RUN], [observation], [is_first])[0]
+
+
+def load_proposer(path: str, device=None) -> Proposer:
+    return Proposer(path, device)
+
+
+def checkpoint_summary(path: str) -> dict:
+    cfg_file = os.path.join(path, "config.json")
+    return json.load(open(cfg_file)) if os.path.exists(cfg_file) else {}

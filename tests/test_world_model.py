@@ -1,0 +1,147 @@
+import numpy as np
+import pytest
+import torch
+
+from services.simulator import observation as om
+from services.world_model.config import WMConfig
+from services.world_model.nets import TwoHot, symexp, symlog
+from services.world_model.replay import FIELDS, Replay
+from services.world_model.sets import (SORT_KEYS, SetDecoder, SetEncoder, canonical_order)
+from services.world_model.train import build, select_device, to_torch
+
+TINY = WMConfig(hidden=32, deter=32, stoch=4, classes=4, set_embed=16, batch=4, seq=8,
+                horizon=5, imag_starts=16, envs=2)
+
+
+def fake_replay(n=200, seed=0):
+    rng = np.random.default_rng(seed)
+    rep = Replay(2, 1000, seed)
+    for s in range(2):
+        for t in range(n):
+            rec = {}
+            for k, (shape, dt) in FIELDS.items():
+                if k.endswith("_mask"):
+                    m = np.zeros(shape, dt)
+                    m[: rng.integers(0, shape[0] + 1)] = 1
+                    rec[k] = m
+                elif shape:
+                    rec[k] = rng.normal(0, 0.5, shape).astype(dt)
+                else:
+                    rec[k] = float(rng.normal(0, 0.1)) if k == "reward" else 1.0
+            rec["is_first"] = float(t % 50 == 0)
+            rec["cont"] = 0.0 if t % 50 == 49 else 1.0
+            rep.add(s, rec)
+    return rep
+
+
+def test_symlog_and_twohot_round_trip():
+    x = torch.tensor([-300.0, -2.5, -0.01, 0.0, 0.3, 7.0, 1000.0])
+    assert torch.allclose(symexp(symlog(x)), x, rtol=1e-5, atol=1e-5)
+    th = TwoHot(63)
+    enc = th.encode(x.clamp(-1e4, 1e4))
+    assert torch.allclose(enc.sum(-1), torch.ones(len(x)))
+    logits = torch.log(enc + 1e-12)
+    assert torch.allclose(th.decode(logits), x, rtol=1e-3, atol=1e-3)
+
+
+def test_set_encoder_is_permutation_invariant_and_handles_all_sizes():
+    torch.manual_seed(0)
+    enc = SetEncoder(9, 8, SORT_KEYS["obstacles"], 32, 16)
+    x = torch.randn(5, 8, 9)
+    for n in range(0, 9):
+        mask = torch.zeros(5, 8)
+        mask[:, :n] = 1
+        perm = torch.randperm(8)
+        a = enc(x, mask)
+        b = enc(x[:, perm], mask[:, perm])
+        assert a.shape == (5, 16)
+        assert torch.allclose(a, b, atol=1e-5), n
+    # padding content does not matter
+    mask = torch.zeros(5, 8)
+    mask[:, :3] = 1
+    x2 = x.clone()
+    x2[:, 3:] = 99.0
+    assert torch.allclose(enc(x, mask), enc(x2, mask), atol=1e-5)
+
+
+def test_set_decoder_targets_are_the_canonical_order():
+    x = torch.tensor([[[1.0, 0.0] + [0.0] * 7, [0.2, 0.1] + [0.0] * 7, [0.5, 0.0] + [0.0] * 7]])
+    mask = torch.tensor([[1.0, 1.0, 0.0]])
+    xs, ms = canonical_order(x, mask, SORT_KEYS["obstacles"])
+    assert ms.tolist() == [[1.0, 1.0, 0.0]] and xs[0, 0, 0] == pytest.approx(0.2)
+    card = torch.zeros(1, 4)
+    card[0, 2] = 10.0
+    ce, se = SetDecoder.loss(card, xs.clone(), x, mask, SORT_KEYS["obstacles"])
+    assert float(se) == pytest.approx(0.0) and float(ce) < 1e-3
+
+
+def test_shapes_and_dtypes_through_the_whole_model():
+    wm, ac = build(TINY, "cpu")
+    batch = to_torch(fake_replay().sample(TINY.batch, TINY.seq), "cpu")
+    loss, post, metrics = wm.loss(batch)
+    assert loss.dtype == torch.float32 and loss.ndim == 0
+    assert post["h"].shape == (4, 8, 32) and post["z"].shape == (4, 8, 16)
+    rec = wm.reconstruct(torch.cat([post["h"], post["z"]], -1))
+    assert rec["ego"].shape == (4, 8, len(om.EGO_FEATURES))
+    assert rec["obstacles"].shape == (4, 8, om.MAX_OBSTACLES, len(om.OBSTACLE_FEATURES))
+    assert rec["lanelets_mask"].shape == (4, 8, om.MAX_LANELETS)
+    a_loss, c_loss, m = ac.losses(wm, post, batch["cont"])
+    assert a_loss.ndim == 0 and c_loss.ndim == 0 and np.isfinite(m["imag_return"])
+    feat = torch.cat([post["h"], post["z"]], -1)
+    act = ac.actor.sample(feat)
+    assert act.shape == (4, 8, 3) and act.abs().max() <= 1.0
+
+
+def test_a_few_updates_lower_the_world_model_loss_on_a_fixed_batch():
+    torch.manual_seed(1)
+    wm, _ = build(TINY, "cpu")
+    batch = to_torch(fake_replay().sample(TINY.batch, TINY.seq), "cpu")
+    opt = torch.optim.Adam(wm.parameters(), 3e-3)
+    first = float(wm.loss(batch)[0])
+    for _ in range(30):
+        opt.zero_grad()
+        loss, _, _ = wm.loss(batch)
+        loss.backward()
+        opt.step()
+    assert float(wm.loss(batch)[0]) < 0.8 * first
+
+
+def test_checkpoint_save_load_gives_the_same_proposals(tmp_path):
+    from services.world_model.inference import BatchProposer
+
+    torch.manual_seed(2)
+    wm, ac = build(TINY, "cpu")
+    torch.save({"wm": wm.state_dict(), "ac": ac.state_dict(), "config": TINY.to_dict(),
+                "counters": {}}, tmp_path / "model.pt")
+    obs = {k: v[0, 0].numpy() for k, v in
+           to_torch(fake_replay().sample(1, 1), "cpu").items() if k in FIELDS}
+    p1, p2 = BatchProposer(str(tmp_path)), BatchProposer(str(tmp_path))
+    g1 = p1.propose(["a"], [obs], [True])
+    g2 = p2.propose(["a"], [obs], [True])
+    assert np.allclose(g1, g2)
+    assert g1.shape == (1, 3) and -5 <= g1[0, 0] <= 5 and 0.3 <= g1[0, 2] <= 1.5
+    # batched proposals equal one-at-a-time proposals
+    p3 = BatchProposer(str(tmp_path))
+    gb = p3.propose(["a", "b"], [obs, obs], [True, True])
+    assert np.allclose(gb[0], g1[0], atol=1e-5) and np.allclose(gb[1], g1[0], atol=1e-5)
+
+
+def test_missing_checkpoint_is_a_clear_error(tmp_path):
+    from services.world_model.inference import CheckpointError, load_proposer
+
+    with pytest.raises(CheckpointError, match="no model.pt"):
+        load_proposer(str(tmp_path / "nothing"))
+
+
+def test_device_selection():
+    assert select_device("cpu").type == "cpu"
+    auto = select_device(None)
+    assert auto.type == ("cuda" if torch.cuda.is_available() else "cpu")
+    if torch.cuda.is_available():
+        wm, _ = build(TINY, select_device("cuda"))
+        assert next(wm.parameters()).is_cuda
+    else:
+        with pytest.raises(ValueError, match="no CUDA device"):
+            select_device("cuda")
+    with pytest.raises(ValueError, match="cpu or cuda"):
+        select_device("tpu")
