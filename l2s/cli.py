@@ -176,15 +176,63 @@ def cmd_train(args) -> int:
 
 
 def cmd_up(args) -> int:
-    """The main job. Until the service stack lands it runs the planner demo."""
+    """The main job: the whole stack as local processes with an embedded SQLite database."""
     import os
 
-    os.makedirs(args.out, exist_ok=True)
-    for setting in ("B800", "RL2"):
-        png = os.path.join(args.out, f"plan_straight4_{setting}.png")
-        cmd_plan(argparse.Namespace(scene="straight4", setting=setting, goal=None, png=png))
-        print(f"wrote {png}")
-    return 0
+    from l2s.stack import Stack, run_until_interrupted
+
+    has_wm = os.path.exists(os.path.join(args.checkpoint, "model.pt"))
+    if not has_wm:
+        print(f"note: no checkpoint at {args.checkpoint}: starting without world_model "
+              "(RL settings will fail clearly)", file=sys.stderr)
+    stack = Stack(zenoh_port=args.zenoh_port, http_port=args.port, db_path=args.db,
+                  log_dir=args.logs, simulators=args.simulators, planners=args.planners,
+                  world_model=has_wm, checkpoint=args.checkpoint)
+    return run_until_interrupted(stack)
+
+
+def cmd_demo(args) -> int:
+    """Submit a short suite through the HTTP API of a running (or self-started) stack."""
+    import time
+
+    import httpx
+
+    from l2s.stack import Stack
+
+    own = None
+    try:
+        httpx.get(args.url + "/healthz", timeout=2.0)
+    except httpx.HTTPError:
+        print(f"no stack at {args.url}; starting one", file=sys.stderr)
+        port = int(args.url.rsplit(":", 1)[-1])
+        own = Stack(http_port=port, zenoh_port=7447 + port - 8000,
+                    db_path="artifacts/demo.db", log_dir="artifacts/demo-logs").start()
+        own.wait_ready(timeout=180.0)
+    try:
+        headers = {"Authorization": f"Bearer {args.token}"} if args.token else {}
+        body = {"settings": args.settings.split(","), "suite": "test", "n": args.n, "seed": args.seed}
+        r = httpx.post(args.url + "/suites", json=body, headers=headers, timeout=30.0)
+        if r.status_code != 202:
+            raise CliError(f"POST /suites answered {r.status_code}: {r.text}")
+        suite_id = r.json()["suite_id"]
+        print(f"suite {suite_id}: {r.json()['runs']} runs", file=sys.stderr)
+        while True:
+            st = httpx.get(f"{args.url}/suites/{suite_id}", timeout=30.0).json()
+            print(f"  progress {st['progress']}", file=sys.stderr)
+            if st["done"]:
+                break
+            time.sleep(2.0)
+        cols = ("setting", "episodes", "success_rate", "collision_rate", "planner_failure_rate",
+                "error_rate", "samples_per_cycle", "feasible_share")
+        print(" | ".join(cols) + " | runtime median ms | min dist median m")
+        for row in st["table"]:
+            vals = [f"{row[c]:.3f}" if isinstance(row[c], float) else str(row[c]) for c in cols]
+            print(" | ".join(vals) + f" | {row['runtime_ms']['median']} | "
+                  f"{row['min_obstacle_distance_m']['median']}")
+        return 0
+    finally:
+        if own is not None:
+            own.stop()
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -249,9 +297,23 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--set", action="append", help="override a WMConfig field, key=value")
     tr.set_defaults(func=cmd_train)
 
-    up = sub.add_parser("up", help="the main job (planner demo for now)")
-    up.add_argument("--out", default="artifacts")
+    up = sub.add_parser("up", help="the main job: the whole stack as local processes")
+    up.add_argument("--port", type=int, default=8000, help="gateway HTTP port (127.0.0.1)")
+    up.add_argument("--zenoh-port", type=int, default=7447, dest="zenoh_port")
+    up.add_argument("--db", default="l2s.db", help="SQLite database path")
+    up.add_argument("--logs", default="artifacts/logs", help="per-service log files")
+    up.add_argument("--simulators", type=int, default=1)
+    up.add_argument("--planners", type=int, default=1)
+    up.add_argument("--checkpoint", default="checkpoints/default")
     up.set_defaults(func=cmd_up)
+
+    dm = sub.add_parser("demo", help="run a short suite through the HTTP API and print the table")
+    dm.add_argument("--url", default="http://127.0.0.1:8000")
+    dm.add_argument("--settings", default="B125,RL2")
+    dm.add_argument("--n", type=int, default=20)
+    dm.add_argument("--seed", type=int, default=0)
+    dm.add_argument("--token", default=None, help="bearer token if the gateway needs one")
+    dm.set_defaults(func=cmd_demo)
     return p
 
 

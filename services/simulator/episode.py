@@ -81,6 +81,7 @@ class Episode:
         self.step_index = 0
         self.done = False
         self.outcome: str | None = None
+        self.reason = ""
         self.last_reward = 0.0
         self.ego_log = [self._log_row()]
         self.cycles: list[dict] = []
@@ -159,9 +160,12 @@ class Episode:
 
     def apply(self, result: PlanResult) -> tuple[float, bool, bool, dict]:
         """Execute a plan for one replanning interval; (reward, terminated, truncated, info)."""
+        return self.apply_plan(result.trajectory, result.stats.to_dict())
+
+    def apply_plan(self, traj: dict[str, np.ndarray], stats: dict) -> tuple[float, bool, bool, dict]:
+        """The same with the plan as plain data (what arrives from the planner service)."""
         if self.done:
             raise RuntimeError("episode is over; reset before stepping")
-        stats = result.stats.to_dict()
         self.cycles.append(stats)
         s_before = self.frenet[0]
         if stats["fallback"] == "brake":
@@ -169,7 +173,6 @@ class Episode:
         if stats["min_obstacle_distance"] is not None:
             self.min_obstacle_distance = min(self.min_obstacle_distance,
                                              stats["min_obstacle_distance"])
-        traj = result.trajectory
         k_max = self.config.replan_steps
         tracked = (track_single_track(self.cart, traj, k_max, self.scenario.dt, self.vehicle)
                    if self.config.tracking == "single_track" else None)
@@ -221,6 +224,12 @@ class Episode:
         left, right = self.road.at(self.path, s_c)
         return bool(np.any(d_c > left + 1e-9) or np.any(d_c < right - 1e-9))
 
+    def abort(self, reason: str) -> None:
+        """End the episode for an infrastructure reason (a peer went away): outcome `error`."""
+        self.done = True
+        self.outcome = "error"
+        self.reason = reason
+
     def _finish(self, outcome, s_before, stats) -> tuple[float, bool, bool, dict]:
         ds = (self.frenet[0] - s_before) / max(self.goal.s_lo - self.s_start, 1.0)
         dn = min(abs(self.frenet[3]) / D_NORM, 1.0)
@@ -258,7 +267,8 @@ class Episode:
             speeds[str(t_at)] = None if row is None else round(row["v"], 3)
         return {
             "scenario": self.scenario.name, "setting": self.config.setting,
-            "outcome": self.outcome, "cycles": len(cyc), "time": round(self.t, 3),
+            "outcome": self.outcome, "reason": self.reason, "cycles": len(cyc),
+            "time": round(self.t, 3),
             "speed_at_s": speeds,
             "min_obstacle_distance_m": (None if not np.isfinite(self.min_obstacle_distance)
                                         else round(float(self.min_obstacle_distance), 4)),

@@ -121,7 +121,8 @@ def _stats(values, keys=("mean", "median", "p95")) -> dict:
 
 def aggregate(setting: str, details: list[dict]) -> dict:
     n = len(details)
-    rate = {o: (sum(d["outcome"] == o for d in details) / n if n else 0.0) for o in OUTCOMES}
+    rate = {o: (sum(d["outcome"] == o for d in details) / n if n else 0.0)
+            for o in OUTCOMES + ("error",)}
     cycles = sum(d["cycles"] for d in details)
     cand = sum(d["candidates"] for d in details)
     counts = {c: sum(d["counts"][c] for d in details) for c in CLASSES}
@@ -131,6 +132,7 @@ def aggregate(setting: str, details: list[dict]) -> dict:
         "success_rate": rate["success"], "collision_rate": rate["collision"],
         "boundary_rate": rate["boundary"], "timelimit_rate": rate["timelimit"],
         "planner_failure_rate": rate["planner_failure"],
+        "error_rate": rate["error"],
         "samples_per_cycle": round(cand / cycles, 3) if cycles else 0.0,
         "feasible_share": round(counts["feasible"] / cand, 4) if cand else 0.0,
         "outcome_shares": {c: round(counts[c] / cand, 4) if cand else 0.0 for c in CLASSES},

@@ -1,0 +1,211 @@
+"""The FastAPI application: routers, dependencies, error model.
+
+Writes (POST) need `Authorization: Bearer $L2S_API_TOKEN` when that variable is set. Bodies
+over the size limit get 413 before they are read; validation errors get 422 naming the
+field; unknown ids 404. Every accepted run is in SQLite before the 202 reply.
+"""
+from __future__ import annotations
+
+import hmac
+import json
+import uuid
+
+from fastapi import APIRouter, Depends, FastAPI, HTTPException, Query, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse, Response
+
+from services.gateway import schemas as S
+from services.gateway.metrics import Metrics
+from services.gateway.settings import Settings
+from services.gateway.storage import Storage
+from services.simulator.commonroad_io import load_commonroad_bytes
+from services.simulator.evaluate import aggregate
+from services.simulator.scenario import ScenarioError
+
+SERVICES = ("simulator", "planner", "world_model", "gateway")
+ERRORS = {401: {"model": S.Error, "description": "missing or wrong bearer token"},
+          413: {"model": S.Error, "description": "request body too large"},
+          422: {"model": S.Error, "description": "invalid request (the field is named)"}}
+NOT_FOUND = {404: {"model": S.Error, "description": "no such id"}}
+
+
+class BodyLimit:
+    """ASGI middleware: 413 for bodies over the limit, by header or while streaming."""
+
+    def __init__(self, app, limit: int):
+        self.app, self.limit = app, limit
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        headers = dict(scope.get("headers") or [])
+        length = headers.get(b"content-length")
+        too_big = JSONResponse({"detail": f"request body exceeds {self.limit} bytes"}, 413)
+        if length is not None:
+            try:
+                if int(length) > self.limit:
+                    return await too_big(scope, receive, send)
+            except ValueError:
+                return await JSONResponse({"detail": "invalid Content-Length"}, 400)(scope, receive, send)
+        seen = 0
+
+        async def limited():
+            nonlocal seen
+            msg = await receive()
+            if msg["type"] == "http.request":
+                seen += len(msg.get("body", b""))
+                if seen > self.limit:
+                    raise _TooLarge()
+            return msg
+
+        try:
+            await self.app(scope, limited, send)
+        except _TooLarge:
+            await too_big(scope, receive, send)
+
+
+class _TooLarge(Exception):
+    pass
+
+
+def create_app(settings: Settings, storage: Storage, metrics: Metrics, alive=None) -> FastAPI:
+    """`alive(service) -> [replica ids]` comes from the Zenoh bus (None: no bus attached)."""
+    app = FastAPI(title="l2s gateway", version="1",
+                  description="Submit scenarios and suites, query runs and metrics.")
+
+    @app.exception_handler(RequestValidationError)
+    async def on_invalid(_request, exc: RequestValidationError):
+        detail = [{"loc": list(e.get("loc", ())), "msg": e.get("msg"), "type": e.get("type")}
+                  for e in exc.errors()]
+        return JSONResponse({"detail": detail}, status_code=422)
+
+    def require_token(request: Request) -> None:
+        if not settings.api_token:
+            return
+        auth = request.headers.get("authorization", "")
+        scheme, _, token = auth.partition(" ")
+        if scheme.lower() != "bearer" or not hmac.compare_digest(token.encode(),
+                                                                 settings.api_token.encode()):
+            raise HTTPException(401, "missing or wrong bearer token (Authorization: Bearer ...)",
+                                headers={"WWW-Authenticate": "Bearer"})
+
+    writes = APIRouter(dependencies=[Depends(require_token)], responses=ERRORS)
+    reads = APIRouter()
+
+    @writes.post("/scenarios", status_code=202, response_model=S.Accepted,
+                 summary="Submit one run")
+    def post_scenario(req: S.RunRequest) -> S.Accepted:
+        scenario = req.scenario.model_dump()
+        name = None
+        if isinstance(req.scenario, S.CommonRoadScenario):
+            label = req.scenario.name or "upload.xml"
+            try:
+                sc = load_commonroad_bytes(req.scenario.commonroad_xml.encode(), label)
+            except ScenarioError as exc:
+                raise HTTPException(422, f"scenario.commonroad_xml: {exc}") from None
+            name = sc.name
+        else:
+            name = f"{req.scenario.suite}-{req.scenario.seed}-{req.scenario.index:04d}"
+        run_id = uuid.uuid4().hex
+        storage.add_runs([{"id": run_id, "setting": req.setting, "scenario": scenario,
+                           "replan_steps": req.replan_steps, "scenario_name": name}])
+        metrics.accepted.inc()
+        return S.Accepted(run_id=run_id, status="queued")
+
+    @writes.post("/suites", status_code=202, response_model=S.SuiteAccepted,
+                 summary="Submit a suite: every setting on n scenarios")
+    def post_suite(req: S.SuiteRequest) -> S.SuiteAccepted:
+        suite_id = uuid.uuid4().hex
+        runs = [{"id": uuid.uuid4().hex, "suite_id": suite_id, "setting": s,
+                 "scenario": {"suite": req.suite, "seed": req.seed, "index": i},
+                 "scenario_name": f"{req.suite}-{req.seed}-{i:04d}"}
+                for s in req.settings for i in range(req.n)]
+        storage.add_runs(runs, {"id": suite_id, "settings": req.settings, "suite": req.suite,
+                                "n": req.n, "seed": req.seed})
+        metrics.accepted.inc(len(runs))
+        return S.SuiteAccepted(suite_id=suite_id, runs=len(runs), status="queued")
+
+    @reads.get("/suites/{suite_id}", response_model=S.SuiteStatus, responses=NOT_FOUND,
+               summary="Suite progress and a paper-style table per setting")
+    def get_suite(suite_id: str) -> S.SuiteStatus:
+        suite = storage.suite(suite_id)
+        if suite is None:
+            raise HTTPException(404, f"no suite {suite_id!r}")
+        rows = storage.suite_runs(suite_id)
+        progress: dict[str, int] = {}
+        for r in rows:
+            progress[r["status"]] = progress.get(r["status"], 0) + 1
+        settings_list = json.loads(suite["settings"])
+        table = []
+        for s in settings_list:
+            details = [json.loads(r["summary"]) for r in rows
+                       if r["setting"] == s and r["summary"]]
+            for d, r in zip(details, [r for r in rows if r["setting"] == s and r["summary"]]):
+                d["outcome"] = r["outcome"]
+            if not details:
+                continue
+            agg = aggregate(s, details)
+            table.append(S.SettingRow(**{k: agg[k] for k in S.SettingRow.model_fields}))
+        done = sum(progress.get(k, 0) for k in ("finished", "failed")) == len(rows)
+        return S.SuiteStatus(suite_id=suite_id, suite=suite["suite"], n=suite["n"],
+                             seed=suite["seed"], settings=settings_list, total=len(rows),
+                             progress=progress, done=done, table=table)
+
+    @reads.get("/runs", response_model=list[S.RunBrief], summary="List runs")
+    def list_runs(status: str | None = Query(None, pattern="^(queued|running|finished|failed)$"),
+                  suite_id: str | None = Query(None, max_length=64),
+                  limit: int = Query(100, ge=1, le=1000), offset: int = Query(0, ge=0, le=10 ** 9)):
+        return storage.runs(status, suite_id, limit, offset)
+
+    @reads.get("/runs/{run_id}", response_model=S.RunDetail, responses=NOT_FOUND,
+               summary="One run: status, outcome, trajectory")
+    def get_run(run_id: str):
+        row = storage.run(run_id)
+        if row is None:
+            raise HTTPException(404, f"no run {run_id!r}")
+        scen = json.loads(row["scenario"])
+        if "commonroad_xml" in scen:
+            scen = {"name": scen.get("name"), "commonroad_xml_chars": len(scen["commonroad_xml"])}
+        out = {k: row[k] for k in S.RunBrief.model_fields}
+        out.update(scenario=scen, summary=json.loads(row["summary"]) if row["summary"] else None,
+                   trajectory=_arrays(json.loads(row["trajectory"])) if row["trajectory"] else None,
+                   deliveries=storage.deliveries(run_id))
+        return out
+
+    @reads.get("/runs/{run_id}/cycles", response_model=list[dict], responses=NOT_FOUND,
+               summary="Per-cycle planner statistics of a run")
+    def get_cycles(run_id: str):
+        if storage.run(run_id) is None:
+            raise HTTPException(404, f"no run {run_id!r}")
+        return storage.cycles(run_id)
+
+    @reads.get("/healthz", response_model=S.Health, summary="Which services are alive")
+    def healthz() -> S.Health:
+        services = {s: (alive(s) if alive else []) for s in SERVICES}
+        try:
+            storage.counts()
+            db = "ok"
+        except Exception as exc:
+            db = f"error: {exc}"
+        ok = all(services[s] for s in SERVICES) and db == "ok"
+        return S.Health(status="ok" if ok else "degraded", services=services, database=db)
+
+    @reads.get("/metrics", summary="Prometheus metrics (text format)",
+               responses={200: {"content": {"text/plain": {}}}})
+    def get_metrics() -> Response:
+        metrics.queue_depth.set(storage.counts().get("queued", 0))
+        return Response(metrics.render(), media_type="text/plain; version=0.0.4; charset=utf-8")
+
+    app.include_router(writes)
+    app.include_router(reads)
+    if settings.max_body_bytes:
+        app.add_middleware(BodyLimit, limit=settings.max_body_bytes)
+    return app
+
+
+def _arrays(traj: dict) -> dict:
+    """Stored trajectories keep the wire's typed-array form; the API returns plain lists."""
+    out = {}
+    for k, v in traj.items():
+        out[k] = v.get("data") if isinstance(v, dict) and "data" in v else v
+    return out

@@ -1,0 +1,119 @@
+"""Background work of the gateway: hand queued runs to simulators, collect results.
+
+Dispatch: every queued run goes to the live simulator replica with the fewest running runs,
+by a `start` query addressed to that replica alone (so exactly one simulator serves it); a
+busy replica is skipped, a rejection marks the run failed with the simulator's reason. A run
+whose simulator disappears for STALE_S seconds is queued again (the simulator deduplicates
+by run id if it was only slow). Collection: simulators' result outboxes are pulled and
+acknowledged only after the result is stored, so nothing is lost across gateway restarts.
+"""
+from __future__ import annotations
+
+import json
+import threading
+import time
+
+from l2s import wire
+from l2s.bus import Bus, sim_keys
+from services.gateway.metrics import Metrics
+from services.gateway.storage import Storage
+
+STALE_S = 5.0
+TICK_S = 0.2
+
+
+class Dispatcher:
+    def __init__(self, bus: Bus, storage: Storage, metrics: Metrics, capacity: int = 8):
+        self.bus, self.storage, self.metrics, self.capacity = bus, storage, metrics, capacity
+        self.simulators: set[str] = set()
+        self.lock = threading.Lock()
+        self.missing_since: dict[str, float] = {}
+        self.thread = threading.Thread(target=self.loop, name="dispatcher", daemon=True)
+        bus.watch_alive("simulator", self._track)
+
+    def _track(self, replica: str, up: bool) -> None:
+        with self.lock:
+            (self.simulators.add if up else self.simulators.discard)(replica)
+
+    def start(self) -> None:
+        self.thread.start()
+
+    def loop(self) -> None:
+        while not self.bus.stop.is_set():
+            try:
+                self.collect()
+                self.requeue_stale()
+                self.dispatch()
+                self.metrics.queue_depth.set(self.storage.counts().get("queued", 0))
+            except Exception as exc:  # keep the loop alive whatever a peer sends
+                self.bus.log("dispatch_error", level="error", error=f"{type(exc).__name__}: {exc}")
+            self.bus.stop.wait(TICK_S)
+
+    def dispatch(self) -> None:
+        with self.lock:
+            sims = sorted(self.simulators)
+        if not sims:
+            return
+        load = {s: 0 for s in sims}
+        for r in self.storage.running():
+            if r["simulator"] in load:
+                load[r["simulator"]] += 1
+        for run in self.storage.queued(limit=4 * self.capacity * len(sims)):
+            free = [s for s in sims if load[s] < self.capacity]
+            if not free:
+                return
+            sim = min(free, key=lambda s: (load[s], s))
+            body = {"run_id": run["id"], "setting": run["setting"],
+                    "scenario": json.loads(run["scenario"]), "replan_steps": run["replan_steps"]}
+            scen = body["scenario"]
+            if "commonroad_xml" in scen:
+                body["scenario"] = {"kind": "commonroad", "xml": scen["commonroad_xml"].encode(),
+                                    "name": scen.get("name") or "upload.xml"}
+            else:
+                body["scenario"] = {"kind": "generated", **scen}
+            replies = self.bus.query(sim_keys(sim)["start"], wire.encode("start", body), timeout=5.0)
+            if not replies:
+                load[sim] = self.capacity          # unresponsive: try it again next tick
+                continue
+            reply = wire.decode(replies[0], "start_reply")
+            if reply["accepted"]:
+                self.storage.mark_running(run["id"], sim)
+                load[sim] += 1
+            elif reply.get("busy"):
+                load[sim] = self.capacity
+            else:
+                self.storage.mark_failed(run["id"], f"rejected by simulator: {reply.get('error')}")
+                self.metrics.runs.labels(outcome="rejected").inc()
+
+    def collect(self) -> None:
+        for payload in self.bus.query(sim_keys("*")["results"], timeout=2.0):
+            try:
+                msg = wire.decode(payload, "results")
+            except wire.WireError as exc:
+                self.bus.log("dropped_results", level="warning", reason=str(exc))
+                continue
+            stored = []
+            for body in msg.get("results", []):
+                if self.storage.store_result(body):
+                    self.metrics.observe_result(body)
+                stored.append(str(body["run_id"]))
+            if stored:
+                self.bus.query(sim_keys(str(msg["simulator"]))["ack"],
+                               wire.encode("ack", {"run_ids": stored}), timeout=2.0)
+
+    def requeue_stale(self) -> None:
+        now = time.time()
+        with self.lock:
+            alive = set(self.simulators)
+        stale = []
+        for r in self.storage.running():
+            if r["simulator"] in alive:
+                self.missing_since.pop(r["id"], None)
+                continue
+            first = self.missing_since.setdefault(r["id"], now)
+            if now - first > STALE_S:
+                stale.append(r["id"])
+                self.missing_since.pop(r["id"], None)
+        if stale:
+            self.bus.log("requeued", runs=stale)
+            self.storage.requeue(stale)

@@ -1,0 +1,134 @@
+"""Request and response models of the HTTP API (they are the OpenAPI document)."""
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from services.planner.sampling import SettingError, parse_setting
+
+SUITES = ("train", "val", "test")
+MAX_XML_CHARS = 20_000_000
+
+
+def _check_setting(name: str) -> str:
+    try:
+        parse_setting(name)
+    except SettingError as exc:
+        raise ValueError(str(exc)) from None
+    return name
+
+
+class GeneratedScenario(BaseModel):
+    """A scenario of a generated suite, by suite, seed and index."""
+
+    model_config = ConfigDict(extra="forbid")
+    suite: Literal["train", "val", "test"]
+    seed: int = Field(ge=0, le=2 ** 31 - 1)
+    index: int = Field(ge=0, le=99_999)
+
+
+class CommonRoadScenario(BaseModel):
+    """A CommonRoad XML document (2020a format, first planning problem)."""
+
+    model_config = ConfigDict(extra="forbid")
+    commonroad_xml: str = Field(min_length=1, max_length=MAX_XML_CHARS)
+    name: str | None = Field(default=None, max_length=200, pattern=r"^[\w.\-]+$")
+
+
+class RunRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    setting: str = Field(description="B800, B605, B236, B125, B1, random, RL, RL1, RL2, RL3, B<n>",
+                         max_length=16)
+    scenario: GeneratedScenario | CommonRoadScenario
+    replan_steps: int = Field(default=1, ge=1, le=10)
+
+    @field_validator("setting")
+    @classmethod
+    def _setting(cls, v: str) -> str:
+        return _check_setting(v)
+
+
+class SuiteRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    settings: list[str] = Field(min_length=1, max_length=10)
+    suite: Literal["train", "val", "test"] = "test"
+    n: int = Field(ge=1, le=1000)
+    seed: int = Field(default=0, ge=0, le=2 ** 31 - 1)
+
+    @field_validator("settings")
+    @classmethod
+    def _settings(cls, v: list[str]) -> list[str]:
+        if len(set(v)) != len(v):
+            raise ValueError("settings must not repeat")
+        return [_check_setting(s) for s in v]
+
+
+class Error(BaseModel):
+    detail: Any = Field(description="what was wrong, naming the field or resource")
+
+
+class Accepted(BaseModel):
+    run_id: str
+    status: Literal["queued"]
+
+
+class SuiteAccepted(BaseModel):
+    suite_id: str
+    runs: int
+    status: Literal["queued"]
+
+
+class RunBrief(BaseModel):
+    id: str
+    suite_id: str | None
+    setting: str
+    status: Literal["queued", "running", "finished", "failed"]
+    outcome: str | None
+    reason: str | None
+    simulator: str | None
+    planner: str | None
+    scenario_name: str | None
+    created_at: float
+    finished_at: float | None
+
+
+class RunDetail(RunBrief):
+    scenario: dict
+    summary: dict | None
+    trajectory: dict | None
+    deliveries: int = Field(description="how many simulators delivered a result (1 = exactly once)")
+
+
+class SettingRow(BaseModel):
+    setting: str
+    episodes: int
+    success_rate: float
+    collision_rate: float
+    boundary_rate: float
+    timelimit_rate: float
+    planner_failure_rate: float
+    error_rate: float
+    samples_per_cycle: float
+    feasible_share: float
+    fallback_cycle_rate: float
+    runtime_ms: dict[str, float | None]
+    min_obstacle_distance_m: dict[str, float | None]
+
+
+class SuiteStatus(BaseModel):
+    suite_id: str
+    suite: str
+    n: int
+    seed: int
+    settings: list[str]
+    total: int
+    progress: dict[str, int]
+    done: bool
+    table: list[SettingRow]
+
+
+class Health(BaseModel):
+    status: Literal["ok", "degraded"]
+    services: dict[str, list[str]]
+    database: str

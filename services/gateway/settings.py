@@ -1,0 +1,26 @@
+"""Gateway settings from environment variables (docs/services.md lists them)."""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Settings:
+    db_path: str = "l2s.db"
+    api_token: str | None = None
+    host: str = "127.0.0.1"
+    port: int = 8000
+    max_body_bytes: int = 10 * 1024 * 1024
+    sim_capacity: int = 8
+
+    @staticmethod
+    def from_env() -> "Settings":
+        return Settings(
+            db_path=os.environ.get("L2S_DB", "l2s.db"),
+            api_token=os.environ.get("L2S_API_TOKEN") or None,
+            host=os.environ.get("L2S_HOST", "127.0.0.1"),
+            port=int(os.environ.get("L2S_PORT", "8000")),
+            max_body_bytes=int(os.environ.get("L2S_MAX_BODY_BYTES", str(10 * 1024 * 1024))),
+            sim_capacity=int(os.environ.get("L2S_SIM_CONCURRENCY", "8")),
+        )

@@ -1,0 +1,158 @@
+"""The planner service: plans every cycle of the runs assigned to this replica.
+
+It listens to all observations and goals but keeps only those whose `planner` field names
+this replica (the simulator assigns each run to exactly one). Uniform settings are planned
+as soon as the observation arrives; RL settings wait for the world model's goal for the same
+cycle, at most GOAL_TIMEOUT seconds, then answer with an error the simulator turns into a
+failed run. The scene (Gamma, road bounds) comes once per run, or on demand from the
+simulator if this replica missed it. The planning code is the in-process Planner.
+"""
+from __future__ import annotations
+
+import os
+import queue
+import time
+import zlib
+from collections import OrderedDict
+
+import numpy as np
+
+from l2s import wire
+from l2s.bus import Bus, run_keys, sim_keys
+from l2s.geometry import RoadBounds, reference_path
+from services.planner.planner import Planner
+from services.planner.problem import FrenetState, Obstacles, PlanningProblem
+
+GOAL_TIMEOUT = float(os.environ.get("L2S_GOAL_TIMEOUT", "1.5"))
+SCENE_CACHE = 256
+TRAJ_KEYS = ("t", "s", "s_dot", "s_ddot", "d", "d_dot", "d_ddot", "x", "y", "psi", "v", "a",
+             "kappa")
+
+
+class PlannerService:
+    def __init__(self, bus: Bus, goal_timeout: float = GOAL_TIMEOUT):
+        self.bus, self.goal_timeout = bus, goal_timeout
+        self.planner = Planner()
+        self.scenes: OrderedDict[str, tuple] = OrderedDict()
+        self.pending: dict[tuple[str, int], dict] = {}
+        self.events: queue.Queue = queue.Queue()
+        keys = run_keys()
+        bus.subscribe(keys["scene"], self._mine(lambda m: self.events.put(("scene", m))), "scene")
+        bus.subscribe(keys["observation"], self._mine(lambda m: self.events.put(("obs", m))),
+                      "observation")
+        bus.subscribe(keys["goal"], self._mine(lambda m: self.events.put(("goal", m))), "goal")
+        bus.subscribe(keys["result"], lambda _k, m: self.events.put(("done", m)), "result")
+
+    def _mine(self, put):
+        def handler(_key, msg):
+            wire.require(msg, "run_id", "planner")
+            if msg["planner"] == self.bus.replica:
+                put(msg)
+        return handler
+
+    # ----------------------------------------------------------------- scenes
+    def _store_scene(self, msg: dict) -> None:
+        wire.require(msg, "run_id", "reference", "road_left", "road_right", "setting")
+        path = reference_path(np.asarray(msg["reference"], float))
+        left, right = np.asarray(msg["road_left"], float), np.asarray(msg["road_right"], float)
+        if left.shape != path.s.shape or right.shape != path.s.shape:
+            raise wire.WireError("scene road bounds do not match Gamma's grid")
+        self.scenes[str(msg["run_id"])] = (path, RoadBounds(left, right))
+        self.scenes.move_to_end(str(msg["run_id"]))
+        while len(self.scenes) > SCENE_CACHE:
+            self.scenes.popitem(last=False)
+
+    def _scene(self, run_id: str, simulator: str):
+        if run_id not in self.scenes:
+            replies = self.bus.query(f"{sim_keys(simulator)['scene']}/{run_id}", timeout=2.0)
+            if not replies:
+                raise RuntimeError(f"no scene for run {run_id} from simulator {simulator}")
+            self._store_scene(wire.decode(replies[0], "scene"))
+        return self.scenes[run_id]
+
+    # ----------------------------------------------------------------- worker
+    def run_forever(self) -> None:
+        while not self.bus.stop.is_set():
+            try:
+                kind, msg = self.events.get(timeout=0.05)
+            except queue.Empty:
+                kind, msg = None, None
+            try:
+                if kind == "scene":
+                    self._store_scene(msg)
+                elif kind == "obs":
+                    self._on_observation(msg)
+                elif kind == "goal":
+                    self._on_goal(msg)
+                elif kind == "done":
+                    run_id = str(msg.get("run_id"))
+                    self.scenes.pop(run_id, None)
+                    self.bus.forget_publishers(f"l2s/run/{run_id}/")
+            except Exception as exc:
+                self.bus.log("worker_error", level="error", error=f"{type(exc).__name__}: {exc}")
+            self._expire()
+
+    def _on_observation(self, msg: dict) -> None:
+        wire.require(msg, "run_id", "cycle", "setting", "ego_frenet", "predictions",
+                     "desired_speed", "simulator")
+        key = (str(msg["run_id"]), int(msg["cycle"]))
+        if not str(msg["setting"]).startswith("RL"):
+            return self._plan(msg, None)
+        slot = self.pending.setdefault(key, {"deadline": time.time() + self.goal_timeout})
+        slot["obs"] = msg
+        if "goal" in slot:
+            self._plan(self.pending.pop(key)["obs"], slot["goal"])
+
+    def _on_goal(self, msg: dict) -> None:
+        wire.require(msg, "run_id", "cycle", "goal")
+        key = (str(msg["run_id"]), int(msg["cycle"]))
+        slot = self.pending.setdefault(key, {"deadline": time.time() + self.goal_timeout})
+        slot["goal"] = np.asarray(msg["goal"], float)
+        if "obs" in slot:
+            self._plan(self.pending.pop(key)["obs"], slot["goal"])
+
+    def _expire(self) -> None:
+        now = time.time()
+        for key in [k for k, s in self.pending.items() if s["deadline"] < now]:
+            slot = self.pending.pop(key)
+            if "obs" in slot:
+                self._reply_error(slot["obs"], f"no goal from world_model within "
+                                               f"{self.goal_timeout:.1f} s (world_model unavailable)")
+
+    def _plan(self, msg: dict, goal) -> None:
+        run_id = str(msg["run_id"])
+        try:
+            path, road = self._scene(run_id, str(msg["simulator"]))
+            pred = msg["predictions"]
+            problem = PlanningProblem(
+                path=path, road=road, ego=FrenetState(*[float(v) for v in msg["ego_frenet"]]),
+                obstacles=Obstacles(np.asarray(pred["poses"], float).reshape(-1, self.planner.t.size, 3),
+                                    np.asarray(pred["dims"], float).reshape(-1, 2)),
+                desired_speed=float(msg["desired_speed"]))
+            if int(msg["cycle"]) == 0:
+                self.planner.reseed(zlib.crc32(run_id.encode()))
+            result = self.planner.plan(problem, str(msg["setting"]), goal)
+        except (ValueError, RuntimeError) as exc:
+            return self._reply_error(msg, f"{type(exc).__name__}: {exc}")
+        traj = {k: np.asarray(result.trajectory[k], float) for k in TRAJ_KEYS}
+        self.bus.publish(run_keys(run_id)["plan"], wire.encode("plan", {
+            "run_id": run_id, "cycle": int(msg["cycle"]), "planner": self.bus.replica, "ok": True,
+            "error": None, "trajectory": traj, "stats": result.stats.to_dict()}))
+
+    def _reply_error(self, msg: dict, error: str) -> None:
+        self.bus.log("plan_error", level="warning", run_id=msg.get("run_id"), error=error)
+        self.bus.publish(run_keys(str(msg["run_id"]))["plan"], wire.encode("plan", {
+            "run_id": str(msg["run_id"]), "cycle": int(msg["cycle"]), "planner": self.bus.replica,
+            "ok": False, "error": error, "trajectory": {}, "stats": {}}))
+
+
+def main() -> None:
+    from services.planner.buffers import set_planner_threads
+
+    set_planner_threads(int(os.environ.get("L2S_PLANNER_THREADS", "1")))
+    bus = Bus("planner")
+    bus.install_signal_handlers()
+    try:
+        PlannerService(bus).run_forever()
+    finally:
+        bus.close()

@@ -1,0 +1,263 @@
+"""The simulator service: runs episodes on request, one planning cycle per message round.
+
+Per run: the gateway's `start` query (addressed to this replica) creates the Episode; the
+service picks the least-loaded live planner replica, publishes the scene once and an
+observation every cycle, applies the plan that comes back and finally publishes the result.
+Results stay in an outbox until the gateway acknowledges them, so a gateway restart loses
+nothing. A run whose planner sends nothing for PLAN_TIMEOUT seconds, or an RL run without a
+live world model, ends with outcome `error` and a reason; other runs carry on.
+"""
+from __future__ import annotations
+
+import os
+import queue
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from l2s import wire
+from l2s.bus import Bus, run_keys, sim_keys
+from services.planner.sampling import parse_setting
+from services.simulator.commonroad_io import load_commonroad_bytes
+from services.simulator.episode import Episode, EpisodeConfig
+from services.simulator.generator import generate_scenario
+
+PLAN_TIMEOUT = float(os.environ.get("L2S_PLAN_TIMEOUT", "3.0"))
+CONCURRENCY = int(os.environ.get("L2S_SIM_CONCURRENCY", "8"))
+OUTBOX_REPLY_MAX = 20
+
+
+@dataclass
+class Run:
+    run_id: str
+    episode: Episode
+    setting: str
+    planner: str = ""
+    cycle: int = 0
+    deadline: float = 0.0
+    sent_at: float = 0.0
+    started_at: float = field(default_factory=time.time)
+    reward: float = 0.0
+
+
+def build_scenario(spec: dict):
+    kind = spec.get("kind")
+    if kind == "generated":
+        return generate_scenario(str(spec["suite"]), int(spec["seed"]), int(spec["index"]))
+    if kind == "commonroad":
+        xml = spec.get("xml")
+        if isinstance(xml, str):
+            xml = xml.encode()
+        if not isinstance(xml, (bytes, bytearray)):
+            raise ValueError("scenario.xml must be a CommonRoad document")
+        return load_commonroad_bytes(bytes(xml), str(spec.get("name") or "upload.xml"))
+    raise ValueError(f"scenario.kind must be generated or commonroad, got {kind!r}")
+
+
+def scene_message(run: Run, simulator: str) -> bytes:
+    ep = run.episode
+    sc = ep.scenario
+    g = ep.goal
+    return wire.encode("scene", {
+        "run_id": run.run_id, "setting": run.setting, "scenario": sc.name,
+        "simulator": simulator, "planner": run.planner, "dt": sc.dt,
+        "time_limit": sc.time_limit, "reference": np.asarray(sc.reference, float),
+        "road_left": ep.road.d_left, "road_right": ep.road.d_right,
+        "goal": {"s_lo": g.s_lo, "s_hi": g.s_hi, "d_lo": g.d_lo, "d_hi": g.d_hi,
+                 "t_lo": g.t_lo, "t_hi": g.t_hi},
+        "lanes": [{"id": int(ln.id), "center": ln.center, "left": ln.left, "right": ln.right}
+                  for ln in sc.lanes],
+        "obstacles": [{"id": int(o.id), "length": o.length, "width": o.width} for o in sc.obstacles],
+        "ego_start": {"x": sc.ego.x, "y": sc.ego.y, "psi": sc.ego.psi, "v": sc.ego.v},
+    })
+
+
+def observation_message(run: Run, simulator: str) -> bytes:
+    ep = run.episode
+    problem = ep.problem()
+    return wire.encode("observation", {
+        "run_id": run.run_id, "cycle": run.cycle, "t": ep.t, "setting": run.setting,
+        "simulator": simulator, "planner": run.planner, "is_first": run.cycle == 0,
+        "reward": run.reward, "ego_frenet": np.array(problem.ego.as_tuple()),
+        "desired_speed": problem.desired_speed,
+        "predictions": {"poses": problem.obstacles.poses, "dims": problem.obstacles.dims},
+        "obs": ep.observation(), "sent_at": time.time(),
+    })
+
+
+def result_body(run: Run, simulator: str) -> dict:
+    ep = run.episode
+    log = ep.ego_log
+    traj = {k: np.array([r[k] for r in log], float) for k in ("t", "x", "y", "psi", "v", "a", "s", "d")}
+    return {"run_id": run.run_id, "simulator": simulator, "planner": run.planner,
+            "setting": run.setting, "scenario": ep.scenario.name, "outcome": ep.outcome,
+            "reason": ep.reason, "summary": ep.summary(), "cycles": ep.cycles,
+            "trajectory": traj, "started_at": run.started_at, "finished_at": time.time()}
+
+
+class SimulatorService:
+    def __init__(self, bus: Bus, concurrency: int = CONCURRENCY, plan_timeout: float = PLAN_TIMEOUT):
+        self.bus, self.concurrency, self.plan_timeout = bus, concurrency, plan_timeout
+        self.runs: dict[str, Run] = {}
+        self.outbox: dict[str, dict] = {}
+        self.lock = threading.Lock()
+        self.events: queue.Queue = queue.Queue()
+        self.planners: set[str] = set()
+        self.world_models: set[str] = set()
+        me = sim_keys(bus.replica)
+        bus.queryable(me["start"], self.on_start)
+        bus.queryable(me["results"], self.on_results)
+        bus.queryable(me["ack"], self.on_ack)
+        bus.queryable(me["scene"] + "/*", self.on_scene)
+        bus.subscribe(run_keys()["plan"], self.on_plan, expect="plan")
+        bus.watch_alive("planner", lambda r, up: self._track(self.planners, r, up))
+        bus.watch_alive("world_model", lambda r, up: self._track(self.world_models, r, up))
+
+    def _track(self, group: set, replica: str, up: bool) -> None:
+        with self.lock:
+            (group.add if up else group.discard)(replica)
+
+    # ---------------------------------------------------------------- queries
+    def on_start(self, _key, msg) -> bytes:
+        if msg is None or msg.get("type") != "start":
+            raise wire.WireError("start query needs a start message")
+        wire.require(msg, "run_id", "setting", "scenario")
+        run_id = str(msg["run_id"])
+        reply = lambda ok, error=None, busy=False: wire.encode(  # noqa: E731
+            "start_reply", {"run_id": run_id, "accepted": ok, "busy": busy, "error": error})
+        with self.lock:
+            if run_id in self.runs or run_id in self.outbox:
+                return reply(True)                      # idempotent re-dispatch
+            if len(self.runs) >= self.concurrency:
+                return reply(False, "simulator at capacity", busy=True)
+        try:
+            setting = str(msg["setting"])
+            parse_setting(setting)
+            scenario = build_scenario(msg["scenario"])
+            config = EpisodeConfig(setting=setting, replan_steps=int(msg.get("replan_steps", 1)))
+            episode = Episode(scenario, config)
+        except (ValueError, KeyError, TypeError) as exc:
+            self.bus.log("start_rejected", level="warning", run_id=run_id, reason=str(exc))
+            return reply(False, str(exc))
+        with self.lock:
+            self.runs[run_id] = Run(run_id, episode, setting)
+        self.events.put(("begin", run_id))
+        self.bus.log("run_accepted", run_id=run_id, setting=setting, scenario=scenario.name)
+        return reply(True)
+
+    def on_results(self, _key, _msg) -> bytes:
+        with self.lock:
+            items = list(self.outbox.values())[:OUTBOX_REPLY_MAX]
+        return wire.encode("results", {"simulator": self.bus.replica, "results": items})
+
+    def on_ack(self, _key, msg) -> bytes:
+        if msg is None or msg.get("type") != "ack":
+            raise wire.WireError("ack query needs an ack message")
+        ids = [str(i) for i in msg.get("run_ids", [])]
+        with self.lock:
+            for i in ids:
+                self.outbox.pop(i, None)
+        return wire.encode("ack_reply", {"acked": len(ids)})
+
+    def on_scene(self, key, _msg) -> bytes:
+        run_id = key.rsplit("/", 1)[-1]
+        with self.lock:
+            run = self.runs.get(run_id)
+        if run is None:
+            raise ValueError(f"unknown run {run_id}")
+        return scene_message(run, self.bus.replica)
+
+    def on_plan(self, _key, msg) -> None:
+        wire.require(msg, "run_id", "cycle", "ok")
+        if str(msg["run_id"]) in self.runs:
+            self.events.put(("plan", msg))
+
+    # ----------------------------------------------------------------- worker
+    def run_forever(self) -> None:
+        while not self.bus.stop.is_set():
+            try:
+                kind, item = self.events.get(timeout=0.05)
+            except queue.Empty:
+                kind, item = None, None
+            try:
+                if kind == "begin":
+                    self._begin(item)
+                elif kind == "plan":
+                    self._on_plan(item)
+            except Exception as exc:
+                self.bus.log("worker_error", level="error", error=f"{type(exc).__name__}: {exc}")
+            self._check_deadlines()
+
+    def _begin(self, run_id: str) -> None:
+        run = self.runs.get(run_id)
+        if run is None:
+            return
+        with self.lock:
+            planners = sorted(self.planners)
+            have_wm = bool(self.world_models)
+        if run.setting.startswith("RL") and not have_wm:
+            return self._end(run, "world_model unavailable: RL settings need a live world_model")
+        if not planners:
+            return self._end(run, "no planner available")
+        load = {p: 0 for p in planners}
+        for r in self.runs.values():
+            if r.planner in load:
+                load[r.planner] += 1
+        run.planner = min(planners, key=lambda p: (load[p], p))
+        self.bus.publish(run_keys(run_id)["scene"], scene_message(run, self.bus.replica))
+        self._send_observation(run)
+
+    def _send_observation(self, run: Run) -> None:
+        run.sent_at = time.time()
+        run.deadline = run.sent_at + self.plan_timeout
+        self.bus.publish(run_keys(run.run_id)["observation"], observation_message(run, self.bus.replica))
+
+    def _on_plan(self, msg: dict) -> None:
+        run = self.runs.get(str(msg["run_id"]))
+        if run is None or int(msg["cycle"]) != run.cycle:
+            return                                     # stale or foreign
+        if not msg["ok"]:
+            return self._end(run, f"planner {msg.get('planner')}: {msg.get('error')}")
+        traj = {k: np.asarray(v) for k, v in msg["trajectory"].items()}
+        stats = dict(msg["stats"])
+        reward, _, _, _ = run.episode.apply_plan(traj, stats)
+        stats["loop_ms"] = round((time.time() - run.sent_at) * 1e3, 3)
+        run.reward = reward
+        if run.episode.done:
+            return self._end(run, None)
+        run.cycle += 1
+        self._send_observation(run)
+
+    def _check_deadlines(self) -> None:
+        now = time.time()
+        for run in list(self.runs.values()):
+            if run.deadline and now > run.deadline:
+                self._end(run, f"no plan from planner {run.planner} within "
+                               f"{self.plan_timeout:.1f} s (planner unavailable)")
+
+    def _end(self, run: Run, error: str | None) -> None:
+        if error is not None:
+            run.episode.abort(error)
+        body = result_body(run, self.bus.replica)
+        with self.lock:
+            self.runs.pop(run.run_id, None)
+            self.outbox[run.run_id] = body
+        run.deadline = 0.0
+        self.bus.publish(run_keys(run.run_id)["result"], wire.encode("result", body))
+        self.bus.forget_publishers(f"l2s/run/{run.run_id}/")
+        self.bus.log("run_finished", run_id=run.run_id, outcome=run.episode.outcome,
+                     reason=run.episode.reason, cycles=len(run.episode.cycles))
+
+
+def main() -> None:
+    from services.planner.buffers import set_planner_threads
+
+    set_planner_threads(int(os.environ.get("L2S_PLANNER_THREADS", "1")))
+    bus = Bus("simulator")
+    bus.install_signal_handlers()
+    try:
+        SimulatorService(bus).run_forever()
+    finally:
+        bus.close()

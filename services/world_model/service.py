@@ -1,0 +1,91 @@
+"""The world-model service: one goal per observation for RL runs, all live runs batched.
+
+Observations queue up while a forward pass runs; the next pass takes everything queued (up
+to MAX_BATCH) in one call, so latency at low load stays that of batch 1 and throughput grows
+with load. The recurrent state of each run lives here (BatchProposer) and is dropped when the
+run's result is published. Device: $L2S_DEVICE (cpu | cuda; default cuda when present).
+"""
+from __future__ import annotations
+
+import os
+import queue
+import time
+
+import numpy as np
+import torch
+
+from l2s import wire
+from l2s.bus import Bus, run_keys
+from services.world_model.inference import OBS_KEYS, BatchProposer
+
+MAX_BATCH = 64
+
+
+class WorldModelService:
+    def __init__(self, bus: Bus, checkpoint: str, device: str | None = None):
+        self.bus = bus
+        self.proposer = BatchProposer(checkpoint, device)
+        self.queue: queue.Queue = queue.Queue()
+        bus.subscribe(run_keys()["observation"], self.on_observation, "observation")
+        bus.subscribe(run_keys()["result"], lambda _k, m: self.queue.put(("done", m)), "result")
+        bus.log("checkpoint_loaded", checkpoint=checkpoint, id=self.proposer.checkpoint_id,
+                device=str(self.proposer.device))
+
+    def on_observation(self, _key, msg: dict) -> None:
+        wire.require(msg, "run_id", "cycle", "setting", "obs", "planner", "is_first")
+        if str(msg["setting"]).startswith("RL"):
+            obs = msg["obs"]
+            for k in OBS_KEYS:
+                if k not in obs:
+                    raise wire.WireError(f"observation.obs lacks {k}")
+            self.queue.put(("obs", msg))
+
+    def run_forever(self) -> None:
+        while not self.bus.stop.is_set():
+            try:
+                first = self.queue.get(timeout=0.05)
+            except queue.Empty:
+                continue
+            items = [first]
+            while len(items) < MAX_BATCH:
+                try:
+                    items.append(self.queue.get_nowait())
+                except queue.Empty:
+                    break
+            batch = []
+            for kind, msg in items:
+                if kind == "done":
+                    self.proposer.drop(str(msg.get("run_id")))
+                else:
+                    batch.append(msg)
+            if batch:
+                try:
+                    self._propose(batch)
+                except Exception as exc:
+                    self.bus.log("inference_error", level="error",
+                                 error=f"{type(exc).__name__}: {exc}")
+
+    def _propose(self, batch: list[dict]) -> None:
+        t0 = time.perf_counter()
+        goals = self.proposer.propose([str(m["run_id"]) for m in batch],
+                                      [{k: np.asarray(m["obs"][k]) for k in OBS_KEYS} for m in batch],
+                                      [bool(m["is_first"]) for m in batch])
+        ms = (time.perf_counter() - t0) * 1e3
+        for msg, goal in zip(batch, goals):
+            self.bus.publish(run_keys(str(msg["run_id"]))["goal"], wire.encode("goal", {
+                "run_id": str(msg["run_id"]), "cycle": int(msg["cycle"]),
+                "planner": msg["planner"], "goal": np.asarray(goal, float),
+                "checkpoint": self.proposer.checkpoint_id, "batch": len(batch),
+                "inference_ms": round(ms, 3)}))
+
+
+def main() -> None:
+    torch.set_num_threads(int(os.environ.get("L2S_TORCH_THREADS", "1")))
+    bus = Bus("world_model")
+    bus.install_signal_handlers()
+    try:
+        svc = WorldModelService(bus, os.environ.get("L2S_CHECKPOINT", "checkpoints/default"),
+                                os.environ.get("L2S_DEVICE") or None)
+        svc.run_forever()
+    finally:
+        bus.close()
