@@ -1,0 +1,86 @@
+"""Write the golden example messages (proto/examples/<type>.msgpack and the .json twin).
+
+Run from the repository root: `python proto/generate_examples.py`. The messages are built by
+the same functions the services use, from scenario test-0-0001 driven by B125 for 3 cycles,
+with fixed run ids and timestamps so the files are reproducible.
+"""
+from __future__ import annotations
+
+import json
+import os
+import sys
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from l2s import wire  # noqa: E402
+from services.planner.planner import Planner  # noqa: E402
+from services.simulator.episode import Episode, EpisodeConfig  # noqa: E402
+from services.simulator.generator import generate_scenario  # noqa: E402
+from services.simulator.service import Run, observation_message, result_body, scene_message  # noqa: E402
+
+OUT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "examples")
+RUN = "0123456789abcdef0123456789abcdef"
+T0 = 1_800_000_000.0
+
+
+def fixed(payload: bytes) -> dict:
+    msg = wire.decode(payload)
+    for key in ("sent_at", "started_at", "finished_at"):
+        if key in msg:
+            msg[key] = T0
+    return msg
+
+
+def main() -> None:
+    os.makedirs(OUT, exist_ok=True)
+    ep = Episode(generate_scenario("test", 0, 1), EpisodeConfig("B125"))
+    run = Run(RUN, ep, "B125", planner="plan0", started_at=T0)
+    planner = Planner()
+    msgs = {
+        "start": wire.decode(wire.encode("start", {
+            "run_id": RUN, "setting": "B125", "replan_steps": 1,
+            "scenario": {"kind": "generated", "suite": "test", "seed": 0, "index": 1}})),
+        "start_reply": wire.decode(wire.encode("start_reply", {"run_id": RUN, "accepted": True,
+                                                               "busy": False, "error": None})),
+        "scene": fixed(scene_message(run, "sim0")),
+        "observation": fixed(observation_message(run, "sim0")),
+        "goal": wire.decode(wire.encode("goal", {"run_id": RUN, "cycle": 0, "planner": "plan0",
+                                                 "goal": np.array([0.5, 11.0, 1.5]),
+                                                 "checkpoint": "000000000000", "batch": 1,
+                                                 "inference_ms": 0.5})),
+    }
+    res = planner.plan(ep.problem(), "B125")
+    stats = res.stats.to_dict()
+    stats["runtime_ms"] = {k: 0.1 for k in stats["runtime_ms"]}
+    traj = {k: np.asarray(res.trajectory[k], float) for k in
+            ("t", "s", "s_dot", "s_ddot", "d", "d_dot", "d_ddot", "x", "y", "psi", "v", "a", "kappa")}
+    msgs["plan"] = wire.decode(wire.encode("plan", {"run_id": RUN, "cycle": 0, "planner": "plan0",
+                                                    "ok": True, "error": None, "trajectory": traj,
+                                                    "stats": stats}))
+    for _ in range(3):
+        r = planner.plan(ep.problem(), "B125")
+        st = r.stats.to_dict()
+        st["runtime_ms"] = {k: 0.1 for k in st["runtime_ms"]}
+        ep.apply_plan(r.trajectory, st)
+    ep.abort("example: stopped after 3 cycles")
+    body = result_body(run, "sim0")
+    body["finished_at"] = T0
+    body["summary"]["runtime_ms"] = [0.1] * len(body["summary"]["runtime_ms"])
+    msgs["result"] = wire.decode(wire.encode("result", body))
+    msgs["results"] = wire.decode(wire.encode("results", {"simulator": "sim0", "results": [body]}))
+    msgs["ack"] = wire.decode(wire.encode("ack", {"run_ids": [RUN]}))
+    msgs["ack_reply"] = wire.decode(wire.encode("ack_reply", {"acked": 1}))
+    for name, msg in msgs.items():
+        body = {k: v for k, v in msg.items() if k not in ("v", "type")}
+        with open(os.path.join(OUT, f"{name}.msgpack"), "wb") as fh:
+            fh.write(wire.encode(name, body))
+        with open(os.path.join(OUT, f"{name}.json"), "w") as fh:
+            json.dump(wire.to_jsonable(msg), fh, indent=1)
+            fh.write("\n")
+    print(f"wrote {len(msgs)} examples to {OUT}")
+
+
+if __name__ == "__main__":
+    main()

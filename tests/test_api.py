@@ -1,0 +1,147 @@
+"""The HTTP API in-process (no Zenoh): validation, errors, auth, limits, and schemathesis."""
+import json
+
+import pytest
+import schemathesis
+from fastapi.testclient import TestClient
+from hypothesis import HealthCheck, settings
+
+from services.gateway.app import create_app
+from services.gateway.metrics import Metrics
+from services.gateway.settings import Settings
+from services.gateway.storage import Storage
+
+XXE = """<?xml version="1.0"?>
+<!DOCTYPE commonRoad [<!ENTITY xxe SYSTEM "file:///etc/passwd">]>
+<commonRoad>&xxe;</commonRoad>"""
+LAUGHS = """<?xml version="1.0"?>
+<!DOCTYPE lolz [<!ENTITY lol "lol"><!ENTITY lol2 "&lol;&lol;&lol;&lol;&lol;&lol;&lol;&lol;&lol;&lol;">
+<!ENTITY lol3 "&lol2;&lol2;&lol2;&lol2;&lol2;&lol2;&lol2;&lol2;&lol2;&lol2;">]>
+<commonRoad>&lol3;</commonRoad>"""
+
+
+def make(tmp_path, **kw):
+    s = Settings(db_path=str(tmp_path / "api.db"), **kw)
+    storage = Storage(s.db_path)
+    return TestClient(create_app(s, storage, Metrics())), storage
+
+
+@pytest.fixture
+def client(tmp_path):
+    c, storage = make(tmp_path, max_body_bytes=200_000)
+    yield c
+    storage.close()
+
+
+GOOD = {"setting": "B125", "scenario": {"suite": "test", "seed": 0, "index": 3}}
+
+
+def test_accepts_a_run_and_stores_it_before_replying(client, tmp_path):
+    r = client.post("/scenarios", json=GOOD)
+    assert r.status_code == 202 and r.json()["status"] == "queued"
+    run = client.get(f"/runs/{r.json()['run_id']}").json()
+    assert run["status"] == "queued" and run["setting"] == "B125"
+    assert client.get("/runs").json()[0]["id"] == r.json()["run_id"]
+
+
+@pytest.mark.parametrize("body, field", [
+    ({**GOOD, "setting": "B0"}, "setting"),
+    ({**GOOD, "setting": "RL9"}, "setting"),
+    ({**GOOD, "setting": 800}, "setting"),
+    ({"setting": "B125", "scenario": {"suite": "nope", "seed": 0, "index": 1}}, "suite"),
+    ({"setting": "B125", "scenario": {"suite": "test", "seed": "x", "index": 1}}, "seed"),
+    ({"setting": "B125", "scenario": {"suite": "test", "seed": 0, "index": -1}}, "index"),
+    ({"setting": "B125"}, "scenario"),
+    ({**GOOD, "replan_steps": 0}, "replan_steps"),
+    ({**GOOD, "extra": 1}, "extra"),
+])
+def test_bad_run_requests_are_422_naming_the_field(client, body, field):
+    r = client.post("/scenarios", json=body)
+    assert r.status_code == 422
+    assert field in json.dumps(r.json()["detail"])
+
+
+@pytest.mark.parametrize("xml, reason", [
+    ("<commonRoad><lanelet", "not well-formed"), (XXE, "unsafe XML"), (LAUGHS, "unsafe XML"),
+    ("<html/>", "not a CommonRoad document"),
+])
+def test_bad_commonroad_documents_are_refused(client, xml, reason):
+    r = client.post("/scenarios", json={"setting": "B800", "scenario": {"commonroad_xml": xml}})
+    assert r.status_code == 422 and reason in r.json()["detail"]
+    assert "commonroad_xml" in r.json()["detail"]
+
+
+def test_a_real_commonroad_upload_is_accepted(tmp_path, shared_dir):
+    xml = (shared_dir / "scenarios" / "commonroad" / "DEU_Flensburg-26_1_T-1.xml").read_text()
+    big, storage = make(tmp_path, max_body_bytes=5_000_000)
+    r = big.post("/scenarios", json={"setting": "B125", "scenario": {"commonroad_xml": xml,
+                                                                     "name": "flensburg.xml"}})
+    assert r.status_code == 202
+    assert big.get(f"/runs/{r.json()['run_id']}").json()["scenario_name"] == "DEU_Flensburg-26_1_T-1"
+    storage.close()
+
+
+def test_oversized_body_is_413(client):
+    r = client.post("/scenarios", content=b"{" + b" " * 300_000 + b"}",
+                    headers={"content-type": "application/json"})
+    assert r.status_code == 413 and "exceeds" in r.json()["detail"]
+
+
+def test_unknown_ids_are_404(client):
+    for path in ("/runs/nope", "/runs/nope/cycles", "/suites/nope"):
+        r = client.get(path)
+        assert r.status_code == 404 and "nope" in r.json()["detail"]
+
+
+def test_suite_validation_and_progress(client):
+    assert client.post("/suites", json={"settings": ["B125", "B125"], "n": 2}).status_code == 422
+    assert client.post("/suites", json={"settings": [], "n": 2}).status_code == 422
+    assert client.post("/suites", json={"settings": ["B125"], "n": 0}).status_code == 422
+    r = client.post("/suites", json={"settings": ["B125", "RL2"], "n": 3, "seed": 1})
+    assert r.status_code == 202 and r.json()["runs"] == 6
+    st = client.get(f"/suites/{r.json()['suite_id']}").json()
+    assert st["total"] == 6 and st["progress"] == {"queued": 6} and not st["done"]
+
+
+def test_token_protects_every_write(tmp_path):
+    c, storage = make(tmp_path, api_token="s3cret")
+    assert c.post("/scenarios", json=GOOD).status_code == 401
+    assert c.post("/suites", json={"settings": ["B125"], "n": 1}).status_code == 401
+    assert c.post("/scenarios", json=GOOD, headers={"Authorization": "Bearer wrong"}).status_code == 401
+    assert c.post("/scenarios", json=GOOD, headers={"Authorization": "Bearer s3cret"}).status_code == 202
+    assert c.get("/runs").status_code == 200           # reads stay open
+    storage.close()
+
+
+def test_health_and_metrics_without_a_bus(client):
+    h = client.get("/healthz").json()
+    assert h["status"] == "degraded" and h["database"] == "ok"
+    m = client.get("/metrics")
+    assert m.status_code == 200 and "l2s_queue_depth" in m.text
+
+
+def test_openapi_documents_errors(client):
+    spec = client.get("/openapi.json").json()
+    post = spec["paths"]["/scenarios"]["post"]["responses"]
+    assert {"202", "401", "413", "422"} <= set(post)
+    assert "404" in spec["paths"]["/runs/{run_id}"]["get"]["responses"]
+
+
+def _schema():
+    import tempfile
+    from pathlib import Path
+
+    tmp = Path(tempfile.mkdtemp())
+    s = Settings(db_path=str(tmp / "fuzz.db"), max_body_bytes=100_000)
+    app = create_app(s, Storage(s.db_path), Metrics())
+    return schemathesis.openapi.from_asgi("/openapi.json", app)
+
+
+schema = _schema()
+
+
+@schema.parametrize()
+@settings(max_examples=30, deadline=None, suppress_health_check=list(HealthCheck))
+def test_schemathesis_finds_no_server_error(case):
+    response = case.call()
+    assert response.status_code < 500, (case.method, case.path, response.text[:300])

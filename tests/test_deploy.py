@@ -1,0 +1,64 @@
+"""compose.yaml and the Dockerfile, checked offline (no container engine here)."""
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import yaml
+
+REPO = Path(__file__).resolve().parents[1]
+BIN = Path(sys.executable).parent
+
+
+def compose(*files):
+    exe = shutil.which("docker-compose", path=str(BIN)) or shutil.which("docker-compose")
+    assert exe, "docker-compose (PyPI compose-go) is not installed"
+    args = [exe]
+    for f in files:
+        args += ["-f", str(REPO / f)]
+    return subprocess.run(args + ["config", "-q"], capture_output=True, text=True, cwd=REPO)
+
+
+def test_compose_config_is_valid_for_compose_v2():
+    for files in (("compose.yaml",), ("compose.yaml", "compose.gpu.yaml")):
+        proc = compose(*files)
+        assert proc.returncode == 0, proc.stderr
+
+
+def test_compose_files_match_the_compose_spec_schema():
+    exe = shutil.which("check-jsonschema", path=str(BIN)) or shutil.which("check-jsonschema")
+    proc = subprocess.run([exe, "--builtin-schema", "vendor.compose-spec", "compose.yaml",
+                           "compose.gpu.yaml"], capture_output=True, text=True, cwd=REPO)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+def test_build_contexts_targets_and_topology():
+    doc = yaml.safe_load((REPO / "compose.yaml").read_text())
+    gpu = yaml.safe_load((REPO / "compose.gpu.yaml").read_text())
+    dockerfile = (REPO / "Dockerfile").read_text()
+    targets = set(re.findall(r"^FROM \S+ AS (\S+)$", dockerfile, flags=re.M))
+    services = doc["services"]
+    assert services["router"]["image"].startswith("eclipse/zenoh")
+    for name in ("simulator", "planner", "world_model", "gateway"):
+        svc = services[name]
+        build = svc["build"]
+        assert (REPO / build["context"]).is_dir()
+        assert (REPO / build["context"] / build["dockerfile"]).is_file()
+        assert build["target"] in targets
+        assert svc["environment"]["L2S_ZENOH_MODE"] == "client"
+        assert "router:7447" in svc["environment"]["L2S_ZENOH_CONNECT"]
+        assert "healthcheck" in svc
+    # only the gateway publishes a port; its database lives on a volume
+    published = [n for n, s in services.items() if s.get("ports")]
+    assert published == ["gateway"]
+    assert any("/data" in v for v in services["gateway"]["volumes"]) and "l2s-data" in doc["volumes"]
+    deps = services["gateway"]["depends_on"]
+    assert deps["simulator"]["condition"] == "service_healthy"
+    assert deps["planner"]["condition"] == "service_healthy"
+    assert services["simulator"]["deploy"]["replicas"] >= 1
+    dev = gpu["services"]["world_model"]["deploy"]["resources"]["reservations"]["devices"][0]
+    assert dev["capabilities"] == ["gpu"] and gpu["services"]["world_model"]["build"]["target"] in targets
+    # everything the images copy exists
+    for src in re.findall(r"^COPY (?:--\S+ )?(\S+) ", dockerfile, flags=re.M):
+        assert (REPO / src).exists(), src

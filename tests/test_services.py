@@ -1,0 +1,228 @@
+"""Integration: the four services as real processes over real Zenoh on loopback."""
+import json
+import signal
+import socket
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+
+from l2s import wire
+from l2s.bus import Bus, BusSettings, run_keys, sim_keys
+from l2s.stack import Stack
+from services.planner.planner import Planner
+from services.simulator.episode import EpisodeConfig
+from services.simulator.evaluate import aggregate, run_episode
+from services.simulator.generator import generate_scenario
+
+pytestmark = pytest.mark.integration
+REPO = Path(__file__).resolve().parents[1]
+CHECKPOINT = REPO / "checkpoints" / "default"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def make_stack(tmp, **kw) -> Stack:
+    return Stack(zenoh_port=free_port(), http_port=free_port(), db_path=str(tmp / "l2s.db"),
+                 log_dir=str(tmp / "logs"), checkpoint=str(CHECKPOINT), **kw)
+
+
+def wait_run(url, run_id, timeout=60.0) -> dict:
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        r = httpx.get(f"{url}/runs/{run_id}", timeout=10).json()
+        if r["status"] in ("finished", "failed"):
+            return r
+        time.sleep(0.2)
+    raise TimeoutError(f"run {run_id} not done after {timeout} s: {r['status']}")
+
+
+def wait_suite(url, suite_id, timeout=240.0) -> dict:
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        try:
+            st = httpx.get(f"{url}/suites/{suite_id}", timeout=10).json()
+            if st["done"]:
+                return st
+        except httpx.HTTPError:
+            pass                                   # the gateway may be restarting
+        time.sleep(0.5)
+    raise TimeoutError(f"suite {suite_id} not done after {timeout} s")
+
+
+def submit(url, setting, index, suite="test", seed=0) -> str:
+    r = httpx.post(f"{url}/scenarios", json={"setting": setting, "scenario": {
+        "suite": suite, "seed": seed, "index": index}}, timeout=30)
+    assert r.status_code == 202, r.text
+    return r.json()["run_id"]
+
+
+@pytest.fixture(scope="module")
+def stack(tmp_path_factory):
+    st = make_stack(tmp_path_factory.mktemp("stack")).start()
+    try:
+        st.wait_ready(timeout=120)
+        yield st
+    finally:
+        st.stop()
+
+
+def test_posted_scenario_matches_in_process_eval(stack):
+    run = wait_run(stack.url, submit(stack.url, "B125", 3))
+    ref = run_episode(generate_scenario("test", 0, 3), EpisodeConfig("B125"), Planner())
+    assert run["status"] == "finished" and run["outcome"] == ref.outcome
+    assert run["summary"]["cycles"] == len(ref.cycles) and run["deliveries"] == 1
+    for key in ("x", "y", "v", "s", "d"):
+        assert np.allclose(run["trajectory"][key], [r[key] for r in ref.ego_log], atol=1e-9), key
+    cycles = httpx.get(f"{stack.url}/runs/{run['id']}/cycles").json()
+    assert len(cycles) == len(ref.cycles) and all("loop_ms" in c for c in cycles)
+
+
+def test_rl_run_through_the_stack_matches_in_process(stack):
+    from services.world_model.inference import load_proposer
+
+    run = wait_run(stack.url, submit(stack.url, "RL2", 4))
+    ref = run_episode(generate_scenario("test", 0, 4), EpisodeConfig("RL2"), Planner(),
+                      load_proposer(str(CHECKPOINT), "cpu"))
+    assert run["outcome"] == ref.outcome
+    assert run["summary"]["cycles"] == len(ref.cycles)
+    assert np.allclose(run["trajectory"]["x"], [r["x"] for r in ref.ego_log], atol=1e-4)
+
+
+def test_suite_completes_and_its_table_matches_the_stored_runs(stack):
+    r = httpx.post(f"{stack.url}/suites", json={"settings": ["B125", "RL2"], "suite": "test",
+                                                "n": 10, "seed": 0}, timeout=30)
+    assert r.status_code == 202 and r.json()["runs"] == 20
+    st = wait_suite(stack.url, r.json()["suite_id"])
+    assert st["total"] == 20 and st["progress"].get("finished") == 20
+    runs = httpx.get(f"{stack.url}/runs", params={"suite_id": r.json()["suite_id"]}).json()
+    assert len(runs) == 20
+    for row in st["table"]:
+        details = []
+        for brief in [x for x in runs if x["setting"] == row["setting"]]:
+            d = httpx.get(f"{stack.url}/runs/{brief['id']}").json()
+            assert d["deliveries"] == 1
+            details.append(dict(d["summary"], outcome=d["outcome"]))
+        again = aggregate(row["setting"], details)
+        for key in ("episodes", "success_rate", "collision_rate", "samples_per_cycle",
+                    "feasible_share", "runtime_ms", "min_obstacle_distance_m"):
+            assert row[key] == again[key], key
+    assert {row["setting"] for row in st["table"]} == {"B125", "RL2"}
+
+
+def test_malformed_messages_are_logged_and_dropped(stack):
+    bus = Bus("tester", BusSettings(connect=[f"tcp/127.0.0.1:{stack.zenoh_port}"]), replica="t0")
+    try:
+        for key in (run_keys("x")["observation"], run_keys("x")["plan"], run_keys("x")["goal"],
+                    run_keys("x")["scene"], run_keys("x")["result"]):
+            for junk in (b"\xc1\xc1", b"not msgpack at all", wire.encode("ack", {"run_ids": []})):
+                bus.session.put(key, junk)
+        assert bus.query(sim_keys("sim0")["start"], b"\xc1garbage", timeout=3) == []
+        assert bus.query(sim_keys("sim0")["ack"], wire.encode("goal", {}), timeout=3) == []
+    finally:
+        bus.close()
+    time.sleep(1.0)
+    health = httpx.get(f"{stack.url}/healthz").json()
+    assert all(health["services"][s] for s in ("simulator", "planner", "world_model", "gateway"))
+    assert wait_run(stack.url, submit(stack.url, "B125", 5))["outcome"] == "success"
+    logs = "".join(p.read_text() for p in Path(stack.log_dir).glob("*.log"))
+    assert "dropped_message" in logs and "Traceback" not in logs
+
+
+def test_world_model_down_fails_rl_runs_clearly_and_spares_b_runs(stack):
+    stack.kill("wm0", signal.SIGTERM)
+    time.sleep(1.5)
+    rl = wait_run(stack.url, submit(stack.url, "RL2", 6))
+    assert rl["status"] == "failed" and rl["outcome"] == "error"
+    assert "world_model unavailable" in rl["reason"]
+    assert wait_run(stack.url, submit(stack.url, "B125", 6))["outcome"] == "success"
+    stack.spawn("world_model", "wm0")
+    stack.wait_ready(timeout=120)
+    assert wait_run(stack.url, submit(stack.url, "RL2", 7))["status"] == "finished"
+
+
+def test_planner_killed_mid_run_fails_that_run_and_restart_recovers(stack):
+    r = httpx.post(f"{stack.url}/suites", json={"settings": ["B800"], "suite": "test", "n": 16,
+                                                "seed": 3}, timeout=30)
+    suite_id = r.json()["suite_id"]
+    deadline = time.time() + 60
+    while time.time() < deadline:
+        running = httpx.get(f"{stack.url}/runs", params={"suite_id": suite_id,
+                                                         "status": "running"}).json()
+        if running:
+            break
+        time.sleep(0.05)
+    assert running, "no run got going"
+    killed_at = time.time()
+    stack.kill("plan0", signal.SIGKILL)
+    victim = wait_run(stack.url, running[0]["id"], timeout=30)
+    assert victim["status"] == "failed" and "planner" in victim["reason"]
+    assert victim["finished_at"] - killed_at < 6.0
+    stack.spawn("planner", "plan0")
+    stack.wait_ready(timeout=120)
+    wait_suite(stack.url, suite_id)
+    assert wait_run(stack.url, submit(stack.url, "B125", 8))["outcome"] == "success"
+
+
+def test_gateway_restart_during_a_suite_loses_no_accepted_run(stack):
+    r = httpx.post(f"{stack.url}/suites", json={"settings": ["B125"], "suite": "test", "n": 20,
+                                                "seed": 5}, timeout=30)
+    suite_id = r.json()["suite_id"]
+    while httpx.get(f"{stack.url}/suites/{suite_id}").json()["progress"].get("finished", 0) < 2:
+        time.sleep(0.1)
+    stack.kill("gw0", signal.SIGKILL)
+    time.sleep(2.0)                  # results produced meanwhile wait in the simulator outbox
+    stack.spawn("gateway", "gw0")
+    st = wait_suite(stack.url, suite_id)
+    assert st["progress"] == {"finished": 20}
+    runs = httpx.get(f"{stack.url}/runs", params={"suite_id": suite_id}).json()
+    assert len(runs) == 20 and all(x["outcome"] not in (None, "error") for x in runs)
+
+
+def test_local_stack_binds_to_loopback_only(stack):
+    listening = set()
+    for line in Path("/proc/net/tcp").read_text().splitlines()[1:]:
+        local, state = line.split()[1], line.split()[3]
+        if state == "0A":                              # LISTEN
+            ip_hex, port_hex = local.split(":")
+            listening.add((ip_hex, int(port_hex, 16)))
+    for port in (stack.http_port, stack.zenoh_port):
+        addrs = {ip for ip, p in listening if p == port}
+        assert addrs == {"0100007F"}, (port, addrs)    # 127.0.0.1
+
+
+def test_scale_out_two_simulators_and_two_planners_serve_each_run_once(tmp_path):
+    st = make_stack(tmp_path, simulators=2, planners=2, world_model=False).start()
+    try:
+        st.wait_ready(timeout=120)
+        r = httpx.post(f"{st.url}/suites", json={"settings": ["B125"], "suite": "test", "n": 24,
+                                                 "seed": 9}, timeout=30)
+        suite = wait_suite(st.url, r.json()["suite_id"])
+        assert suite["progress"] == {"finished": 24}
+        runs = [httpx.get(f"{st.url}/runs/{x['id']}").json() for x in
+                httpx.get(f"{st.url}/runs", params={"suite_id": r.json()["suite_id"]}).json()]
+        assert len(runs) == 24 and len({x["id"] for x in runs}) == 24
+        assert all(x["deliveries"] == 1 for x in runs)
+        assert {x["simulator"] for x in runs} == {"sim0", "sim1"}
+        assert {x["planner"] for x in runs} == {"plan0", "plan1"}
+    finally:
+        st.stop()
+
+
+def test_api_token_guards_writes_on_the_live_stack(tmp_path):
+    st = make_stack(tmp_path, world_model=False, api_token="tok").start()
+    try:
+        st.wait_ready(timeout=120)
+        body = {"setting": "B125", "scenario": {"suite": "test", "seed": 0, "index": 1}}
+        assert httpx.post(f"{st.url}/scenarios", json=body).status_code == 401
+        ok = httpx.post(f"{st.url}/scenarios", json=body, headers={"Authorization": "Bearer tok"})
+        assert ok.status_code == 202
+        assert wait_run(st.url, ok.json()["run_id"])["outcome"] == "success"
+    finally:
+        st.stop()
