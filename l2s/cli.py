@@ -23,6 +23,16 @@ def _goal(text: str | None):
 
 
 def cmd_bench(args) -> int:
+    if args.what == "world-model":
+        from services.world_model import report
+
+        report.main(args.json, args.checkpoint, args.n if args.n != 300 else 40, args.device)
+        return 0
+    if args.what == "stack":
+        from l2s import bench_stack
+
+        bench_stack.main(args.json, args.setting, args.n, args.checkpoint)
+        return 0
     if args.what == "env":
         from services.simulator import bench_env
 
@@ -240,12 +250,15 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     b = sub.add_parser("bench", help="benchmarks with JSON output")
-    b.add_argument("what", choices=["planner", "env"])
+    b.add_argument("what", choices=["planner", "env", "stack", "world-model"])
     b.add_argument("--json", help="write the full result here")
     b.add_argument("--reps", type=int, default=200, help="planner: repetitions per setting")
     b.add_argument("--warmup", type=int, default=20)
     b.add_argument("--setting", default="RL", help="env: the planner setting")
     b.add_argument("--steps", type=int, default=5000, help="env: timed steps")
+    b.add_argument("--n", type=int, default=300, help="stack: suite size")
+    b.add_argument("--checkpoint", default="checkpoints/default")
+    b.add_argument("--device", default=None, help="world-model: cpu or cuda")
     b.set_defaults(func=cmd_bench)
 
     def scenario_args(q, with_suite=True):

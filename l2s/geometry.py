@@ -137,6 +137,22 @@ class ReferencePath:
         return self.lerp(self.theta, i, f)
 
 
+@njit(cache=True, inline="always")
+def grid_cell(u, n):
+    """Cell index and fraction of a continuous grid coordinate u, clamped to n cells."""
+    if u < 0.0:
+        u = 0.0
+    elif u > n - 1e-9:
+        u = n - 1e-9
+    i = int(u)
+    return i, u - i
+
+
+@njit(cache=True, inline="always")
+def lerp_row(table, row, i, f):
+    return table[row, i] + f * (table[row, i + 1] - table[row, i])
+
+
 @njit(cache=True)
 def _project(table, s_min, inv_ds, px, py, s):
     """Newton on f(s) = (P - r(s)) . t(s) with r, t linearly interpolated (exact inverse of
@@ -148,14 +164,9 @@ def _project(table, s_min, inv_ds, px, py, s):
     for k in range(px.shape[0]):
         sk = s[k]
         for _ in range(20):
-            u = (sk - s_min) * inv_ds
-            u = min(max(u, 0.0), n - 1e-9)
-            i = int(u)
-            f = u - i
-            rx = table[0, i] + f * (table[0, i + 1] - table[0, i])
-            ry = table[1, i] + f * (table[1, i + 1] - table[1, i])
-            tc = table[2, i] + f * (table[2, i + 1] - table[2, i])
-            ts = table[3, i] + f * (table[3, i + 1] - table[3, i])
+            i, f = grid_cell((sk - s_min) * inv_ds, n)
+            rx, ry = lerp_row(table, 0, i, f), lerp_row(table, 1, i, f)
+            tc, ts = lerp_row(table, 2, i, f), lerp_row(table, 3, i, f)
             ex, ey = px[k] - rx, py[k] - ry
             resid = ex * tc + ey * ts
             drx = (table[0, i + 1] - table[0, i]) * inv_ds
@@ -168,13 +179,9 @@ def _project(table, s_min, inv_ds, px, py, s):
             sk = min(max(sk - step, s_min), s_hi)
             if abs(step) < 1e-12:
                 break
-        u = min(max((sk - s_min) * inv_ds, 0.0), n - 1e-9)
-        i = int(u)
-        f = u - i
-        rx = table[0, i] + f * (table[0, i + 1] - table[0, i])
-        ry = table[1, i] + f * (table[1, i + 1] - table[1, i])
-        nc = table[2, i] + f * (table[2, i + 1] - table[2, i])
-        ns = table[3, i] + f * (table[3, i + 1] - table[3, i])
+        i, f = grid_cell((sk - s_min) * inv_ds, n)
+        rx, ry = lerp_row(table, 0, i, f), lerp_row(table, 1, i, f)
+        nc, ns = lerp_row(table, 2, i, f), lerp_row(table, 3, i, f)
         d[k] = ((px[k] - rx) * -ns + (py[k] - ry) * nc) / (nc * nc + ns * ns)
         s[k] = sk
     return s, d
@@ -252,21 +259,10 @@ def frenet_point(table, s0, inv_ds, s, s_dot, s_ddot, d, d_dot, d_ddot):
     Returns x, y, cos, sin (heading), v, a_lon, a_lat, kappa, one_m_kd, kappa_ref,
     cos_rel, sin_rel (heading relative to Gamma), theta_ref.
     """
-    n = table.shape[1] - 1
-    u = (s - s0) * inv_ds
-    if u < 0.0:
-        u = 0.0
-    elif u > n - 1e-9:
-        u = n - 1e-9
-    i = int(u)
-    f = u - i
-    xr = table[0, i] + f * (table[0, i + 1] - table[0, i])
-    yr = table[1, i] + f * (table[1, i + 1] - table[1, i])
-    tc = table[2, i] + f * (table[2, i + 1] - table[2, i])
-    ts = table[3, i] + f * (table[3, i + 1] - table[3, i])
-    kr = table[4, i] + f * (table[4, i + 1] - table[4, i])
-    dkr = table[5, i] + f * (table[5, i + 1] - table[5, i])
-    th = table[6, i] + f * (table[6, i + 1] - table[6, i])
+    i, f = grid_cell((s - s0) * inv_ds, table.shape[1] - 1)
+    xr, yr = lerp_row(table, 0, i, f), lerp_row(table, 1, i, f)
+    tc, ts = lerp_row(table, 2, i, f), lerp_row(table, 3, i, f)
+    kr, dkr, th = lerp_row(table, 4, i, f), lerp_row(table, 5, i, f), lerp_row(table, 6, i, f)
     one_m_kd = 1.0 - kr * d
     vt = s_dot * one_m_kd
     vn = d_dot

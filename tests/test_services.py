@@ -1,5 +1,4 @@
 """Integration: the four services as real processes over real Zenoh on loopback."""
-import json
 import signal
 import socket
 import time

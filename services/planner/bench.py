@@ -8,7 +8,6 @@ the setting finds nothing feasible (the fixed RL goal can be infeasible in a sce
 """
 from __future__ import annotations
 
-import json
 import os
 import platform
 import sys
@@ -20,6 +19,7 @@ import numpy as np
 from services.planner.config import PlannerConfig
 from services.planner.planner import Planner
 from services.planner.scenes import BENCH_GOAL, SCENES, scene
+from l2s.results import write_json
 
 SETTINGS = ("B800", "B125", "RL", "RL1", "RL2", "RL3")
 FRENETIX_MS = {"800": [48.0, 113.0], "125": [7.0, 15.0]}   # design.md section 4, 2 cores
@@ -83,9 +83,6 @@ def run(reps: int = 200, warmup: int = 20, scenes=SCENES, settings=SETTINGS,
 
 def main(json_path: str | None, reps: int, warmup: int) -> dict:
     res = run(reps, warmup, progress=lambda m: print(m, file=sys.stderr, flush=True))
-    text = json.dumps(res, indent=2)
     if json_path:
-        os.makedirs(os.path.dirname(os.path.abspath(json_path)), exist_ok=True)
-        with open(json_path, "w") as fh:
-            fh.write(text + "\n")
+        write_json(json_path, res)
     return res

@@ -20,10 +20,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from l2s.geometry import ReferencePath, RoadBounds
+from l2s.geometry import ReferencePath, RoadBounds, grid_cell, lerp_row
 from l2s.vehicle import Vehicle
 from services.planner.buffers import (ALAT, ALON, COS, CREL, D, KAPPA, KREF, OMKD, S, SD,
-                                      SREL, V, clamp_index, pick)
+                                      SREL, V, pick)
 
 CLASSES = ("feasible", "invalid", "kinematic", "boundary", "obstacle")
 FEASIBLE, INVALID, KINEMATIC, BOUNDARY, OBSTACLE = range(5)
@@ -80,9 +80,8 @@ def _check(buf, road, s0, inv_ds, lim, flags):
                     dl = d + sa * l1 + sb * l2
                     den = 2.0 * (1.0 - kr * dl)
                     dc = dl - (kr * along * along / den if den != 0.0 else 0.0)
-                    g, f = clamp_index((s + along * inv_omkd - s0) * inv_ds, n_grid)
-                    left = road[0, g] + f * (road[0, g + 1] - road[0, g])
-                    right = road[1, g] + f * (road[1, g + 1] - road[1, g])
+                    g, f = grid_cell((s + along * inv_omkd - s0) * inv_ds, n_grid)
+                    left, right = lerp_row(road, 0, g, f), lerp_row(road, 1, g, f)
                     if not (dc <= left + _TOL and dc >= right - _TOL):
                         bnd = True
         flags[i, 0] = invalid

@@ -9,7 +9,6 @@ reported on its own). Reported: steps per second counting only `step` calls, and
 from __future__ import annotations
 
 import json
-import os
 import sys
 import time
 
@@ -18,6 +17,7 @@ import numpy as np
 from services.planner.buffers import set_planner_threads
 from services.simulator.env import L2SEnv
 from services.simulator.generator import generate_scenario
+from l2s.results import write_json
 
 
 def run(setting: str = "RL", steps: int = 3000, seed: int = 0, pool: int = 200) -> dict:
@@ -61,8 +61,6 @@ def run(setting: str = "RL", steps: int = 3000, seed: int = 0, pool: int = 200) 
 def main(json_path: str | None, setting: str, steps: int) -> dict:
     res = run(setting, steps)
     if json_path:
-        os.makedirs(os.path.dirname(os.path.abspath(json_path)), exist_ok=True)
-        with open(json_path, "w") as fh:
-            json.dump(res, fh, indent=1)
+        write_json(json_path, res)
     print(json.dumps(res, indent=1), file=sys.stdout)
     return res

@@ -29,7 +29,6 @@ import defusedxml.ElementTree as SafeET
 import numpy as np
 from defusedxml import DefusedXmlException
 
-from l2s.geometry import reference_path
 from services.simulator.scenario import EgoStart, Goal, Lane, Obstacle, Scenario, ScenarioError
 
 LANE_CHANGE_PENALTY = 20.0

@@ -21,6 +21,7 @@ from tqdm import tqdm
 from services.planner.planner import Planner
 from services.simulator.episode import OUTCOMES, Episode, EpisodeConfig
 from services.simulator.scenario import Scenario
+from l2s.results import write_json
 
 CLASSES = ("feasible", "invalid", "kinematic", "boundary", "obstacle")
 
@@ -104,9 +105,7 @@ def evaluate(scenarios: Iterable[Callable[[], Scenario]] | list[Scenario], confi
                      "config": asdict(config), "proposer": proposer_id,
                      "python": sys.version.split()[0], "platform": platform.platform()}
     if json_path:
-        os.makedirs(os.path.dirname(os.path.abspath(json_path)), exist_ok=True)
-        with open(json_path, "w") as fh:
-            json.dump(result, fh, indent=1)
+        write_json(json_path, result)
     return result
 
 

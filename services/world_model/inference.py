@@ -61,7 +61,7 @@ class BatchProposer:
     def propose(self, run_ids: list[str], observations: list[dict], is_first: list[bool]
                 ) -> np.ndarray:
         """Goals (n, 3) in the domain for n runs, one forward pass; updates each run's state."""
-        n = len(run_ids)
+        len(run_ids)
         dev = self.device
         obs = {k: torch.as_tensor(np.stack([o[k] for o in observations]), dtype=torch.float32,
                                   device=dev) for k in OBS_KEYS}

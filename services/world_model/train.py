@@ -61,6 +61,7 @@ class Trainer:
     def __init__(self, cfg: WMConfig, out: str, seed: int = 0, device: str | None = None,
                  minutes: float = 60.0, command: str = ""):
         self.cfg, self.out, self.seed, self.minutes = cfg, out, seed, minutes
+        self.t_start = time.time()        # the budget covers set-up (scenario pool) too
         self.device = select_device(device)
         torch.manual_seed(seed)
         np.random.seed(seed)
@@ -174,7 +175,6 @@ class Trainer:
 
     def run(self, resume: bool = False) -> None:
         cfg = self.cfg
-        self.t_start = time.time()
         if resume:
             self.load()
             print(f"resumed at {self.env_steps} env steps, {self.updates} updates, "

@@ -1,0 +1,120 @@
+"""`l2s bench stack`: the closed loop through the services versus in-process.
+
+1. Latency: `latency_runs` scenarios one at a time through a fresh local stack; per cycle the
+   simulator measures observation published -> plan applied (`loop_ms`).
+2. Throughput: an n-scenario suite through the same stack (the simulator runs up to 8 runs
+   concurrently), wall time from POST /suites to done, and its per-cycle loop times.
+3. The same n scenarios in-process (`l2s eval`), wall time.
+"""
+from __future__ import annotations
+
+import json
+import os
+import socket
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+
+from l2s.stack import Stack
+from l2s.results import write_json
+
+
+def _port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _stats(v) -> dict:
+    v = np.asarray(v, float)
+    return {"median": round(float(np.median(v)), 3), "p95": round(float(np.percentile(v, 95)), 3),
+            "p99": round(float(np.percentile(v, 99)), 3), "mean": round(float(v.mean()), 3),
+            "cycles": int(v.size)}
+
+
+def _loop_ms(url: str, run_ids: list[str]) -> list[float]:
+    out = []
+    for rid in run_ids:
+        out += [c["loop_ms"] for c in httpx.get(f"{url}/runs/{rid}/cycles", timeout=30).json()
+                if "loop_ms" in c]
+    return out
+
+
+def _wait(url: str, suite_id: str, progress) -> dict:
+    while True:
+        st = httpx.get(f"{url}/suites/{suite_id}", timeout=30).json()
+        if st["done"]:
+            return st
+        progress(f"  {st['progress']}")
+        time.sleep(2.0)
+
+
+def run(setting: str = "RL2", n: int = 300, seed: int = 0, latency_runs: int = 20,
+        checkpoint: str = "checkpoints/default", progress=print) -> dict:
+    tmp = Path(tempfile.mkdtemp(prefix="l2s-bench-"))
+    stack = Stack(zenoh_port=_port(), http_port=_port(), db_path=str(tmp / "bench.db"),
+                  log_dir=str(tmp / "logs"), checkpoint=checkpoint,
+                  world_model=setting.startswith("RL")).start()
+    try:
+        stack.wait_ready(timeout=180)
+        url = stack.url
+        progress(f"stack up at {url}; latency: {latency_runs} runs one at a time")
+        ids = []
+        for i in range(latency_runs):
+            r = httpx.post(f"{url}/scenarios", json={"setting": setting, "scenario": {
+                "suite": "test", "seed": seed + 1000, "index": i}}, timeout=30).json()
+            while httpx.get(f"{url}/runs/{r['run_id']}", timeout=30).json()["status"] in ("queued", "running"):
+                time.sleep(0.05)
+            ids.append(r["run_id"])
+        latency = _stats(_loop_ms(url, ids))
+        progress(f"latency {latency}; suite of {n}")
+        t0 = time.time()
+        r = httpx.post(f"{url}/suites", json={"settings": [setting], "suite": "test", "n": n,
+                                              "seed": seed}, timeout=60).json()
+        st = _wait(url, r["suite_id"], progress)
+        wall = time.time() - t0
+        runs = httpx.get(f"{url}/runs", params={"suite_id": r["suite_id"], "limit": 1000}).json()
+        suite_loop = _stats(_loop_ms(url, [x["id"] for x in runs]))
+        row = st["table"][0] if st["table"] else {}
+    finally:
+        stack.stop()
+    progress(f"suite done in {wall:.1f} s; in-process eval of the same {n}")
+    from services.planner.buffers import set_planner_threads
+    from services.simulator.episode import EpisodeConfig
+    from services.simulator.evaluate import evaluate
+    from services.simulator.generator import generate_scenario
+
+    set_planner_threads(1)
+    proposer, pid = None, ""
+    if setting.startswith("RL"):
+        from services.world_model.inference import load_proposer
+
+        proposer = load_proposer(checkpoint, "cpu")
+        pid = proposer.checkpoint_id
+    t1 = time.time()
+    facs = [(lambda i=i: generate_scenario("test", seed, i)) for i in range(n)]
+    res = evaluate(facs, EpisodeConfig(setting), f"suite:test:{n}:{seed}", None, proposer, pid,
+                   progress=False)
+    wall_in = time.time() - t1
+    return {
+        "setting": setting, "n": n, "seed": seed, "cpus": os.cpu_count(),
+        "latency_one_run_at_a_time_ms": latency,
+        "stack": {"wall_s": round(wall, 2), "loop_ms": suite_loop,
+                  "success_rate": row.get("success_rate"), "progress": st["progress"]},
+        "in_process": {"wall_s": round(wall_in, 2), "success_rate": res["success_rate"]},
+        "stack_over_in_process_wall": round(wall / wall_in, 2),
+        "targets": {"latency_median_ms": 5.0, "latency_p99_ms": 15.0},
+    }
+
+
+def main(json_path: str | None, setting: str, n: int, checkpoint: str) -> dict:
+    res = run(setting, n, checkpoint=checkpoint,
+              progress=lambda m: print(m, file=sys.stderr, flush=True))
+    if json_path:
+        write_json(json_path, res)
+    print(json.dumps(res, indent=1))
+    return res
