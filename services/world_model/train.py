@@ -32,6 +32,7 @@ from services.world_model.replay import Replay
 from services.world_model.rssm import RSSM
 
 CHECKPOINT_EVERY_S = 300.0
+FINAL_SAVE_RESERVE_S = 15.0      # stop this early so the final checkpoint fits the budget
 LOG_EVERY_S = 30.0
 OBS_KEYS = ("ego", "obstacles", "obstacles_mask", "lanelets", "lanelets_mask")
 
@@ -194,7 +195,7 @@ class Trainer:
             self._record(i, {k: obs[k][i] for k in OBS_KEYS}, np.zeros(3), 0.0, 1.0, 1.0)
         last_log = last_ckpt = time.time()
         metrics: dict = {}
-        budget = self.minutes * 60.0
+        budget = max(self.minutes * 60.0 - FINAL_SAVE_RESERVE_S, 1.0)
         try:
             while self.elapsed() < budget:
                 if len(self.replay) < cfg.prefill:
