@@ -32,6 +32,7 @@ class Stack:
     world_model: bool = True
     checkpoint: str = "checkpoints/default"
     api_token: str | None = None
+    zenoh_mode: str = "peer"     # peers find each other through the router and connect directly
     extra_env: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -46,8 +47,10 @@ class Stack:
     def env(self, replica: str) -> dict:
         env = dict(os.environ)
         env.update({
-            "L2S_ZENOH_MODE": "client", "L2S_ZENOH_CONNECT": f"tcp/127.0.0.1:{self.zenoh_port}",
-            "L2S_ZENOH_LISTEN": "", "L2S_REPLICA": replica, "L2S_DB": self.db_path,
+            "L2S_ZENOH_MODE": self.zenoh_mode,
+            "L2S_ZENOH_CONNECT": f"tcp/127.0.0.1:{self.zenoh_port}",
+            "L2S_ZENOH_LISTEN": "tcp/127.0.0.1:0" if self.zenoh_mode == "peer" else "",
+            "L2S_REPLICA": replica, "L2S_DB": self.db_path,
             "L2S_HOST": "127.0.0.1", "L2S_PORT": str(self.http_port),
             "L2S_CHECKPOINT": self.checkpoint, "L2S_PLANNER_THREADS": "1",
             "L2S_TORCH_THREADS": "1", "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1",

@@ -164,7 +164,10 @@ def test_env_reset_is_seeded():
 
 
 def test_batched_env_steps_and_autoresets():
-    env = BatchedEnv(3, suite="train", seed=1, setting="RL")
+    from services.planner.config import PlannerConfig
+
+    no_fallback = EpisodeConfig("RL", planner=PlannerConfig(fallback_setting=""))
+    env = BatchedEnv(3, suite="train", seed=1, setting="RL", config=no_fallback)
     obs = env.reset()
     assert obs["ego"].shape == (3, 14)
     finished = 0
@@ -173,8 +176,16 @@ def test_batched_env_steps_and_autoresets():
         obs, rew, term, trunc, infos = env.step(acts)
         finished += int(np.sum(term | trunc))
         assert obs["ego"].shape == (3, 14)
-    assert finished >= 3
-    assert any("final_observation" in i for i in infos) or finished > 0
+    assert finished >= 30                            # every step ends an episode here
+    assert all(i["outcome"] == "planner_failure" and "final_observation" in i for i in infos)
+
+
+def test_training_env_penalises_fallback_cycles_and_continues():
+    env = L2SEnv(suite="train", seed=2, setting="RL")
+    env.reset(seed=2)
+    _, reward, term, trunc, info = env.step(np.array([5.0, 15.0, 0.3], np.float32))
+    assert info["stats"]["fallback"] == "uniform" and not (term or trunc)
+    assert reward < -0.9
 
 
 def test_b800_solves_a_small_test_suite():

@@ -29,6 +29,11 @@ TRAJ_KEYS = ("t", "s", "s_dot", "s_ddot", "d", "d_dot", "d_ddot", "x", "y", "psi
              "kappa")
 
 
+def _stamp(msg: dict) -> dict:
+    msg["_received"] = time.time()
+    return msg
+
+
 class PlannerService:
     def __init__(self, bus: Bus, goal_timeout: float = GOAL_TIMEOUT):
         self.bus, self.goal_timeout = bus, goal_timeout
@@ -38,9 +43,10 @@ class PlannerService:
         self.events: queue.Queue = queue.Queue()
         keys = run_keys()
         bus.subscribe(keys["scene"], self._mine(lambda m: self.events.put(("scene", m))), "scene")
-        bus.subscribe(keys["observation"], self._mine(lambda m: self.events.put(("obs", m))),
+        bus.subscribe(keys["observation"], self._mine(lambda m: self.events.put(("obs", _stamp(m)))),
                       "observation")
-        bus.subscribe(keys["goal"], self._mine(lambda m: self.events.put(("goal", m))), "goal")
+        bus.subscribe(keys["goal"], self._mine(lambda m: self.events.put(("goal", _stamp(m)))),
+                      "goal")
         bus.subscribe(keys["result"], lambda _k, m: self.events.put(("done", m)), "result")
 
     def _mine(self, put):
@@ -101,15 +107,16 @@ class PlannerService:
         slot = self.pending.setdefault(key, {"deadline": time.time() + self.goal_timeout})
         slot["obs"] = msg
         if "goal" in slot:
-            self._plan(self.pending.pop(key)["obs"], slot["goal"])
+            self._plan(self.pending.pop(key)["obs"], slot["goal"], slot["goal_msg"])
 
     def _on_goal(self, msg: dict) -> None:
         wire.require(msg, "run_id", "cycle", "goal")
         key = (str(msg["run_id"]), int(msg["cycle"]))
         slot = self.pending.setdefault(key, {"deadline": time.time() + self.goal_timeout})
         slot["goal"] = np.asarray(msg["goal"], float)
+        slot["goal_msg"] = msg
         if "obs" in slot:
-            self._plan(self.pending.pop(key)["obs"], slot["goal"])
+            self._plan(self.pending.pop(key)["obs"], slot["goal"], msg)
 
     def _expire(self) -> None:
         now = time.time()
@@ -119,7 +126,7 @@ class PlannerService:
                 self._reply_error(slot["obs"], f"no goal from world_model within "
                                                f"{self.goal_timeout:.1f} s (world_model unavailable)")
 
-    def _plan(self, msg: dict, goal) -> None:
+    def _plan(self, msg: dict, goal, goal_msg: dict | None = None) -> None:
         run_id = str(msg["run_id"])
         try:
             path, road = self._scene(run_id, str(msg["simulator"]))
@@ -135,9 +142,16 @@ class PlannerService:
         except (ValueError, RuntimeError) as exc:
             return self._reply_error(msg, f"{type(exc).__name__}: {exc}")
         traj = {k: np.asarray(result.trajectory[k], float) for k in TRAJ_KEYS}
+        timing = {"observation_received_at": msg["_received"], "sent_at": time.time()}
+        if goal_msg is not None:
+            timing.update(goal_received_at=goal_msg["_received"],
+                          goal_sent_at=goal_msg.get("sent_at"),
+                          world_model_received_at=goal_msg.get("received_at"),
+                          inference_ms=goal_msg.get("inference_ms"))
         self.bus.publish(run_keys(run_id)["plan"], wire.encode("plan", {
             "run_id": run_id, "cycle": int(msg["cycle"]), "planner": self.bus.replica, "ok": True,
-            "error": None, "trajectory": traj, "stats": result.stats.to_dict()}))
+            "error": None, "trajectory": traj, "stats": result.stats.to_dict(),
+            "timing": timing}))
 
     def _reply_error(self, msg: dict, error: str) -> None:
         self.bus.log("plan_error", level="warning", run_id=msg.get("run_id"), error=error)

@@ -1,14 +1,17 @@
 """`l2s bench env`: in-process environment steps per second for a setting, on one core.
 
-The policy is a fixed nominal goal (0 m, the scenario's desired speed, 1.5 s) with Gaussian
-noise, so episodes end by collisions and goals as they would early in training. As in
-training, the env draws from a pool of pre-generated `train` scenarios (generation time is
-reported on its own). Reported: steps per second counting only `step` calls, and counting
-`reset` (episode set-up on a pooled scenario) too.
+The environment is the training one (setting RL, uniform fallback with the -1 error
+penalty) on a pool of pre-generated `train` scenarios (generation time reported on its own).
+The policy is the shipped agent when a checkpoint exists (its inference is not timed: the
+figure is the environment's cost under a trained policy), else a fixed nominal goal
+(0 m, desired speed, 1.5 s) with noise, whose many infeasible proposals make the planner fall
+back to B800 often. Reported: steps per second counting only `step` calls, counting `reset`
+too, and the share of steps that needed the fallback.
 """
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 
@@ -20,34 +23,59 @@ from services.simulator.generator import generate_scenario
 from l2s.results import write_json
 
 
-def run(setting: str = "RL", steps: int = 3000, seed: int = 0, pool: int = 200) -> dict:
+def run(setting: str = "RL", steps: int = 3000, seed: int = 0, pool: int = 200,
+        checkpoint: str | None = "checkpoints/default") -> dict:
     threads = set_planner_threads(1)
+    proposer = None
+    if checkpoint and os.path.exists(os.path.join(checkpoint, "model.pt")):
+        import torch
+
+        from services.world_model.inference import load_proposer
+
+        torch.set_num_threads(1)
+        proposer = load_proposer(checkpoint, "cpu")
     t_pool = time.perf_counter()
     scenarios = [generate_scenario("train", seed, i).prepare() for i in range(pool)]
     pool_ms = (time.perf_counter() - t_pool) * 1e3 / pool
     env = L2SEnv(suite="train", seed=seed, setting=setting, scenarios=scenarios)
     rng = np.random.default_rng(seed)
     obs, _ = env.reset(seed=seed)
-    step_times, reset_times, episodes = [], [], 0
+    step_times, reset_times, episodes, fallbacks, policy_s = [], [], 0, 0, 0.0
     for _ in range(50):        # warm-up: compile and touch every code path
         _, _, te, tr, _ = env.step(env.action_space.sample())
         if te or tr:
-            env.reset()
+            obs, _ = env.reset()
+    if proposer:
+        proposer.reset()
+    first, reward = True, 0.0
     t_all = time.perf_counter()
     for _ in range(steps):
-        v = env.episode.scenario.desired_speed
-        action = np.array([0.0, v, 1.5]) + rng.normal(0, [0.3, 0.5, 0.1])
+        tp = time.perf_counter()
+        if proposer:
+            action = proposer(obs, reward, first)
+        else:
+            v = env.episode.scenario.desired_speed
+            action = np.array([0.0, v, 1.5]) + rng.normal(0, [0.3, 0.5, 0.1])
+        policy_s += time.perf_counter() - tp
         t0 = time.perf_counter()
-        _, _, te, tr, _ = env.step(np.clip(action, env.action_space.low, env.action_space.high))
+        obs, reward, te, tr, info = env.step(np.clip(action, env.action_space.low,
+                                                     env.action_space.high))
         step_times.append(time.perf_counter() - t0)
+        fallbacks += info["stats"]["fallback"] != "none"
+        first = False
         if te or tr:
             t1 = time.perf_counter()
-            env.reset()
+            obs, _ = env.reset()
             reset_times.append(time.perf_counter() - t1)
             episodes += 1
-    wall = time.perf_counter() - t_all
+            first, reward = True, 0.0
+            if proposer:
+                proposer.reset()
+    wall = time.perf_counter() - t_all - policy_s
     st = np.array(step_times)
     return {"setting": setting, "steps": steps, "episodes": episodes, "planner_threads": threads,
+            "policy": "agent " + proposer.checkpoint_id if proposer else "nominal+noise",
+            "fallback_step_share": round(fallbacks / steps, 4),
             "steps_per_s": round(float(steps / st.sum()), 1),
             "steps_per_s_including_resets": round(steps / wall, 1),
             "step_ms": {"median": round(float(np.median(st)) * 1e3, 4),

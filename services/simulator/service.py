@@ -87,6 +87,23 @@ def observation_message(run: Run, simulator: str) -> bytes:
     })
 
 
+def latency_breakdown(sent: float, timing: dict, received: float, applied: float) -> dict:
+    """Where a cycle's time went (ms), from the timestamps each service adds (one clock on
+    one machine; across machines the differences include clock offsets)."""
+    ms = lambda a, b: None if a is None or b is None else round((b - a) * 1e3, 3)  # noqa: E731
+    out = {"to_planner": ms(sent, timing.get("observation_received_at")),
+           "planner_out": ms(timing.get("sent_at"), received), "apply": ms(received, applied)}
+    if "goal_received_at" in timing:
+        out.update(to_world_model=ms(sent, timing.get("world_model_received_at")),
+                   world_model=ms(timing.get("world_model_received_at"), timing.get("goal_sent_at")),
+                   goal_to_planner=ms(timing.get("goal_sent_at"), timing.get("goal_received_at")),
+                   planning=ms(max(timing["goal_received_at"], timing["observation_received_at"]),
+                               timing.get("sent_at")))
+    else:
+        out["planning"] = ms(timing.get("observation_received_at"), timing.get("sent_at"))
+    return out
+
+
 def result_body(run: Run, simulator: str) -> dict:
     ep = run.episode
     log = ep.ego_log
@@ -220,10 +237,13 @@ class SimulatorService:
             return                                     # stale or foreign
         if not msg["ok"]:
             return self._end(run, f"planner {msg.get('planner')}: {msg.get('error')}")
+        received = time.time()
         traj = {k: np.asarray(v) for k, v in msg["trajectory"].items()}
         stats = dict(msg["stats"])
         reward, _, _, _ = run.episode.apply_plan(traj, stats)
-        stats["loop_ms"] = round((time.time() - run.sent_at) * 1e3, 3)
+        now = time.time()
+        stats["loop_ms"] = round((now - run.sent_at) * 1e3, 3)
+        stats["latency_ms"] = latency_breakdown(run.sent_at, msg.get("timing") or {}, received, now)
         run.reward = reward
         if run.episode.done:
             return self._end(run, None)

@@ -72,7 +72,7 @@ class BatchProposer:
         prev = torch.stack([zero if f else self.prev.get(r, zero)
                             for r, f in zip(run_ids, is_first)], 0)
         first = torch.as_tensor([float(f) for f in is_first], device=dev)
-        post, _ = self.wm.rssm.obs_step(state, prev, self.wm.encode(obs), first, sample=False)
+        post = self.wm.rssm.filter_step(state, prev, self.wm.encode(obs), first)
         action = self.ac.actor.mode(RSSM.feat(post))
         for i, r in enumerate(run_ids):
             self.states[r] = {"h": post["h"][i:i + 1], "z": post["z"][i:i + 1]}

@@ -82,6 +82,18 @@ def reconstruction(proposer: BatchProposer, sequences) -> dict:
 
 
 def latency(proposer: BatchProposer, obs: dict, reps: int = 300) -> dict:
+    """Per batch size, with 1 torch thread (what the service uses) and with all cores."""
+    out = {}
+    cores = torch.get_num_threads()
+    for threads in sorted({1, cores}):
+        torch.set_num_threads(threads)
+        out[f"threads_{threads}"] = _latency(proposer, obs, reps)
+    torch.set_num_threads(cores)
+    out["targets"] = {"batch_1_median_ms": 1.5, "batch_64_over_batch_1_below": 8.0}
+    return out
+
+
+def _latency(proposer: BatchProposer, obs: dict, reps: int) -> dict:
     one = {k: obs[k][0] for k in OBS_KEYS}
     res = {}
     for b in (1, 64):
@@ -98,8 +110,6 @@ def latency(proposer: BatchProposer, obs: dict, reps: int = 300) -> dict:
         res[f"batch_{b}_ms"] = {"median": round(float(np.median(ts)), 4),
                                 "p95": round(float(np.percentile(ts, 95)), 4)}
     res["batch_64_over_batch_1"] = round(res["batch_64_ms"]["median"] / res["batch_1_ms"]["median"], 2)
-    res["targets"] = {"batch_1_median_ms": 1.5, "batch_64_over_batch_1_below": 8.0}
-    res["torch_threads"] = torch.get_num_threads()
     return res
 
 

@@ -61,6 +61,14 @@ class RSSM(nn.Module):
         post = {"h": prior["h"], "z": self._sample(logits, sample), "logits": logits}
         return post, prior
 
+    def filter_step(self, state: dict, action: torch.Tensor, embed: torch.Tensor,
+                    is_first: torch.Tensor) -> dict:
+        """Inference-time obs_step: the posterior only (no prior), most likely z."""
+        keep = (1.0 - is_first.float()).unsqueeze(-1)
+        h = self.gru(self.inp(torch.cat([state["z"] * keep, action * keep], -1)), state["h"] * keep)
+        logits = self._logits(self.post_net(torch.cat([h, embed], -1)))
+        return {"h": h, "z": self._sample(logits, sample=False), "logits": logits}
+
     @staticmethod
     def feat(state: dict) -> torch.Tensor:
         return torch.cat([state["h"], state["z"]], -1)

@@ -38,6 +38,7 @@ class WorldModelService:
             for k in OBS_KEYS:
                 if k not in obs:
                     raise wire.WireError(f"observation.obs lacks {k}")
+            msg["_received"] = time.time()
             self.queue.put(("obs", msg))
 
     def run_forever(self) -> None:
@@ -76,7 +77,8 @@ class WorldModelService:
                 "run_id": str(msg["run_id"]), "cycle": int(msg["cycle"]),
                 "planner": msg["planner"], "goal": np.asarray(goal, float),
                 "checkpoint": self.proposer.checkpoint_id, "batch": len(batch),
-                "inference_ms": round(ms, 3)}))
+                "inference_ms": round(ms, 3), "received_at": msg["_received"],
+                "sent_at": time.time()}))
 
 
 def main() -> None:
