@@ -35,10 +35,6 @@ class Vehicle:
     def half_width(self) -> float:
         return 0.5 * self.width
 
-    @property
-    def circumradius(self) -> float:
-        return math.hypot(self.half_length, self.half_width)
-
     def to_dict(self) -> dict:
         return asdict(self)
 

@@ -173,10 +173,5 @@ class Storage:
         rows = self._rows("SELECT status, COUNT(*) AS n FROM runs GROUP BY status")
         return {r["status"]: r["n"] for r in rows}
 
-    def outcome_counts(self) -> dict[str, int]:
-        rows = self._rows("SELECT outcome, COUNT(*) AS n FROM runs WHERE outcome IS NOT NULL"
-                          " GROUP BY outcome")
-        return {r["outcome"]: r["n"] for r in rows}
-
     def deliveries(self, run_id: str) -> int:
         return self._rows("SELECT COUNT(*) AS n FROM deliveries WHERE run_id=?", (run_id,))[0]["n"]

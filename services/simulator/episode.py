@@ -142,7 +142,7 @@ class Episode:
         s = self.frenet[0]
         theta = float(self.path.heading_at(np.array([s]))[0])
         rel = float(np.arctan2(np.sin(self.cart["psi"] - theta), np.cos(self.cart["psi"] - theta)))
-        ego = obsmod.ego_vector(None, self.frenet, self.path, self.road, self.goal, self.t,
+        ego = obsmod.ego_vector(self.frenet, self.path, self.road, self.goal, self.t,
                                 sc.time_limit, sc.desired_speed, rel)
         present = sc._present[:, i] if len(sc.obstacles) else np.zeros(0, bool)
         obs, obs_mask = obsmod.obstacle_set(

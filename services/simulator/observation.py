@@ -87,7 +87,7 @@ def lanelet_pieces(path, lanes) -> np.ndarray:
     return np.array(rows, dtype=float).reshape(-1, 7)
 
 
-def ego_vector(fr, ego_state, path, road, goal, t, time_limit, desired_speed,
+def ego_vector(ego_state, path, road, goal, t, time_limit, desired_speed,
                heading_rel) -> np.ndarray:
     s, s_dot, s_ddot, d, d_dot, d_ddot = ego_state
     k_here, k_ahead = path.lerp(path.kappa, *path.locate(np.array([s, s + 20.0])))

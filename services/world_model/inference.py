@@ -7,7 +7,6 @@ uses. Proposals are the actor's mode (deterministic evaluation) mapped to the go
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 
 import numpy as np
@@ -99,7 +98,3 @@ class Proposer:
 def load_proposer(path: str, device=None) -> Proposer:
     return Proposer(path, device)
 
-
-def checkpoint_summary(path: str) -> dict:
-    cfg_file = os.path.join(path, "config.json")
-    return json.load(open(cfg_file)) if os.path.exists(cfg_file) else {}
