@@ -74,7 +74,13 @@ def scenario_factories(args):
     if getattr(args, "scenario", None):
         spec = args.scenario
         if spec.endswith(".xml"):
-            return [lambda: load_commonroad(spec)], f"file:{spec}", 1
+            import hashlib
+
+            try:
+                digest = hashlib.sha256(open(spec, "rb").read()).hexdigest()[:12]
+            except OSError as exc:
+                raise CliError(f"--scenario: cannot read {spec}: {exc.strerror}") from None
+            return [lambda: load_commonroad(spec)], f"file:{spec}:{digest}", 1
         parts = spec.split(":")
         if len(parts) != 3 or parts[0] not in SUITE_ID:
             raise CliError(f"--scenario: expected FILE.xml or suite:seed:index, got {spec!r}")

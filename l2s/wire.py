@@ -8,6 +8,7 @@ log and drop such messages instead of crashing.
 """
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import msgpack
@@ -60,7 +61,7 @@ def _unpack(obj: Any) -> Any:
         data = obj["data"]
         if not isinstance(data, (bytes, bytearray)):
             raise WireError("array data must be binary")
-        n = int(np.prod(shape)) if shape else 1
+        n = math.prod(shape)
         if len(data) != n * np.dtype(dt).itemsize:
             raise WireError(f"array data has {len(data)} bytes, shape {shape} of {dt} needs "
                             f"{n * np.dtype(dt).itemsize}")
@@ -95,7 +96,12 @@ def decode(payload: bytes, expect: str | tuple[str, ...] | None = None) -> dict:
     wanted = (expect,) if isinstance(expect, str) else expect
     if kind not in MESSAGE_TYPES or (wanted and kind not in wanted):
         raise WireError(f"unexpected message type {kind!r}" + (f" (expected {wanted})" if wanted else ""))
-    return _unpack(raw)
+    try:
+        return _unpack(raw)
+    except WireError:
+        raise
+    except (ValueError, TypeError, OverflowError, MemoryError) as exc:
+        raise WireError(f"malformed array ({type(exc).__name__}: {exc})") from None
 
 
 def require(msg: dict, *fields: str) -> None:

@@ -87,6 +87,19 @@ def test_oversized_body_is_413(client):
     assert r.status_code == 413 and "exceeds" in r.json()["detail"]
 
 
+def test_oversized_chunked_body_is_413_and_small_chunked_bodies_work(client):
+    def chunks(body: bytes):
+        for i in range(0, len(body), 4096):
+            yield body[i:i + 4096]
+
+    big = b"{" + b" " * 300_000 + b"}"
+    r = client.post("/scenarios", content=chunks(big), headers={"content-type": "application/json"})
+    assert r.status_code == 413
+    ok = client.post("/scenarios", content=chunks(json.dumps(GOOD).encode()),
+                     headers={"content-type": "application/json"})
+    assert ok.status_code == 202
+
+
 def test_unknown_ids_are_404(client):
     for path in ("/runs/nope", "/runs/nope/cycles", "/suites/nope"):
         r = client.get(path)

@@ -49,7 +49,7 @@ def test_sat_agrees_with_fcl_on_random_pairs():
 def test_sat_agrees_with_fcl_just_apart_and_just_overlapping(gap):
     rng = np.random.default_rng(1 if gap > 0 else 2)
     ours, ref = _both(_near_touching_pairs(rng, 1000, gap))
-    assert ours.all() == (gap < 0) and np.array_equal(ours, ref)
+    assert (ours.all() if gap < 0 else not ours.any()) and np.array_equal(ours, ref)
 
 
 def test_exact_touching_counts_as_overlap_like_fcl():

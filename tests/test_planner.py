@@ -116,11 +116,17 @@ def test_chosen_trajectory_is_the_feasible_argmin():
 
 def test_choice_does_not_depend_on_which_goal_proposed_it():
     prob = scene("straight4")
-    a = Planner().plan(prob, "RL3", (2.0, 9.0, 1.5))
-    b = Planner().plan(prob, "RL3", (2.0, 9.0, 1.5))
-    assert a.stats.chosen_goal == b.stats.chosen_goal
-    # the chosen goal re-planned as a single RL goal is feasible and costs the same
+    planner = Planner()
+    a = planner.plan(prob, "RL3", (2.0, 9.0, 1.5))
+    # the same candidates proposed in another order (another goal first) give the same choice
+    goals = np.array(a.goals)[np.random.default_rng(3).permutation(len(a.goals))]
+    obs_t = obstacle_table(prob.obstacles.poses, prob.obstacles.dims)
+    ev = planner.evaluate(prob, goals, {}, obs_t)
+    chosen, _ = planner._select(prob, ev, {}, obs_t)
+    assert np.allclose(goals[chosen], a.stats.chosen_goal)
+    # and the chosen goal re-planned as a single RL goal is feasible and costs the same
     c = Planner().plan(prob, "RL", a.stats.chosen_goal)
+    assert c.stats.chosen_class == "feasible"
     assert c.stats.chosen_cost["total"] == pytest.approx(a.stats.chosen_cost["total"])
 
 

@@ -55,6 +55,8 @@ def test_arrays_travel_as_typed_binary():
      "needs"),
     (msgpack.packb({"v": 1, "type": "goal", "goal": {"dtype": "object", "shape": [1], "data": b"1"}}),
      "not allowed"),
+    (msgpack.packb({"v": 1, "type": "goal", "goal": {"dtype": "<f8", "shape": [2 ** 32, 2 ** 32],
+                                                     "data": b""}}), "needs"),
 ])
 def test_malformed_messages_raise_wire_errors(payload, reason):
     with pytest.raises(wire.WireError, match=reason):

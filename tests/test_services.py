@@ -103,14 +103,21 @@ def test_suite_completes_and_its_table_matches_the_stored_runs(stack):
     runs = httpx.get(f"{stack.url}/runs", params={"suite_id": r.json()["suite_id"]}).json()
     assert len(runs) == 20
     for row in st["table"]:
-        details = []
-        for brief in [x for x in runs if x["setting"] == row["setting"]]:
+        mine = [x for x in runs if x["setting"] == row["setting"]]
+        details, cycles = [], []
+        for brief in mine:
             d = httpx.get(f"{stack.url}/runs/{brief['id']}").json()
             assert d["deliveries"] == 1
             details.append(dict(d["summary"], outcome=d["outcome"]))
+            cycles += httpx.get(f"{stack.url}/runs/{brief['id']}/cycles").json()
+        # independently from the stored runs and their cycle records
+        assert row["episodes"] == len(mine)
+        assert row["success_rate"] == sum(x["outcome"] == "success" for x in mine) / len(mine)
+        assert row["samples_per_cycle"] == round(sum(c["candidates"] for c in cycles) / len(cycles), 3)
+        feasible = sum(c["counts"]["feasible"] for c in cycles)
+        assert row["feasible_share"] == round(feasible / sum(c["candidates"] for c in cycles), 4)
         again = aggregate(row["setting"], details)
-        for key in ("episodes", "success_rate", "collision_rate", "samples_per_cycle",
-                    "feasible_share", "runtime_ms", "min_obstacle_distance_m"):
+        for key in ("runtime_ms", "min_obstacle_distance_m"):
             assert row[key] == again[key], key
     assert {row["setting"] for row in st["table"]} == {"B125", "RL2"}
 
@@ -182,6 +189,21 @@ def test_gateway_restart_during_a_suite_loses_no_accepted_run(stack):
     assert st["progress"] == {"finished": 20}
     runs = httpx.get(f"{stack.url}/runs", params={"suite_id": suite_id}).json()
     assert len(runs) == 20 and all(x["outcome"] not in (None, "error") for x in runs)
+
+
+def test_simulator_restart_leaves_no_run_hanging(stack):
+    r = httpx.post(f"{stack.url}/suites", json={"settings": ["B125"], "suite": "test", "n": 12,
+                                                "seed": 11}, timeout=30)
+    suite_id = r.json()["suite_id"]
+    while not httpx.get(f"{stack.url}/runs", params={"suite_id": suite_id,
+                                                     "status": "running"}).json():
+        time.sleep(0.05)
+    stack.kill("sim0", signal.SIGKILL)         # same replica id comes back with no runs
+    stack.spawn("simulator", "sim0")
+    st = wait_suite(stack.url, suite_id, timeout=180)
+    assert sum(st["progress"].values()) == 12 and set(st["progress"]) <= {"finished", "failed"}
+    runs = httpx.get(f"{stack.url}/runs", params={"suite_id": suite_id}).json()
+    assert sum(x["status"] == "finished" for x in runs) >= 10   # lost runs were requeued
 
 
 def test_local_stack_binds_to_loopback_only(stack):

@@ -138,8 +138,13 @@ def test_device_selection():
     auto = select_device(None)
     assert auto.type == ("cuda" if torch.cuda.is_available() else "cpu")
     if torch.cuda.is_available():
-        wm, _ = build(TINY, select_device("cuda"))
+        dev = select_device("cuda")
+        wm, ac = build(TINY, dev)
         assert next(wm.parameters()).is_cuda
+        batch = to_torch(fake_replay().sample(TINY.batch, TINY.seq), dev)
+        loss, post, _ = wm.loss(batch)
+        a_loss, c_loss, _ = ac.losses(wm, post, batch["cont"])   # a full update on the GPU
+        (loss + a_loss + c_loss).backward()
     else:
         with pytest.raises(ValueError, match="no CUDA device"):
             select_device("cuda")

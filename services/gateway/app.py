@@ -47,25 +47,33 @@ class BodyLimit:
                     return await too_big(scope, receive, send)
             except ValueError:
                 return await JSONResponse({"detail": "invalid Content-Length"}, 400)(scope, receive, send)
-        seen = 0
-
-        async def limited():
-            nonlocal seen
+        if length is not None:
+            return await self.app(scope, receive, send)
+        # no Content-Length (chunked): read it here, up to the limit, then replay it
+        chunks, seen, more = [], 0, True
+        while more:
             msg = await receive()
-            if msg["type"] == "http.request":
-                seen += len(msg.get("body", b""))
-                if seen > self.limit:
-                    raise _TooLarge()
-            return msg
+            if msg["type"] != "http.request":
+                return await self.app(scope, _replay([msg], receive), send)
+            chunks.append(msg.get("body", b""))
+            seen += len(chunks[-1])
+            more = msg.get("more_body", False)
+            if seen > self.limit:
+                return await too_big(scope, receive, send)
+        body = b"".join(chunks)
+        await self.app(scope, _replay([{"type": "http.request", "body": body, "more_body": False}],
+                                      receive), send)
 
-        try:
-            await self.app(scope, limited, send)
-        except _TooLarge:
-            await too_big(scope, receive, send)
 
+def _replay(messages, receive):
+    """A receive() that hands out the buffered messages, then defers to the real one."""
+    queue = list(messages)
 
-class _TooLarge(Exception):
-    pass
+    async def replayed():
+        if queue:
+            return queue.pop(0)
+        return await receive()
+    return replayed
 
 
 def create_app(settings: Settings, storage: Storage, metrics: Metrics, alive=None) -> FastAPI:
@@ -103,6 +111,9 @@ def create_app(settings: Settings, storage: Storage, metrics: Metrics, alive=Non
                 sc = load_commonroad_bytes(req.scenario.commonroad_xml.encode(), label)
             except ScenarioError as exc:
                 raise HTTPException(422, f"scenario.commonroad_xml: {exc}") from None
+            except Exception as exc:   # never a 500 for a document we cannot use
+                raise HTTPException(422, f"scenario.commonroad_xml: {label}: cannot use it "
+                                         f"({type(exc).__name__})") from None
             name = sc.name
         else:
             name = f"{req.scenario.suite}-{req.scenario.seed}-{req.scenario.index:04d}"

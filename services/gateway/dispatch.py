@@ -20,6 +20,7 @@ from services.gateway.storage import Storage
 
 STALE_S = 5.0
 TICK_S = 0.2
+MAX_ATTEMPTS = 3
 
 
 class Dispatcher:
@@ -28,6 +29,8 @@ class Dispatcher:
         self.simulators: set[str] = set()
         self.lock = threading.Lock()
         self.missing_since: dict[str, float] = {}
+        self.held: dict[str, set[str]] = {}        # simulator -> run ids it reported holding
+        self.sticky: dict[str, str] = {}           # run -> simulator that got an unanswered start
         self.thread = threading.Thread(target=self.loop, name="dispatcher", daemon=True)
         bus.watch_alive("simulator", self._track)
 
@@ -63,6 +66,13 @@ class Dispatcher:
             if not free:
                 return
             sim = min(free, key=lambda s: (load[s], s))
+            # a start that went unanswered may still have been accepted: ask the same replica
+            # again (it deduplicates by run id) as long as it is alive
+            prior = self.sticky.get(run["id"])
+            if prior in sims:
+                if load[prior] >= self.capacity:
+                    continue
+                sim = prior
             body = {"run_id": run["id"], "setting": run["setting"],
                     "scenario": json.loads(run["scenario"]), "replan_steps": run["replan_steps"]}
             scen = body["scenario"]
@@ -71,6 +81,7 @@ class Dispatcher:
                                     "name": scen.get("name") or "upload.xml"}
             else:
                 body["scenario"] = {"kind": "generated", **scen}
+            self.sticky[run["id"]] = sim
             replies = self.bus.query(sim_keys(sim)["start"], wire.encode("start", body), timeout=5.0)
             if not replies:
                 load[sim] = self.capacity          # unresponsive: try it again next tick
@@ -78,10 +89,12 @@ class Dispatcher:
             reply = wire.decode(replies[0], "start_reply")
             if reply["accepted"]:
                 self.storage.mark_running(run["id"], sim)
+                self.sticky.pop(run["id"], None)
                 load[sim] += 1
             elif reply.get("busy"):
                 load[sim] = self.capacity
             else:
+                self.sticky.pop(run["id"], None)
                 self.storage.mark_failed(run["id"], f"rejected by simulator: {reply.get('error')}")
                 self.metrics.runs.labels(outcome="rejected").inc()
 
@@ -92,11 +105,16 @@ class Dispatcher:
             except wire.WireError as exc:
                 self.bus.log("dropped_results", level="warning", reason=str(exc))
                 continue
+            self.held[str(msg.get("simulator"))] = {str(i) for i in msg.get("held", [])}
             stored = []
             for body in msg.get("results", []):
-                if self.storage.store_result(body):
-                    self.metrics.observe_result(body)
-                stored.append(str(body["run_id"]))
+                try:
+                    if self.storage.store_result(body):
+                        self.metrics.observe_result(body)
+                except Exception as exc:   # one bad result must not block the rest: log, ack
+                    self.bus.log("result_unstorable", level="error", run_id=body.get("run_id"),
+                                 error=f"{type(exc).__name__}: {exc}")
+                stored.append(str(body.get("run_id")))
             if stored:
                 self.bus.query(sim_keys(str(msg["simulator"]))["ack"],
                                wire.encode("ack", {"run_ids": stored}), timeout=2.0)
@@ -107,7 +125,9 @@ class Dispatcher:
             alive = set(self.simulators)
         stale = []
         for r in self.storage.running():
-            if r["simulator"] in alive:
+            held = self.held.get(r["simulator"])
+            # alive and holding the run (or not heard from yet): fine
+            if r["simulator"] in alive and (held is None or r["id"] in held):
                 self.missing_since.pop(r["id"], None)
                 continue
             first = self.missing_since.setdefault(r["id"], now)
@@ -116,4 +136,4 @@ class Dispatcher:
                 self.missing_since.pop(r["id"], None)
         if stale:
             self.bus.log("requeued", runs=stale)
-            self.storage.requeue(stale)
+            self.storage.requeue(stale, MAX_ATTEMPTS)

@@ -96,8 +96,14 @@ class Storage:
                             " finished_at=? WHERE id=? AND status IN ('queued', 'running')",
                             (reason, time.time(), run_id))
 
-    def requeue(self, run_ids: list[str]) -> None:
+    def requeue(self, run_ids: list[str], max_attempts: int = 3) -> None:
+        """Back to the queue, unless it was already dispatched max_attempts times."""
         with self.lock:
+            self.db.executemany(
+                "UPDATE runs SET status='failed', outcome='error', finished_at=?, reason="
+                "'lost by its simulator ' || attempts || ' times' WHERE id=? AND"
+                " status='running' AND attempts>=?",
+                [(time.time(), i, max_attempts) for i in run_ids])
             self.db.executemany("UPDATE runs SET status='queued', simulator=NULL WHERE id=?"
                                 " AND status='running'", [(i,) for i in run_ids])
 

@@ -22,9 +22,6 @@ from services.planner.generation import generate, time_grid, trajectory
 from services.planner.problem import PlanningProblem
 from services.planner.sampling import parse_setting, sample_goals, uniform_goals
 
-MAX_FCL_RETRIES = 8
-
-
 @dataclass
 class CycleStats:
     """Plain per-cycle record (JSON-ready via to_dict)."""
@@ -106,7 +103,7 @@ class Planner:
         chosen, traj = None, None
         if feasible.size:
             order = feasible[np.argsort(ev["cost"][feasible], kind="stable")]
-            tries = order[:MAX_FCL_RETRIES] if self.config.verify_with_fcl else order[:1]
+            tries = order if self.config.verify_with_fcl else order[:1]
             for idx in tries:
                 traj = trajectory(problem.path, problem.ego.as_tuple(), ev["goals"][idx], self.t)
                 if not self.config.verify_with_fcl or verify_trajectory_fcl(

@@ -39,6 +39,7 @@ class PlannerService:
         self.bus, self.goal_timeout = bus, goal_timeout
         self.planner = Planner()
         self.scenes: OrderedDict[str, tuple] = OrderedDict()
+        self.rngs: dict[str, np.random.Generator] = {}
         self.pending: dict[tuple[str, int], dict] = {}
         self.events: queue.Queue = queue.Queue()
         keys = run_keys()
@@ -69,7 +70,9 @@ class PlannerService:
             self.scenes.popitem(last=False)
 
     def _scene(self, run_id: str, simulator: str):
-        if run_id not in self.scenes:
+        if run_id in self.scenes:
+            self.scenes.move_to_end(run_id)
+        else:
             replies = self.bus.query(f"{sim_keys(simulator)['scene']}/{run_id}", timeout=2.0)
             if not replies:
                 raise RuntimeError(f"no scene for run {run_id} from simulator {simulator}")
@@ -93,6 +96,7 @@ class PlannerService:
                 elif kind == "done":
                     run_id = str(msg.get("run_id"))
                     self.scenes.pop(run_id, None)
+                    self.rngs.pop(run_id, None)
                     self.bus.forget_publishers(f"l2s/run/{run_id}/")
             except Exception as exc:
                 self.bus.log("worker_error", level="error", error=f"{type(exc).__name__}: {exc}")
@@ -136,8 +140,9 @@ class PlannerService:
                 obstacles=Obstacles(np.asarray(pred["poses"], float).reshape(-1, self.planner.t.size, 3),
                                     np.asarray(pred["dims"], float).reshape(-1, 2)),
                 desired_speed=float(msg["desired_speed"]))
-            if int(msg["cycle"]) == 0:
-                self.planner.reseed(zlib.crc32(run_id.encode()))
+            # one generator per run (the `random` setting), seeded from the run id
+            rng = self.rngs.setdefault(run_id, np.random.default_rng(zlib.crc32(run_id.encode())))
+            self.planner.rng = rng
             result = self.planner.plan(problem, str(msg["setting"]), goal)
         except (ValueError, RuntimeError) as exc:
             return self._reply_error(msg, f"{type(exc).__name__}: {exc}")

@@ -77,7 +77,12 @@ def load_commonroad_bytes(data: bytes, name: str = "upload.xml") -> Scenario:
     if not pps.planning_problem_dict:
         raise ScenarioError(f"{name}: no planning problem")
     pp = pps.planning_problem_dict[sorted(pps.planning_problem_dict)[0]]
-    return _from_commonroad(cr, pp, name)
+    try:
+        return _from_commonroad(cr, pp, name)
+    except ScenarioError:
+        raise
+    except Exception as exc:  # geometry of odd maps: report, never a traceback
+        raise ScenarioError(f"{name}: cannot use it ({type(exc).__name__}: {exc})") from None
 
 
 def _lanes(net) -> dict[int, Lane]:

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from l2s.boxes import box_corners, footprint_collides
+from l2s.boxes import box_corners, box_distance, footprint_collides
 from l2s.geometry import cartesian_to_frenet_state
 from services.planner.config import PlannerConfig
 from services.planner.planner import Planner, PlanResult
@@ -170,9 +170,6 @@ class Episode:
         s_before = self.frenet[0]
         if stats["fallback"] == "brake":
             return self._finish("planner_failure", s_before, stats)
-        if stats["min_obstacle_distance"] is not None:
-            self.min_obstacle_distance = min(self.min_obstacle_distance,
-                                             stats["min_obstacle_distance"])
         k_max = self.config.replan_steps
         tracked = (track_single_track(self.cart, traj, k_max, self.scenario.dt, self.vehicle)
                    if self.config.tracking == "single_track" else None)
@@ -201,10 +198,17 @@ class Episode:
         c = self.cart
         poses, speed, present = self.scenario.obstacle_state(self.step_index)
         idx = np.flatnonzero(present)
-        if idx.size and footprint_collides(c["x"], c["y"], c["psi"], self.vehicle.length,
-                                           self.vehicle.width, poses[idx],
-                                           self.scenario.obstacle_dims[idx]):
-            return "collision"
+        if idx.size:
+            dims = self.scenario.obstacle_dims[idx]
+            # clearance of the executed footprint (what the car drove, not what was planned)
+            dist = box_distance(c["x"], c["y"], np.cos(c["psi"]), np.sin(c["psi"]),
+                                self.vehicle.half_length, self.vehicle.half_width,
+                                poses[idx, 0], poses[idx, 1], np.cos(poses[idx, 2]),
+                                np.sin(poses[idx, 2]), 0.5 * dims[:, 0], 0.5 * dims[:, 1])
+            self.min_obstacle_distance = min(self.min_obstacle_distance, float(dist.min()))
+            if footprint_collides(c["x"], c["y"], c["psi"], self.vehicle.length,
+                                  self.vehicle.width, poses[idx], dims):
+                return "collision"
         if self._off_road():
             return "boundary"
         s, d = self.frenet[0], self.frenet[3]

@@ -32,8 +32,10 @@ OUTBOX_REPLY_MAX = 20
 @dataclass
 class Run:
     run_id: str
-    episode: Episode
+    episode: Episode | None          # None until the worker has built the scenario
     setting: str
+    spec: dict = field(default_factory=dict)
+    replan_steps: int = 1
     planner: str = ""
     cycle: int = 0
     deadline: float = 0.0
@@ -104,8 +106,26 @@ def latency_breakdown(sent: float, timing: dict, received: float, applied: float
     return out
 
 
-def result_body(run: Run, simulator: str) -> dict:
+def failed_summary(run: Run, reason: str) -> dict:
+    """The summary of a run that ended before its episode existed (bad scenario, crash)."""
+    spec = run.spec or {}
+    name = (f"{spec.get('suite')}-{spec.get('seed')}-{int(spec.get('index', 0)):04d}"
+            if spec.get("kind") == "generated" else str(spec.get("name") or "upload.xml"))
+    return {"scenario": name, "setting": run.setting, "outcome": "error", "reason": reason,
+            "cycles": 0, "time": 0.0, "speed_at_s": {"3": None, "5": None, "7": None},
+            "min_obstacle_distance_m": None, "candidates": 0,
+            "counts": {k: 0 for k in ("feasible", "invalid", "kinematic", "boundary", "obstacle")},
+            "fallback_cycles": 0, "runtime_ms": []}
+
+
+def result_body(run: Run, simulator: str, reason: str = "") -> dict:
     ep = run.episode
+    if ep is None:
+        summary = failed_summary(run, reason)
+        return {"run_id": run.run_id, "simulator": simulator, "planner": run.planner,
+                "setting": run.setting, "scenario": summary["scenario"], "outcome": "error",
+                "reason": reason, "summary": summary, "cycles": [], "trajectory": {},
+                "started_at": run.started_at, "finished_at": time.time()}
     log = ep.ego_log
     traj = {k: np.array([r[k] for r in log], float) for k in ("t", "x", "y", "psi", "v", "a", "s", "d")}
     return {"run_id": run.run_id, "simulator": simulator, "planner": run.planner,
@@ -138,36 +158,44 @@ class SimulatorService:
 
     # ---------------------------------------------------------------- queries
     def on_start(self, _key, msg) -> bytes:
+        """Validate cheaply, take a slot and reply at once; the worker builds the scenario
+        (CommonRoad parsing can take a second), so a dispatcher never times out on a run
+        this replica has in fact accepted."""
         if msg is None or msg.get("type") != "start":
             raise wire.WireError("start query needs a start message")
         wire.require(msg, "run_id", "setting", "scenario")
         run_id = str(msg["run_id"])
         reply = lambda ok, error=None, busy=False: wire.encode(  # noqa: E731
             "start_reply", {"run_id": run_id, "accepted": ok, "busy": busy, "error": error})
+        try:
+            setting = str(msg["setting"])
+            parse_setting(setting)
+            spec = dict(msg["scenario"])
+            if spec.get("kind") not in ("generated", "commonroad"):
+                raise ValueError(f"scenario.kind must be generated or commonroad, got "
+                                 f"{spec.get('kind')!r}")
+            steps = int(msg.get("replan_steps", 1))
+        except Exception as exc:
+            self.bus.log("start_rejected", level="warning", run_id=run_id, reason=str(exc))
+            return reply(False, str(exc))
         with self.lock:
             if run_id in self.runs or run_id in self.outbox:
                 return reply(True)                      # idempotent re-dispatch
             if len(self.runs) >= self.concurrency:
                 return reply(False, "simulator at capacity", busy=True)
-        try:
-            setting = str(msg["setting"])
-            parse_setting(setting)
-            scenario = build_scenario(msg["scenario"])
-            config = EpisodeConfig(setting=setting, replan_steps=int(msg.get("replan_steps", 1)))
-            episode = Episode(scenario, config)
-        except (ValueError, KeyError, TypeError) as exc:
-            self.bus.log("start_rejected", level="warning", run_id=run_id, reason=str(exc))
-            return reply(False, str(exc))
-        with self.lock:
-            self.runs[run_id] = Run(run_id, episode, setting)
+            self.runs[run_id] = Run(run_id, None, setting, spec, steps)
         self.events.put(("begin", run_id))
-        self.bus.log("run_accepted", run_id=run_id, setting=setting, scenario=scenario.name)
+        self.bus.log("run_accepted", run_id=run_id, setting=setting)
         return reply(True)
 
     def on_results(self, _key, _msg) -> bytes:
+        """Unacknowledged results (a page of them) and the ids of every run this replica
+        holds, so the gateway can requeue runs a restarted simulator no longer knows."""
         with self.lock:
             items = list(self.outbox.values())[:OUTBOX_REPLY_MAX]
-        return wire.encode("results", {"simulator": self.bus.replica, "results": items})
+            held = list(self.runs) + list(self.outbox)
+        return wire.encode("results", {"simulator": self.bus.replica, "results": items,
+                                       "held": held})
 
     def on_ack(self, _key, msg) -> bytes:
         if msg is None or msg.get("type") != "ack":
@@ -187,8 +215,9 @@ class SimulatorService:
         return scene_message(run, self.bus.replica)
 
     def on_plan(self, _key, msg) -> None:
-        wire.require(msg, "run_id", "cycle", "ok")
-        if str(msg["run_id"]) in self.runs:
+        wire.require(msg, "run_id", "cycle", "ok", "planner")
+        run = self.runs.get(str(msg["run_id"]))
+        if run is not None and msg["planner"] == run.planner:   # only the assigned planner
             self.events.put(("plan", msg))
 
     # ----------------------------------------------------------------- worker
@@ -198,30 +227,42 @@ class SimulatorService:
                 kind, item = self.events.get(timeout=0.05)
             except queue.Empty:
                 kind, item = None, None
+            run_id = item if kind == "begin" else (item or {}).get("run_id")
             try:
                 if kind == "begin":
                     self._begin(item)
                 elif kind == "plan":
                     self._on_plan(item)
-            except Exception as exc:
-                self.bus.log("worker_error", level="error", error=f"{type(exc).__name__}: {exc}")
+            except Exception as exc:   # the run fails with the reason; the worker lives on
+                self.bus.log("worker_error", level="error", run_id=run_id,
+                             error=f"{type(exc).__name__}: {exc}")
+                run = self.runs.get(str(run_id))
+                if run is not None:
+                    self._end(run, f"simulator error: {type(exc).__name__}: {exc}")
             self._check_deadlines()
 
     def _begin(self, run_id: str) -> None:
         run = self.runs.get(run_id)
         if run is None:
             return
+        try:
+            scenario = build_scenario(run.spec)
+            run.episode = Episode(scenario, EpisodeConfig(setting=run.setting,
+                                                          replan_steps=run.replan_steps))
+        except Exception as exc:
+            return self._end(run, f"scenario: {exc}")
         with self.lock:
             planners = sorted(self.planners)
             have_wm = bool(self.world_models)
+            others = [r.planner for r in self.runs.values()]
         if run.setting.startswith("RL") and not have_wm:
             return self._end(run, "world_model unavailable: RL settings need a live world_model")
         if not planners:
             return self._end(run, "no planner available")
         load = {p: 0 for p in planners}
-        for r in self.runs.values():
-            if r.planner in load:
-                load[r.planner] += 1
+        for p in others:
+            if p in load:
+                load[p] += 1
         run.planner = min(planners, key=lambda p: (load[p], p))
         self.bus.publish(run_keys(run_id)["scene"], scene_message(run, self.bus.replica))
         self._send_observation(run)
@@ -252,23 +293,25 @@ class SimulatorService:
 
     def _check_deadlines(self) -> None:
         now = time.time()
-        for run in list(self.runs.values()):
+        with self.lock:
+            runs = list(self.runs.values())
+        for run in runs:
             if run.deadline and now > run.deadline:
                 self._end(run, f"no plan from planner {run.planner} within "
                                f"{self.plan_timeout:.1f} s (planner unavailable)")
 
     def _end(self, run: Run, error: str | None) -> None:
-        if error is not None:
+        if error is not None and run.episode is not None:
             run.episode.abort(error)
-        body = result_body(run, self.bus.replica)
+        body = result_body(run, self.bus.replica, error or "")
         with self.lock:
             self.runs.pop(run.run_id, None)
             self.outbox[run.run_id] = body
         run.deadline = 0.0
         self.bus.publish(run_keys(run.run_id)["result"], wire.encode("result", body))
         self.bus.forget_publishers(f"l2s/run/{run.run_id}/")
-        self.bus.log("run_finished", run_id=run.run_id, outcome=run.episode.outcome,
-                     reason=run.episode.reason, cycles=len(run.episode.cycles))
+        self.bus.log("run_finished", run_id=run.run_id, outcome=body["outcome"],
+                     reason=body["reason"], cycles=len(body["cycles"]))
 
 
 def main() -> None:

@@ -117,7 +117,7 @@ class ActorCritic(nn.Module):
         with torch.no_grad():
             disc = torch.cat([first_cont.reshape(1, -1), cfg.gamma * cont[:-1]], 0)
             weight = torch.cumprod(disc, 0)
-            lo, hi = torch.quantile(ret.detach().flatten(), torch.tensor([0.05, 0.95]))
+            lo, hi = torch.quantile(ret.detach().flatten(), torch.tensor([0.05, 0.95], device=ret.device))
             self.ret_scale.mul_(cfg.return_ema).add_((1 - cfg.return_ema) * (hi - lo))
             scale = torch.clamp(self.ret_scale, min=1.0)
         actor_loss = -(weight * (ret / scale + cfg.entropy * traj["entropy"])).mean()

@@ -7,6 +7,7 @@ run's result is published. Device: $L2S_DEVICE (cpu | cuda; default cuda when pr
 """
 from __future__ import annotations
 
+import collections
 import os
 import queue
 import time
@@ -21,11 +22,29 @@ from services.world_model.inference import OBS_KEYS, BatchProposer
 MAX_BATCH = 64
 
 
+class _RecentSet:
+    """Ids of recently finished runs (bounded), to ignore their late observations."""
+
+    def __init__(self, size: int):
+        self.order: collections.deque = collections.deque(maxlen=size)
+        self.items: set = set()
+
+    def add(self, item) -> None:
+        if len(self.order) == self.order.maxlen:
+            self.items.discard(self.order[0])
+        self.order.append(item)
+        self.items.add(item)
+
+    def __contains__(self, item) -> bool:
+        return item in self.items
+
+
 class WorldModelService:
     def __init__(self, bus: Bus, checkpoint: str, device: str | None = None):
         self.bus = bus
         self.proposer = BatchProposer(checkpoint, device)
         self.queue: queue.Queue = queue.Queue()
+        self.finished = _RecentSet(4096)
         bus.subscribe(run_keys()["observation"], self.on_observation, "observation")
         bus.subscribe(run_keys()["result"], lambda _k, m: self.queue.put(("done", m)), "result")
         bus.log("checkpoint_loaded", checkpoint=checkpoint, id=self.proposer.checkpoint_id,
@@ -33,7 +52,7 @@ class WorldModelService:
 
     def on_observation(self, _key, msg: dict) -> None:
         wire.require(msg, "run_id", "cycle", "setting", "obs", "planner", "is_first")
-        if str(msg["setting"]).startswith("RL"):
+        if str(msg["setting"]).startswith("RL") and str(msg["run_id"]) not in self.finished:
             obs = msg["obs"]
             for k in OBS_KEYS:
                 if k not in obs:
@@ -53,18 +72,18 @@ class WorldModelService:
                     items.append(self.queue.get_nowait())
                 except queue.Empty:
                     break
-            batch = []
-            for kind, msg in items:
-                if kind == "done":
-                    self.proposer.drop(str(msg.get("run_id")))
-                else:
-                    batch.append(msg)
+            done = {str(m.get("run_id")) for kind, m in items if kind == "done"}
+            batch = [m for kind, m in items if kind == "obs" and str(m["run_id"]) not in done]
             if batch:
                 try:
                     self._propose(batch)
                 except Exception as exc:
                     self.bus.log("inference_error", level="error",
                                  error=f"{type(exc).__name__}: {exc}")
+            for run_id in done:          # after the batch, so no late observation revives it
+                self.proposer.drop(run_id)
+                self.finished.add(run_id)
+                self.bus.forget_publishers(f"l2s/run/{run_id}/")
 
     def _propose(self, batch: list[dict]) -> None:
         t0 = time.perf_counter()
