@@ -1,7 +1,9 @@
 """`l2s bench stack`: the closed loop through the services versus in-process.
 
 1. Latency: `latency_runs` scenarios one at a time through a fresh local stack; per cycle the
-   simulator measures observation published -> plan applied (`loop_ms`).
+   simulator measures observation built and published -> plan applied (`loop_ms`), and the median of
+   each segment of it (`latency_ms`: to_world_model, world_model (of it inference),
+   goal_to_planner, planning, planner_out, apply; to_planner runs beside the world model).
 2. Throughput: an n-scenario suite through the same stack (the simulator runs up to 8 runs
    concurrently), wall time from POST /suites to done, and its per-cycle loop times.
 3. The same n scenarios in-process (`l2s eval`), wall time.
@@ -36,17 +38,27 @@ def _stats(v) -> dict:
             "cycles": int(v.size)}
 
 
-def _loop_ms(url: str, run_ids: list[str]) -> list[float]:
+def _cycles(http: httpx.Client, url: str, run_ids: list[str]) -> list[dict]:
     out = []
     for rid in run_ids:
-        out += [c["loop_ms"] for c in httpx.get(f"{url}/runs/{rid}/cycles", timeout=30).json()
-                if "loop_ms" in c]
+        out += [c for c in http.get(f"{url}/runs/{rid}/cycles").json() if "loop_ms" in c]
     return out
 
 
-def _wait(url: str, suite_id: str, progress) -> dict:
+def _breakdown(cycles: list[dict]) -> dict:
+    """Median ms of each segment the simulator records per cycle (`latency_ms`)."""
+    keys = sorted({k for c in cycles for k in (c.get("latency_ms") or {})})
+    out = {}
+    for k in keys:
+        v = [c["latency_ms"][k] for c in cycles if c["latency_ms"].get(k) is not None]
+        if v:
+            out[k] = round(float(np.median(v)), 3)
+    return out
+
+
+def _wait(http: httpx.Client, url: str, suite_id: str, progress) -> dict:
     while True:
-        st = httpx.get(f"{url}/suites/{suite_id}", timeout=30).json()
+        st = http.get(f"{url}/suites/{suite_id}").json()
         if st["done"]:
             return st
         progress(f"  {st['progress']}")
@@ -59,28 +71,34 @@ def run(setting: str = "RL2", n: int = 300, seed: int = 0, latency_runs: int = 2
     stack = Stack(zenoh_port=_port(), http_port=_port(), db_path=str(tmp / "bench.db"),
                   log_dir=str(tmp / "logs"), checkpoint=checkpoint,
                   world_model=setting.startswith("RL")).start()
+    # one client for the whole benchmark: a new httpx client per request builds an SSL context
+    # (~10 ms of CPU), which at 20 polls/s would load the cores the services are measured on
+    http = httpx.Client(timeout=60.0)
     try:
         stack.wait_ready(timeout=180)
         url = stack.url
         progress(f"stack up at {url}; latency: {latency_runs} runs one at a time")
         ids = []
         for i in range(latency_runs):
-            r = httpx.post(f"{url}/scenarios", json={"setting": setting, "scenario": {
-                "suite": "test", "seed": seed + 1000, "index": i}}, timeout=30).json()
-            while httpx.get(f"{url}/runs/{r['run_id']}", timeout=30).json()["status"] in ("queued", "running"):
+            r = http.post(f"{url}/scenarios", json={"setting": setting, "scenario": {
+                "suite": "test", "seed": seed + 1000, "index": i}}).json()
+            while http.get(f"{url}/runs/{r['run_id']}").json()["status"] in ("queued", "running"):
                 time.sleep(0.05)
             ids.append(r["run_id"])
-        latency = _stats(_loop_ms(url, ids))
+        cycles = _cycles(http, url, ids)
+        latency = _stats([c["loop_ms"] for c in cycles])
+        latency["breakdown_median_ms"] = _breakdown(cycles)
         progress(f"latency {latency}; suite of {n}")
         t0 = time.time()
-        r = httpx.post(f"{url}/suites", json={"settings": [setting], "suite": "test", "n": n,
-                                              "seed": seed}, timeout=60).json()
-        st = _wait(url, r["suite_id"], progress)
+        r = http.post(f"{url}/suites", json={"settings": [setting], "suite": "test", "n": n,
+                                              "seed": seed}).json()
+        st = _wait(http, url, r["suite_id"], progress)
         wall = time.time() - t0
-        runs = httpx.get(f"{url}/runs", params={"suite_id": r["suite_id"], "limit": 1000}).json()
-        suite_loop = _stats(_loop_ms(url, [x["id"] for x in runs]))
+        runs = http.get(f"{url}/runs", params={"suite_id": r["suite_id"], "limit": 1000}).json()
+        suite_loop = _stats([c["loop_ms"] for c in _cycles(http, url, [x["id"] for x in runs])])
         row = st["table"][0] if st["table"] else {}
     finally:
+        http.close()
         stack.stop()
     progress(f"suite done in {wall:.1f} s; in-process eval of the same {n}")
     from services.planner.buffers import set_planner_threads

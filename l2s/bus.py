@@ -136,11 +136,12 @@ class Bus:
         self._declared.append(self.session.declare_queryable(key, on_query))
 
     def publish(self, key: str, payload: bytes) -> None:
-        """Reliable delivery for the closed loop: congestion control BLOCK (default is DROP)."""
+        """Reliable delivery for the closed loop: congestion control BLOCK (default is DROP);
+        express, so a message leaves at once instead of waiting to be batched with others."""
         pub = self._publishers.get(key)
         if pub is None:
             pub = self.session.declare_publisher(
-                key, congestion_control=zenoh.CongestionControl.BLOCK)
+                key, congestion_control=zenoh.CongestionControl.BLOCK, express=True)
             self._publishers[key] = pub
             if len(self._publishers) > 4096:       # per-run keys: keep the cache bounded
                 old_key = next(iter(self._publishers))

@@ -247,3 +247,18 @@ def test_api_token_guards_writes_on_the_live_stack(tmp_path):
         assert wait_run(st.url, ok.json()["run_id"])["outcome"] == "success"
     finally:
         st.stop()
+
+
+def test_bench_stack_reports_latency_breakdown_and_both_wall_times():
+    from l2s.bench_stack import run
+
+    res = run("RL2", n=2, latency_runs=1, checkpoint=str(CHECKPOINT), progress=lambda _m: None)
+    lat = res["latency_one_run_at_a_time_ms"]
+    assert lat["cycles"] > 10 and 0 < lat["median"] <= lat["p99"]
+    seg = lat["breakdown_median_ms"]
+    assert {"to_world_model", "world_model", "inference", "goal_to_planner", "planning",
+            "planner_out", "apply"} <= set(seg)
+    assert seg["inference"] <= seg["world_model"] + 1e-6     # inference is part of that segment
+    assert res["stack"]["progress"] == {"finished": 2}
+    assert res["stack"]["success_rate"] == res["in_process"]["success_rate"]
+    assert res["stack"]["wall_s"] > 0 and res["in_process"]["wall_s"] > 0

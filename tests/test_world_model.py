@@ -126,6 +126,37 @@ def test_checkpoint_save_load_gives_the_same_proposals(tmp_path):
     assert np.allclose(gb[0], g1[0], atol=1e-5) and np.allclose(gb[1], g1[0], atol=1e-5)
 
 
+def test_traced_step_equals_the_eager_model(tmp_path):
+    """The frozen TorchScript step serves every batch size and set size like the eager one."""
+    from services.world_model.inference import OBS_KEYS, BatchProposer
+
+    torch.manual_seed(3)
+    wm, ac = build(TINY, "cpu")
+    torch.save({"wm": wm.state_dict(), "ac": ac.state_dict(), "config": TINY.to_dict(),
+                "counters": {}}, tmp_path / "model.pt")
+    seq = to_torch(fake_replay().sample(4, 3), "cpu")
+    traced, eager = BatchProposer(str(tmp_path)), BatchProposer(str(tmp_path), compiled=False)
+    ids = ["a", "b", "c", "d"]
+    for t in range(3):          # recurrent state carried over steps, masks varying per run
+        obs = [{k: seq[k][b, t].numpy() for k in OBS_KEYS} for b in range(4)]
+        for n in (1, 4):
+            g1 = traced.propose(ids[:n], obs[:n], [t == 0] * n)
+            g2 = eager.propose(ids[:n], obs[:n], [t == 0] * n)
+            assert np.allclose(g1, g2, atol=1e-6)
+    # empty, single and full sets in one batch (the masks select, the trace does not care)
+    base = {k: seq[k][0, 0].numpy() for k in OBS_KEYS}
+    batch = []
+    for count in (0, 1, base["obstacles_mask"].shape[0]):
+        o = dict(base)
+        for key in ("obstacles_mask", "lanelets_mask"):
+            o[key] = (np.arange(o[key].shape[0]) < count).astype(o[key].dtype)
+        batch.append(o)
+    ids = ["e", "f", "g"]
+    assert np.allclose(traced.propose(ids, batch, [True] * 3),
+                       eager.propose(ids, batch, [True] * 3), atol=1e-6)
+    assert len(traced._traced) == 1          # one trace serves every batch size
+
+
 def test_missing_checkpoint_is_a_clear_error(tmp_path):
     from services.world_model.inference import CheckpointError, load_proposer
 

@@ -141,7 +141,9 @@ class PlannerService:
                                     np.asarray(pred["dims"], float).reshape(-1, 2)),
                 desired_speed=float(msg["desired_speed"]))
             # one generator per run (the `random` setting), seeded from the run id
-            rng = self.rngs.setdefault(run_id, np.random.default_rng(zlib.crc32(run_id.encode())))
+            rng = self.rngs.get(run_id)
+            if rng is None:
+                rng = self.rngs[run_id] = np.random.default_rng(zlib.crc32(run_id.encode()))
             self.planner.rng = rng
             result = self.planner.plan(problem, str(msg["setting"]), goal)
         except (ValueError, RuntimeError) as exc:

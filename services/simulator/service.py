@@ -98,6 +98,7 @@ def latency_breakdown(sent: float, timing: dict, received: float, applied: float
     if "goal_received_at" in timing:
         out.update(to_world_model=ms(sent, timing.get("world_model_received_at")),
                    world_model=ms(timing.get("world_model_received_at"), timing.get("goal_sent_at")),
+                   inference=timing.get("inference_ms"),
                    goal_to_planner=ms(timing.get("goal_sent_at"), timing.get("goal_received_at")),
                    planning=ms(max(timing["goal_received_at"], timing["observation_received_at"]),
                                timing.get("sent_at")))

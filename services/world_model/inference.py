@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import warnings
 
 import numpy as np
 import torch
@@ -45,10 +46,40 @@ def load_checkpoint(path: str, device=None):
     return wm, ac, cfg, dev, digest, blob.get("counters", {})
 
 
+class _FilterStep(torch.nn.Module):
+    """One inference step as a module of tensors only (what tracing needs): encode the
+    observation, filter the posterior, take the actor's mode."""
+
+    def __init__(self, wm, ac):
+        super().__init__()
+        self.wm, self.ac = wm, ac
+
+    def forward(self, h, z, prev, first, ego, obstacles, obstacles_mask, lanelets, lanelets_mask):
+        embed = self.wm.encode({"ego": ego, "obstacles": obstacles,
+                                "obstacles_mask": obstacles_mask, "lanelets": lanelets,
+                                "lanelets_mask": lanelets_mask})
+        post = self.wm.rssm.filter_step({"h": h, "z": z}, prev, embed, first)
+        return post["h"], post["z"], self.ac.actor.mode(RSSM.feat(post))
+
+
 class BatchProposer:
-    def __init__(self, path: str, device=None):
+    """Goals for many runs in one forward pass; per-run recurrent state lives here.
+
+    The step is traced and frozen once per padded set shape (TorchScript): at batch 1 the
+    eager model spends most of its time in Python dispatch of ~80 small ops, and the frozen
+    graph cuts that to less than half (0.77 -> 0.3 ms on the development machine) with
+    identical results; one trace serves every batch size. TorchScript is deprecated upstream
+    but present in the pinned torch; `torch.export`'s module ran 2x slower than eager here and
+    `torch.compile` needs a C++ toolchain at run time. Where tracing fails (a future torch),
+    the eager module is used; `compiled=False` asks for it.
+    """
+
+    def __init__(self, path: str, device=None, compiled: bool = True):
         self.wm, self.ac, self.cfg, self.device, self.checkpoint_id, self.counters = \
             load_checkpoint(path, device)
+        self.step = _FilterStep(self.wm, self.ac).eval()
+        self.compiled = compiled
+        self._traced: dict[tuple, torch.jit.ScriptModule] = {}
         self.states: dict[str, dict[str, torch.Tensor]] = {}
         self.prev: dict[str, torch.Tensor] = {}
 
@@ -56,25 +87,38 @@ class BatchProposer:
         self.states.pop(run_id, None)
         self.prev.pop(run_id, None)
 
+    def _run_step(self, args: tuple) -> tuple:
+        if not self.compiled:
+            return self.step(*args)
+        key = tuple(tuple(a.shape[1:]) for a in args)
+        fn = self._traced.get(key)
+        if fn is None:
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", DeprecationWarning)
+                    fn = torch.jit.freeze(torch.jit.trace(self.step, args, check_trace=False))
+            except Exception:          # noqa: BLE001 - any tracing failure: stay eager
+                fn = self.step
+            self._traced[key] = fn
+        return fn(*args)
+
     @torch.inference_mode()
     def propose(self, run_ids: list[str], observations: list[dict], is_first: list[bool]
                 ) -> np.ndarray:
         """Goals (n, 3) in the domain for n runs, one forward pass; updates each run's state."""
-        len(run_ids)
         dev = self.device
-        obs = {k: torch.as_tensor(np.stack([o[k] for o in observations]), dtype=torch.float32,
-                                  device=dev) for k in OBS_KEYS}
+        obs = [torch.as_tensor(np.stack([o[k] for o in observations]), dtype=torch.float32,
+                               device=dev) for k in OBS_KEYS]
         init = self.wm.rssm.initial(1, dev)
         zero = torch.zeros(3, device=dev)
-        state = {k: torch.cat([self.states.get(r, init)[k] if not f else init[k]
-                               for r, f in zip(run_ids, is_first)], 0) for k in ("h", "z")}
+        h, z = (torch.cat([self.states.get(r, init)[k] if not f else init[k]
+                           for r, f in zip(run_ids, is_first)], 0) for k in ("h", "z"))
         prev = torch.stack([zero if f else self.prev.get(r, zero)
                             for r, f in zip(run_ids, is_first)], 0)
         first = torch.as_tensor([float(f) for f in is_first], device=dev)
-        post = self.wm.rssm.filter_step(state, prev, self.wm.encode(obs), first)
-        action = self.ac.actor.mode(RSSM.feat(post))
+        h, z, action = self._run_step((h, z, prev, first, *obs))
         for i, r in enumerate(run_ids):
-            self.states[r] = {"h": post["h"][i:i + 1], "z": post["z"][i:i + 1]}
+            self.states[r] = {"h": h[i:i + 1], "z": z[i:i + 1]}
             self.prev[r] = action[i]
         return from_unit(action.cpu().numpy())
 
