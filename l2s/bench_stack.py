@@ -1,9 +1,10 @@
 """`l2s bench stack`: the closed loop through the services versus in-process.
 
 1. Latency: `latency_runs` scenarios one at a time through a fresh local stack; per cycle the
-   simulator measures observation built and published -> plan applied (`loop_ms`), and the median of
-   each segment of it (`latency_ms`: to_world_model, world_model (of it inference),
-   goal_to_planner, planning, planner_out, apply; to_planner runs beside the world model).
+   simulator measures observation built and published -> plan applied (`loop_ms`); the
+   median of each of its segments is reported too (`latency_ms`: to_world_model,
+   world_model (of it inference), goal_to_planner, planning, planner_out, apply;
+   to_planner runs beside the world model).
 2. Throughput: an n-scenario suite through the same stack (the simulator runs up to 8 runs
    concurrently), wall time from POST /suites to done, and its per-cycle loop times.
 3. The same n scenarios in-process (`l2s eval`), wall time.
