@@ -136,6 +136,8 @@ def test_traced_step_equals_the_eager_model(tmp_path):
                 "counters": {}}, tmp_path / "model.pt")
     seq = to_torch(fake_replay().sample(4, 3), "cpu")
     traced, eager = BatchProposer(str(tmp_path)), BatchProposer(str(tmp_path), compiled=False)
+    traced.warm_up()                 # traces ahead of serving and leaves no run state behind
+    assert len(traced._traced) == 1 and not traced.states and not traced.prev
     ids = ["a", "b", "c", "d"]
     for t in range(3):          # recurrent state carried over steps, masks varying per run
         obs = [{k: seq[k][b, t].numpy() for k in OBS_KEYS} for b in range(4)]

@@ -15,10 +15,12 @@ import torch
 
 from l2s.action import from_unit
 from services.world_model.config import WMConfig
+from services.world_model.replay import FIELDS
 from services.world_model.rssm import RSSM
 from services.world_model.train import build, select_device
 
 OBS_KEYS = ("ego", "obstacles", "obstacles_mask", "lanelets", "lanelets_mask")
+_WARM_UP = "\0warm-up"          # a run id no caller uses
 
 
 class CheckpointError(ValueError):
@@ -86,6 +88,15 @@ class BatchProposer:
     def drop(self, run_id: str) -> None:
         self.states.pop(run_id, None)
         self.prev.pop(run_id, None)
+
+    def warm_up(self) -> None:
+        """Trace and optimise the step on an empty observation before serving: the first
+        call traces (~0.2 s) and the second optimises (~15 ms), which a live run's first
+        cycles would otherwise wait for."""
+        obs = {k: np.zeros(*FIELDS[k]) for k in OBS_KEYS}
+        for first in (True, False, False):
+            self.propose([_WARM_UP], [obs], [first])
+        self.drop(_WARM_UP)
 
     def _run_step(self, args: tuple) -> tuple:
         if not self.compiled:

@@ -43,6 +43,7 @@ class WorldModelService:
     def __init__(self, bus: Bus, checkpoint: str, device: str | None = None):
         self.bus = bus
         self.proposer = BatchProposer(checkpoint, device)
+        self.proposer.warm_up()
         self.queue: queue.Queue = queue.Queue()
         self.finished = _RecentSet(4096)
         bus.subscribe(run_keys()["observation"], self.on_observation, "observation")
