@@ -153,9 +153,12 @@ class Bus:
             self._publishers.pop(k).undeclare()
 
     def query(self, key: str, payload: bytes | None = None, timeout: float = 2.0) -> list[bytes]:
-        """Replies' payloads (errors skipped, logged)."""
+        """Replies' payloads (errors skipped, logged). No consolidation: a wildcard query
+        (the gateway polling `l2s/sim/*/results`) needs every replica's reply, and Zenoh's
+        default keeps one reply per key expression."""
         out = []
-        for rep in self.session.get(key, payload=payload, timeout=timeout):
+        for rep in self.session.get(key, payload=payload, timeout=timeout,
+                                    consolidation=zenoh.ConsolidationMode.NONE):
             if rep.ok is not None:
                 out.append(rep.ok.payload.to_bytes())
             else:

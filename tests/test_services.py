@@ -262,3 +262,26 @@ def test_bench_stack_reports_latency_breakdown_and_both_wall_times():
     assert res["stack"]["progress"] == {"finished": 2}
     assert res["stack"]["success_rate"] == res["in_process"]["success_rate"]
     assert res["stack"]["wall_s"] > 0 and res["in_process"]["wall_s"] > 0
+
+
+def test_a_wildcard_query_gets_every_replicas_reply():
+    """The gateway polls l2s/sim/*/results: each simulator's reply must arrive every time
+    (Zenoh's default consolidation would keep one per key expression)."""
+    from l2s.bus import open_router
+
+    port = free_port()
+    router = open_router([f"tcp/127.0.0.1:{port}"])
+    conf = BusSettings(mode="peer", connect=[f"tcp/127.0.0.1:{port}"], listen=["tcp/127.0.0.1:0"])
+    buses = [Bus("simulator", conf, replica=f"s{i}") for i in range(3)]
+    poller = Bus("gateway", conf, replica="g")
+    try:
+        for b in buses:
+            b.queryable(sim_keys(b.replica)["results"], lambda _k, _m, r=b.replica: r.encode())
+        time.sleep(1.5)
+        for _ in range(10):
+            got = sorted(p.decode() for p in poller.query(sim_keys("*")["results"], timeout=2.0))
+            assert got == ["s0", "s1", "s2"]
+    finally:
+        for b in buses + [poller]:
+            b.close()
+        router.close()

@@ -124,7 +124,10 @@ class Dispatcher:
         with self.lock:
             alive = set(self.simulators)
         stale = []
-        for r in self.storage.running():
+        running = self.storage.running()
+        for gone in set(self.missing_since) - {r["id"] for r in running}:
+            del self.missing_since[gone]          # finished or failed meanwhile
+        for r in running:
             held = self.held.get(r["simulator"])
             # alive and holding the run (or not heard from yet): fine
             if r["simulator"] in alive and (held is None or r["id"] in held):
