@@ -57,6 +57,8 @@ def test_driven_run_exports_as_a_commonroad_solution(shared_dir, tmp_path):
     traj = sol.planning_problem_solutions[0].trajectory
     assert len(traj.state_list) == len(ep.ego_log)
     assert str(sol.scenario_id) == sc.name
+    # the solution answers the file's own planning problem (CommonRoad matches by id)
+    assert sol.planning_problem_solutions[0].planning_problem_id == 123
 
 
 BROKEN = b"<commonRoad><lanelet id='1'><leftBound>"
@@ -90,3 +92,20 @@ def test_no_route_to_the_goal_is_reported(shared_dir, tmp_path):
     text = text.replace('<lanelet ref="25"/>', '<lanelet ref="343"/>')
     with pytest.raises(ScenarioError, match="no route"):
         load_commonroad_bytes(text.encode(), "lohmar_unreachable.xml")
+
+
+@pytest.mark.parametrize("old, new, reason", [
+    ('timeStepSize="0.1"', 'timeStepSize="0.2"', "timeStepSize is 0.2"),
+    ('timeStepSize="0.1"', 'timeStepSize="-0.1"', "timeStepSize is -0.1"),
+    ("<intervalEnd>100</intervalEnd>", "<intervalEnd>1000000</intervalEnd>",
+     "goal time window ends at 100000 s"),
+    ("<exact>9.9372679</exact>", "<exact>-5.0</exact>", "initial state velocity is -5.0"),
+])
+def test_scenarios_l2s_cannot_run_faithfully_are_refused(shared_dir, old, new, reason):
+    """A different time step would be simulated wrongly, a huge goal window would allocate
+    per-step tables for it, a negative speed would mean reversing: each is a clear error."""
+    text = (shared_dir / "scenarios" / "commonroad" / FILES[0]).read_text()
+    assert old in text
+    with pytest.raises(ScenarioError, match=reason) as exc:
+        load_commonroad_bytes(text.replace(old, new, 1).encode(), "edited.xml")
+    assert str(exc.value).startswith("edited.xml:")

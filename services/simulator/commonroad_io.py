@@ -36,6 +36,8 @@ EXTEND_PAST_GOAL = 60.0
 EXPORT_PIECE = 20.0
 DEFAULT_DESIRED_SPEED = 14.0
 MAX_XML_BYTES = 50 * 1024 * 1024
+MAX_TIME_LIMIT_S = 300.0   # per-step tables are sized by the goal window: bound the memory
+STATIC_STEPS = 10000       # a static obstacle's poses: > MAX_TIME_LIMIT_S / dt + horizon
 
 
 def check_xml_safe(data: bytes, name: str) -> None:
@@ -202,10 +204,24 @@ def _from_commonroad(cr, pp, name: str) -> Scenario:
                             f"lanelet(s) {sorted(goal_ids)}")
     poly = np.vstack([route_polyline(lanes, seq), *_extend(lanes, seq[-1][0], EXTEND_PAST_GOAL)])
     dt = float(cr.dt)
-    obstacles = [_obstacle(o, dt) for o in list(cr.dynamic_obstacles) + list(cr.static_obstacles)]
+    sim_dt = Scenario.dt
+    if not np.isfinite(dt) or abs(dt - sim_dt) > 1e-9:
+        raise ScenarioError(f"{name}: timeStepSize is {dt}; l2s plans and simulates in "
+                            f"{sim_dt} s steps (resample the scenario to {sim_dt} s)")
     t_iv = getattr(gstate, "time_step", None)
     t_lo = float(t_iv.start) * dt if t_iv is not None else 0.0
     t_hi = float(t_iv.end) * dt if t_iv is not None else 30.0
+    if not (0.0 <= t_lo <= t_hi):
+        raise ScenarioError(f"{name}: goal time window [{t_lo:g}, {t_hi:g}] s is empty or "
+                            "negative")
+    if t_hi > MAX_TIME_LIMIT_S:
+        raise ScenarioError(f"{name}: goal time window ends at {t_hi:g} s; l2s runs scenarios "
+                            f"of at most {MAX_TIME_LIMIT_S:g} s")
+    v0 = float(getattr(init, "velocity", 0.0) or 0.0)
+    if not np.isfinite(v0) or v0 < 0.0:
+        raise ScenarioError(f"{name}: initial state velocity is {v0}; it must be >= 0 "
+                            "(l2s does not reverse)")
+    obstacles = [_obstacle(o, dt) for o in list(cr.dynamic_obstacles) + list(cr.static_obstacles)]
     v_iv = getattr(gstate, "velocity", None)
     v_des = (0.5 * (v_iv.start + v_iv.end) if v_iv is not None and hasattr(v_iv, "start")
              else DEFAULT_DESIRED_SPEED)
@@ -213,12 +229,13 @@ def _from_commonroad(cr, pp, name: str) -> Scenario:
         name=str(cr.scenario_id), lanes=list(lanes.values()), reference=poly,
         obstacles=obstacles,
         ego=EgoStart(x=float(pos[0]), y=float(pos[1]), psi=float(init.orientation),
-                     v=float(getattr(init, "velocity", 0.0) or 0.0),
+                     v=v0,
                      a=float(getattr(init, "acceleration", 0.0) or 0.0)),
         goal=Goal(0.0, 0.0, 0.0, 0.0, t_lo, t_hi), time_limit=t_hi, dt=dt,
         desired_speed=float(min(v_des, 15.0)),
         meta={"source": "commonroad", "file": name, "route": [lid for lid, _ in seq],
-              "goal_lanelets": sorted(goal_ids)})
+              "goal_lanelets": sorted(goal_ids),
+              "planning_problem_id": int(pp.planning_problem_id)})
     try:
         sc.prepare()
     except ValueError as exc:
@@ -258,8 +275,8 @@ def _obstacle(o, dt: float) -> Obstacle:
     speed = np.array([float(getattr(st, "velocity", 0.0) or 0.0) for st in states])
     first = int(o.initial_state.time_step)
     if pred is None:   # static: present for the whole scenario (filled by prepare's window)
-        poses = np.repeat(poses, 10000, axis=0)
-        speed = np.zeros(10000)
+        poses = np.repeat(poses, STATIC_STEPS, axis=0)
+        speed = np.zeros(STATIC_STEPS)
     return Obstacle(id=int(o.obstacle_id), length=length, width=width, poses=poses, speed=speed,
                     first_step=first, kind=str(o.obstacle_type.value))
 
@@ -369,7 +386,8 @@ def export_solution(episode, path: str) -> str:
         sid = ScenarioID.from_benchmark_id(name, "2020a")
     except Exception:
         sid = ScenarioID(country_id="ZAM", map_name="L2s", map_id=1)
-    pps = PlanningProblemSolution(planning_problem_id=1, vehicle_type=VehicleType.BMW_320i,
+    pps = PlanningProblemSolution(planning_problem_id=int(episode.scenario.meta.get(
+                                      "planning_problem_id", 1)), vehicle_type=VehicleType.BMW_320i,
                                   vehicle_model=VehicleModel.KS, cost_function=CostFunction.JB1,
                                   trajectory=Trajectory(0, states))
     sol = Solution(sid, [pps])

@@ -39,6 +39,7 @@ class Run:
     planner: str = ""
     cycle: int = 0
     deadline: float = 0.0
+    plan_queued: int = -1            # cycle whose plan has arrived and waits for the worker
     sent_at: float = 0.0
     started_at: float = field(default_factory=time.time)
     reward: float = 0.0
@@ -219,6 +220,7 @@ class SimulatorService:
         wire.require(msg, "run_id", "cycle", "ok", "planner")
         run = self.runs.get(str(msg["run_id"]))
         if run is not None and msg["planner"] == run.planner:   # only the assigned planner
+            run.plan_queued = int(msg["cycle"])   # arrived in time, even if the worker is busy
             self.events.put(("plan", msg))
 
     # ----------------------------------------------------------------- worker
@@ -297,7 +299,9 @@ class SimulatorService:
         with self.lock:
             runs = list(self.runs.values())
         for run in runs:
-            if run.deadline and now > run.deadline:
+            # a plan waiting in the queue (the worker was busy, e.g. building a large
+            # CommonRoad scenario) is not a missing plan
+            if run.deadline and now > run.deadline and run.plan_queued != run.cycle:
                 self._end(run, f"no plan from planner {run.planner} within "
                                f"{self.plan_timeout:.1f} s (planner unavailable)")
 
