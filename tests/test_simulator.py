@@ -209,3 +209,29 @@ def test_eval_is_resumable(tmp_path):
                 "min_obstacle_distance_m", "runtime_ms", "episodes_detail"):
         assert key in data
     assert set(data["episodes_detail"][0]["speed_at_s"]) == {"3", "5", "7"}
+
+
+class _QuietBus:
+    """Just enough of l2s.bus.Bus for a SimulatorService without a network."""
+    replica = "sim-test"
+
+    def __getattr__(self, _name):
+        return lambda *a, **k: None
+
+
+def test_a_plan_queued_behind_a_busy_worker_is_not_a_missing_plan():
+    import time
+
+    from services.simulator.service import Run, SimulatorService
+
+    svc = SimulatorService(_QuietBus(), plan_timeout=3.0)
+    run = Run("r1", Episode(generate_scenario("test", 0, 0), EpisodeConfig("B125")), "B125",
+              planner="p0", cycle=3, deadline=time.time() - 1.0)
+    svc.runs["r1"] = run
+    run.plan_queued = 3                        # its plan arrived, the worker has not got to it
+    svc._check_deadlines()
+    assert "r1" in svc.runs
+    run.plan_queued = 2                        # only an older cycle's plan: really missing
+    svc._check_deadlines()
+    assert "r1" not in svc.runs
+    assert "no plan from planner p0" in svc.outbox["r1"]["reason"]
