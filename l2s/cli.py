@@ -5,6 +5,8 @@ import argparse
 import json
 import sys
 
+from l2s.stack import StackError
+
 
 class CliError(Exception):
     """An error to report on stderr as one line (exit status 2), never a traceback."""
@@ -219,8 +221,14 @@ def cmd_demo(args) -> int:
     try:
         httpx.get(args.url + "/healthz", timeout=2.0)
     except httpx.HTTPError:
+        from urllib.parse import urlsplit
+
+        parts = urlsplit(args.url)
+        if parts.hostname not in ("127.0.0.1", "localhost") or parts.port is None:
+            raise CliError(f"--url: no stack answers at {args.url}, and one can only be started "
+                           "here for http://127.0.0.1:PORT or http://localhost:PORT") from None
         print(f"no stack at {args.url}; starting one", file=sys.stderr)
-        port = int(args.url.rsplit(":", 1)[-1])
+        port = parts.port
         own = Stack(http_port=port, zenoh_port=7447 + port - 8000,
                     db_path="artifacts/demo.db", log_dir="artifacts/demo-logs").start()
         own.wait_ready(timeout=180.0)
@@ -340,7 +348,7 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (CliError, ValueError, FileNotFoundError) as exc:
+    except (CliError, ValueError, FileNotFoundError, StackError) as exc:
         print(f"l2s {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -19,6 +20,29 @@ from pathlib import Path
 from l2s.bus import open_router
 
 SERVICES = ("simulator", "planner", "world_model", "gateway")
+
+
+def _last_line(path: Path) -> str:
+    try:
+        lines = [ln for ln in path.read_text(errors="replace").splitlines() if ln.strip()]
+    except OSError:
+        return ""
+    return lines[-1][-300:] if lines else ""
+
+
+class StackError(RuntimeError):
+    """The local stack cannot start (a port in use, a service that exits at start-up)."""
+
+
+def _require_free(port: int, what: str) -> None:
+    with socket.socket() as s:
+        # as the servers do: connections of a stack stopped moments ago (TIME_WAIT) don't count
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError as exc:
+            raise StackError(f"{what} port {port} on 127.0.0.1 is in use ({exc.strerror}); "
+                             "stop what holds it or choose another port (l2s up --port / --zenoh-port)") from None
 
 
 @dataclass
@@ -71,6 +95,8 @@ class Stack:
         return out
 
     def start(self) -> "Stack":
+        _require_free(self.http_port, "gateway (HTTP)")
+        _require_free(self.zenoh_port, "Zenoh router")
         self.router = open_router([f"tcp/127.0.0.1:{self.zenoh_port}"])
         for service, replica in self.replicas():
             self.spawn(service, replica)
@@ -116,8 +142,9 @@ class Stack:
                 return last
             for replica, proc in self.procs.items():
                 if proc.poll() is not None and replica in {r for rs in want.values() for r in rs}:
-                    raise RuntimeError(f"{replica} exited with {proc.returncode}; see "
-                                       f"{self.log_dir}/{replica}.log")
+                    raise StackError(f"{replica} exited with {proc.returncode} at start-up: "
+                                     f"{_last_line(Path(self.log_dir) / f'{replica}.log')} "
+                                     f"(log: {self.log_dir}/{replica}.log)")
             time.sleep(0.3)
         raise TimeoutError(f"stack not ready after {timeout} s; last health: {last}")
 

@@ -285,3 +285,17 @@ def test_a_wildcard_query_gets_every_replicas_reply():
         for b in buses + [poller]:
             b.close()
         router.close()
+
+
+def test_stack_refuses_a_port_in_use_with_a_clear_error(tmp_path):
+    from l2s.stack import StackError
+
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        st = Stack(zenoh_port=free_port(), http_port=port, db_path=str(tmp_path / "x.db"),
+                   log_dir=str(tmp_path / "logs"))
+        with pytest.raises(StackError, match=f"gateway \\(HTTP\\) port {port} .* in use"):
+            st.start()
+        assert not st.procs and st.router is None       # nothing was started
