@@ -12,7 +12,9 @@ Multicast scouting is always off: peers are found through the explicit endpoints
 from __future__ import annotations
 
 import json
+import math
 import os
+import re
 import signal
 import socket
 import sys
@@ -27,6 +29,42 @@ from l2s import wire
 
 LEVELS = {"debug": 10, "info": 20, "warning": 30, "error": 40}
 PREFIX = "l2s"
+REPLICA_RE = re.compile(r"[A-Za-z0-9_.-]{1,64}")
+
+
+class SettingError(ValueError):
+    """A bad L2S_* environment variable; the message names it and says what it must be."""
+
+
+def env_number(name: str, default, kind=float, minimum=None):
+    """An int or float setting from the environment, checked: `name=raw: expected ...`."""
+    raw = os.environ.get(name, "").strip()
+    if not raw:
+        return kind(default)
+    try:
+        value = kind(raw)
+    except ValueError:
+        what = "an integer" if kind is int else "a number"
+        raise SettingError(f"{name}={raw!r}: expected {what}") from None
+    if not math.isfinite(value) or (minimum is not None and value < minimum):
+        raise SettingError(f"{name}={raw!r}: must be a finite number >= {minimum}")
+    return value
+
+
+def startup_failed(service: str, exc: BaseException, bus: "Bus | None" = None) -> None:
+    """A service that cannot start says why in one log line and exits with status 2
+    (its Zenoh session closed first, or the process would hang at exit)."""
+    error = f"{type(exc).__name__}: {exc}"
+    if isinstance(exc, zenoh.ZError):
+        error = (f"cannot open a Zenoh session (L2S_ZENOH_MODE="
+                 f"{os.environ.get('L2S_ZENOH_MODE', 'client')!r}, L2S_ZENOH_CONNECT="
+                 f"{os.environ.get('L2S_ZENOH_CONNECT', 'tcp/127.0.0.1:7447')!r}): "
+                 f"{str(exc).split(' at /')[0]}")
+    replica = bus.replica if bus is not None else os.environ.get("L2S_REPLICA", "-")
+    Logger(service, replica)("startup_failed", level="error", error=error)
+    if bus is not None:
+        bus.close()
+    sys.exit(2)
 
 
 @dataclass
@@ -39,7 +77,7 @@ class BusSettings:
     def from_env() -> "BusSettings":
         mode = os.environ.get("L2S_ZENOH_MODE", "client")
         if mode not in ("client", "peer", "router"):
-            raise ValueError(f"L2S_ZENOH_MODE must be client, peer or router, got {mode!r}")
+            raise SettingError(f"L2S_ZENOH_MODE={mode!r}: must be client, peer or router")
         split = lambda v: [e.strip() for e in v.split(",") if e.strip()]  # noqa: E731
         return BusSettings(mode=mode,
                            connect=split(os.environ.get("L2S_ZENOH_CONNECT", "tcp/127.0.0.1:7447")),
@@ -84,6 +122,9 @@ class Bus:
         self.service = service
         self.replica = replica or os.environ.get("L2S_REPLICA") or \
             f"{socket.gethostname()}-{os.getpid()}"
+        if not REPLICA_RE.fullmatch(self.replica):
+            raise SettingError(f"L2S_REPLICA={self.replica!r}: use 1-64 letters, digits, '_', "
+                               "'.' or '-' (it is one chunk of Zenoh key expressions)")
         self.log = Logger(service, self.replica)
         self.settings = settings or BusSettings.from_env()
         self.session = zenoh.open(self.settings.config())

@@ -299,3 +299,26 @@ def test_stack_refuses_a_port_in_use_with_a_clear_error(tmp_path):
         with pytest.raises(StackError, match=f"gateway \\(HTTP\\) port {port} .* in use"):
             st.start()
         assert not st.procs and st.router is None       # nothing was started
+
+
+@pytest.mark.parametrize("service, env, message", [
+    ("planner", {"L2S_GOAL_TIMEOUT": "soon"}, "L2S_GOAL_TIMEOUT='soon': expected a number"),
+    ("simulator", {"L2S_SIM_CONCURRENCY": "0"}, "L2S_SIM_CONCURRENCY='0': must be"),
+    ("gateway", {"L2S_PORT": "http"}, "L2S_PORT='http': expected an integer"),
+    ("planner", {"L2S_REPLICA": "a/b"}, "L2S_REPLICA='a/b'"),
+    ("world_model", {"L2S_CHECKPOINT": "/nonexistent"}, "no model.pt"),
+])
+def test_a_bad_setting_stops_the_service_with_one_clear_line(service, env, message):
+    import json as _json
+    import os
+    import subprocess
+    import sys
+
+    full = {**os.environ, "L2S_ZENOH_MODE": "peer", "L2S_ZENOH_CONNECT": "", **env}
+    proc = subprocess.run([sys.executable, "-m", f"services.{service}"], env=full, cwd=REPO,
+                          capture_output=True, text=True, timeout=90)
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    failed = [_json.loads(ln) for ln in proc.stderr.splitlines()
+              if '"startup_failed"' in ln]
+    assert len(failed) == 1 and message in failed[0]["error"]

@@ -2,12 +2,14 @@
 (dispatching runs to simulators, pulling results, liveliness for /healthz)."""
 from __future__ import annotations
 
+import sqlite3
 import threading
 import time
 
 import uvicorn
+import zenoh
 
-from l2s.bus import Bus
+from l2s.bus import Bus, SettingError, startup_failed
 from services.gateway.app import create_app
 from services.gateway.dispatch import Dispatcher
 from services.gateway.metrics import Metrics
@@ -34,9 +36,17 @@ class AliveCache:
 
 
 def main() -> None:
-    settings = Settings.from_env()
-    bus = Bus("gateway")
-    storage = Storage(settings.db_path)
+    bus = None
+    try:
+        settings = Settings.from_env()
+        if settings.port > 65535:
+            raise SettingError(f"L2S_PORT={settings.port}: must be a TCP port (1-65535)")
+        bus = Bus("gateway")
+        storage = Storage(settings.db_path)
+    except sqlite3.Error as exc:
+        startup_failed("gateway", SettingError(f"L2S_DB={settings.db_path!r}: {exc}"), bus)
+    except (ValueError, OSError, zenoh.ZError) as exc:
+        startup_failed("gateway", exc, bus)
     metrics = Metrics()
     dispatcher = Dispatcher(bus, storage, metrics, settings.sim_capacity)
     app = create_app(settings, storage, metrics, AliveCache(bus))

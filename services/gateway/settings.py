@@ -4,6 +4,8 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 
+from l2s.bus import env_number
+
 
 @dataclass(frozen=True)
 class Settings:
@@ -20,7 +22,7 @@ class Settings:
             db_path=os.environ.get("L2S_DB", "l2s.db"),
             api_token=os.environ.get("L2S_API_TOKEN") or None,
             host=os.environ.get("L2S_HOST", "127.0.0.1"),
-            port=int(os.environ.get("L2S_PORT", "8000")),
-            max_body_bytes=int(os.environ.get("L2S_MAX_BODY_BYTES", str(10 * 1024 * 1024))),
-            sim_capacity=int(os.environ.get("L2S_SIM_CONCURRENCY", "8")),
+            port=env_number("L2S_PORT", 8000, int, minimum=1),
+            max_body_bytes=env_number("L2S_MAX_BODY_BYTES", 10 * 1024 * 1024, int, minimum=1024),
+            sim_capacity=env_number("L2S_SIM_CONCURRENCY", 8, int, minimum=1),
         )

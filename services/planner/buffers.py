@@ -28,7 +28,8 @@ def set_planner_threads(n: int | None = None) -> int:
     """Threads for the parallel kernels: `n`, else $L2S_PLANNER_THREADS, else all cores.
     Several busy processes on one small machine should each use 1 (numba's pool spins)."""
     if n is None:
-        n = int(os.environ.get("L2S_PLANNER_THREADS", "0")) or numba.config.NUMBA_NUM_THREADS
+        raw = os.environ.get("L2S_PLANNER_THREADS", "").strip()   # services check it properly
+        n = (int(raw) if raw.isdigit() else 0) or numba.config.NUMBA_NUM_THREADS
     n = max(1, min(int(n), numba.config.NUMBA_NUM_THREADS))
     numba.set_num_threads(n)
     return n

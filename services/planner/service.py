@@ -9,21 +9,21 @@ simulator if this replica missed it. The planning code is the in-process Planner
 """
 from __future__ import annotations
 
-import os
 import queue
 import time
 import zlib
 from collections import OrderedDict
 
 import numpy as np
+import zenoh
 
 from l2s import wire
-from l2s.bus import Bus, run_keys, sim_keys
+from l2s.bus import Bus, env_number, run_keys, sim_keys, startup_failed
 from l2s.geometry import RoadBounds, reference_path
 from services.planner.planner import Planner
 from services.planner.problem import FrenetState, Obstacles, PlanningProblem
 
-GOAL_TIMEOUT = float(os.environ.get("L2S_GOAL_TIMEOUT", "1.5"))
+GOAL_TIMEOUT = 1.5          # s; L2S_GOAL_TIMEOUT overrides
 SCENE_CACHE = 256
 TRAJ_KEYS = ("t", "s", "s_dot", "s_ddot", "d", "d_dot", "d_ddot", "x", "y", "psi", "v", "a",
              "kappa")
@@ -170,10 +170,16 @@ class PlannerService:
 def main() -> None:
     from services.planner.buffers import set_planner_threads
 
-    set_planner_threads(int(os.environ.get("L2S_PLANNER_THREADS", "1")))
-    bus = Bus("planner")
+    bus = None
+    try:
+        set_planner_threads(env_number("L2S_PLANNER_THREADS", 1, int, minimum=1))
+        goal_timeout = env_number("L2S_GOAL_TIMEOUT", GOAL_TIMEOUT, minimum=0.01)
+        bus = Bus("planner")
+        svc = PlannerService(bus, goal_timeout)
+    except (ValueError, OSError, zenoh.ZError) as exc:
+        startup_failed("planner", exc, bus)
     bus.install_signal_handlers()
     try:
-        PlannerService(bus).run_forever()
+        svc.run_forever()
     finally:
         bus.close()

@@ -9,23 +9,23 @@ live world model, ends with outcome `error` and a reason; other runs carry on.
 """
 from __future__ import annotations
 
-import os
 import queue
 import threading
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
+import zenoh
 
 from l2s import wire
-from l2s.bus import Bus, run_keys, sim_keys
+from l2s.bus import Bus, env_number, run_keys, sim_keys, startup_failed
 from services.planner.sampling import parse_setting
 from services.simulator.commonroad_io import load_commonroad_bytes
 from services.simulator.episode import Episode, EpisodeConfig
 from services.simulator.generator import generate_scenario
 
-PLAN_TIMEOUT = float(os.environ.get("L2S_PLAN_TIMEOUT", "3.0"))
-CONCURRENCY = int(os.environ.get("L2S_SIM_CONCURRENCY", "8"))
+PLAN_TIMEOUT = 3.0          # s; L2S_PLAN_TIMEOUT overrides
+CONCURRENCY = 8             # runs at a time; L2S_SIM_CONCURRENCY overrides
 OUTBOX_REPLY_MAX = 20
 
 
@@ -322,10 +322,17 @@ class SimulatorService:
 def main() -> None:
     from services.planner.buffers import set_planner_threads
 
-    set_planner_threads(int(os.environ.get("L2S_PLANNER_THREADS", "1")))
-    bus = Bus("simulator")
+    bus = None
+    try:
+        set_planner_threads(env_number("L2S_PLANNER_THREADS", 1, int, minimum=1))
+        concurrency = env_number("L2S_SIM_CONCURRENCY", CONCURRENCY, int, minimum=1)
+        plan_timeout = env_number("L2S_PLAN_TIMEOUT", PLAN_TIMEOUT, minimum=0.01)
+        bus = Bus("simulator")
+        svc = SimulatorService(bus, concurrency, plan_timeout)
+    except (ValueError, OSError, zenoh.ZError) as exc:
+        startup_failed("simulator", exc, bus)
     bus.install_signal_handlers()
     try:
-        SimulatorService(bus).run_forever()
+        svc.run_forever()
     finally:
         bus.close()

@@ -14,9 +14,10 @@ import time
 
 import numpy as np
 import torch
+import zenoh
 
 from l2s import wire
-from l2s.bus import Bus, run_keys
+from l2s.bus import Bus, env_number, run_keys, startup_failed
 from services.world_model.inference import OBS_KEYS, BatchProposer
 
 MAX_BATCH = 64
@@ -102,12 +103,16 @@ class WorldModelService:
 
 
 def main() -> None:
-    torch.set_num_threads(int(os.environ.get("L2S_TORCH_THREADS", "1")))
-    bus = Bus("world_model")
-    bus.install_signal_handlers()
+    bus = None
     try:
+        torch.set_num_threads(env_number("L2S_TORCH_THREADS", 1, int, minimum=1))
+        bus = Bus("world_model")
         svc = WorldModelService(bus, os.environ.get("L2S_CHECKPOINT", "checkpoints/default"),
                                 os.environ.get("L2S_DEVICE") or None)
+    except (ValueError, OSError, RuntimeError, zenoh.ZError) as exc:
+        startup_failed("world_model", exc, bus)
+    bus.install_signal_handlers()
+    try:
         svc.run_forever()
     finally:
         bus.close()
