@@ -83,6 +83,19 @@ def test_posted_scenario_matches_in_process_eval(stack):
     assert len(cycles) == len(ref.cycles) and all("loop_ms" in c for c in cycles)
 
 
+def test_random_setting_reproduces_through_the_stack(stack):
+    """`random` draws from a generator seeded like a suite evaluation (seed + index), so two
+    submissions and the in-process run agree."""
+    a = wait_run(stack.url, submit(stack.url, "random", 5))
+    b = wait_run(stack.url, submit(stack.url, "random", 5))
+    planner = Planner()
+    planner.reseed(planner.config.seed + 5)
+    ref = run_episode(generate_scenario("test", 0, 5), EpisodeConfig("random"), planner)
+    assert a["outcome"] == b["outcome"] == ref.outcome
+    for run in (a, b):
+        assert np.allclose(run["trajectory"]["x"], [r["x"] for r in ref.ego_log], atol=1e-9)
+
+
 def test_rl_run_through_the_stack_matches_in_process(stack):
     from services.world_model.inference import load_proposer
 

@@ -65,6 +65,10 @@ class PlannerService:
         if left.shape != path.s.shape or right.shape != path.s.shape:
             raise wire.WireError("scene road bounds do not match Gamma's grid")
         self.scenes[str(msg["run_id"])] = (path, RoadBounds(left, right))
+        # the simulator's seed rule for `random`; a scene that arrives twice (pushed, and
+        # queried when an observation overtook it) must not restart the generator
+        if "planner_seed" in msg and str(msg["run_id"]) not in self.rngs:
+            self.rngs[str(msg["run_id"])] = np.random.default_rng(int(msg["planner_seed"]))
         self.scenes.move_to_end(str(msg["run_id"]))
         while len(self.scenes) > SCENE_CACHE:
             self.scenes.popitem(last=False)
@@ -140,7 +144,7 @@ class PlannerService:
                 obstacles=Obstacles(np.asarray(pred["poses"], float).reshape(-1, self.planner.t.size, 3),
                                     np.asarray(pred["dims"], float).reshape(-1, 2)),
                 desired_speed=float(msg["desired_speed"]))
-            # one generator per run (the `random` setting), seeded from the run id
+            # one generator per run (the `random` setting): seeded by the scene, else the id
             rng = self.rngs.get(run_id)
             if rng is None:
                 rng = self.rngs[run_id] = np.random.default_rng(zlib.crc32(run_id.encode()))

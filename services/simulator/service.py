@@ -19,6 +19,7 @@ import zenoh
 
 from l2s import wire
 from l2s.bus import Bus, env_number, run_keys, sim_keys, startup_failed
+from services.planner.config import PlannerConfig
 from services.planner.sampling import parse_setting
 from services.simulator.commonroad_io import load_commonroad_bytes
 from services.simulator.episode import Episode, EpisodeConfig
@@ -59,6 +60,14 @@ def build_scenario(spec: dict):
     raise ValueError(f"scenario.kind must be generated or commonroad, got {kind!r}")
 
 
+def planner_seed(run: Run) -> int:
+    """The seed of the planner's generator (the `random` setting) for this run: the rule a
+    suite evaluation uses (PlannerConfig.seed + scenario index), so results reproduce."""
+    spec = run.spec or {}
+    index = int(spec.get("index", 0)) if spec.get("kind") == "generated" else 0
+    return PlannerConfig().seed + index
+
+
 def scene_message(run: Run, simulator: str) -> bytes:
     ep = run.episode
     sc = ep.scenario
@@ -74,6 +83,7 @@ def scene_message(run: Run, simulator: str) -> bytes:
                   for ln in sc.lanes],
         "obstacles": [{"id": int(o.id), "length": o.length, "width": o.width} for o in sc.obstacles],
         "ego_start": {"x": sc.ego.x, "y": sc.ego.y, "psi": sc.ego.psi, "v": sc.ego.v},
+        "planner_seed": planner_seed(run),
     })
 
 
