@@ -116,6 +116,32 @@ def test_suite_validation_and_progress(client):
     assert st["total"] == 6 and st["progress"] == {"queued": 6} and not st["done"]
 
 
+def test_suite_table_counts_runs_that_never_drove_as_errors(tmp_path):
+    """A run the simulator rejected has no episode summary; it still is one of the n
+    episodes of its setting (as an error), so the rates are not computed over fewer."""
+    from services.simulator.evaluate import error_summary
+
+    c, storage = make(tmp_path)
+    try:
+        sid = c.post("/suites", json={"settings": ["B125"], "n": 2, "seed": 0}).json()["suite_id"]
+        first, second = [r["id"] for r in storage.suite_runs(sid)]
+        storage.mark_running(first, "sim0")
+        summary = {**error_summary("test-0-0000", "B125", ""), "outcome": "success",
+                   "cycles": 10, "candidates": 1250, "runtime_ms": [0.3] * 10}
+        summary["counts"]["feasible"] = 125
+        assert storage.store_result({"run_id": first, "simulator": "sim0", "planner": "p0",
+                                     "setting": "B125", "outcome": "success", "reason": "",
+                                     "summary": summary, "cycles": [], "trajectory": {}})
+        storage.mark_failed(second, "rejected by simulator: bad scenario")
+        st = c.get(f"/suites/{sid}").json()
+        assert st["done"]
+        row = st["table"][0]
+        assert row["episodes"] == 2 and row["success_rate"] == 0.5 and row["error_rate"] == 0.5
+        assert row["samples_per_cycle"] == 125.0 and row["feasible_share"] == 0.1
+    finally:
+        storage.close()
+
+
 def test_token_protects_every_write(tmp_path):
     c, storage = make(tmp_path, api_token="s3cret")
     assert c.post("/scenarios", json=GOOD).status_code == 401

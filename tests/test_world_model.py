@@ -183,3 +183,28 @@ def test_device_selection():
             select_device("cuda")
     with pytest.raises(ValueError, match="cpu or cuda"):
         select_device("tpu")
+
+
+def test_world_model_service_refuses_a_misshapen_observation_alone():
+    """A wrongly shaped observation is dropped on arrival; it never reaches (and fails) the
+    batch the other runs' observations share."""
+    from l2s import wire
+    from services.world_model.inference import OBS_KEYS
+    from services.world_model.replay import FIELDS
+    from services.world_model.service import WorldModelService
+
+    class QuietBus:
+        replica = "wm-test"
+
+        def __getattr__(self, _name):
+            return lambda *a, **k: None
+
+    svc = WorldModelService(QuietBus(), "checkpoints/default", "cpu")
+    good = {k: np.zeros(*FIELDS[k]) for k in OBS_KEYS}
+    msg = lambda obs: {"run_id": "r", "cycle": 0, "setting": "RL2", "planner": "p",  # noqa: E731
+                       "is_first": True, "obs": obs}
+    with pytest.raises(wire.WireError, match="obstacles has shape"):
+        svc.on_observation("k", msg({**good, "obstacles": np.zeros((3, 2))}))
+    assert svc.queue.empty()
+    svc.on_observation("k", msg(good))
+    assert svc.queue.qsize() == 1

@@ -19,7 +19,7 @@ from services.gateway.metrics import Metrics
 from services.gateway.settings import Settings
 from services.gateway.storage import Storage
 from services.simulator.commonroad_io import load_commonroad_bytes
-from services.simulator.evaluate import aggregate
+from services.simulator.evaluate import aggregate, error_summary
 from services.simulator.scenario import ScenarioError
 
 SERVICES = ("simulator", "planner", "world_model", "gateway")
@@ -149,10 +149,17 @@ def create_app(settings: Settings, storage: Storage, metrics: Metrics, alive=Non
         settings_list = json.loads(suite["settings"])
         table = []
         for s in settings_list:
-            details = [json.loads(r["summary"]) for r in rows
-                       if r["setting"] == s and r["summary"]]
-            for d, r in zip(details, [r for r in rows if r["setting"] == s and r["summary"]]):
-                d["outcome"] = r["outcome"]
+            # every ended run counts; one that never drove (rejected, lost) as an error episode
+            details = []
+            for r in rows:
+                if r["setting"] != s or r["status"] not in ("finished", "failed"):
+                    continue
+                if r["summary"]:
+                    d = json.loads(r["summary"])
+                    d["outcome"] = r["outcome"]
+                else:
+                    d = error_summary(r["scenario_name"] or r["id"], s, r["reason"] or "failed")
+                details.append(d)
             if not details:
                 continue
             agg = aggregate(s, details)

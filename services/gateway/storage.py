@@ -172,7 +172,8 @@ class Storage:
         return rows[0] if rows else None
 
     def suite_runs(self, suite_id: str) -> list[dict]:
-        return self._rows("SELECT id, setting, status, outcome, summary FROM runs WHERE suite_id=?"
+        return self._rows("SELECT id, setting, status, outcome, reason, scenario_name, summary"
+                          " FROM runs WHERE suite_id=?"
                           " ORDER BY created_at, id", (suite_id,))
 
     def counts(self) -> dict[str, int]:

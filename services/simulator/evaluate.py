@@ -118,6 +118,15 @@ def _stats(values, keys=("mean", "median", "p95")) -> dict:
     return {k: round(float(fn[k](v)), 4) for k in keys}
 
 
+def error_summary(scenario: str, setting: str, reason: str) -> dict:
+    """The episode summary of a run that never drove (bad scenario, lost, crashed): it counts
+    as an `error` episode in every table."""
+    return {"scenario": scenario, "setting": setting, "outcome": "error", "reason": reason,
+            "cycles": 0, "time": 0.0, "speed_at_s": {"3": None, "5": None, "7": None},
+            "min_obstacle_distance_m": None, "candidates": 0,
+            "counts": {k: 0 for k in CLASSES}, "fallback_cycles": 0, "runtime_ms": []}
+
+
 def aggregate(setting: str, details: list[dict]) -> dict:
     n = len(details)
     rate = {o: (sum(d["outcome"] == o for d in details) / n if n else 0.0)

@@ -23,6 +23,7 @@ from services.planner.config import PlannerConfig
 from services.planner.sampling import parse_setting
 from services.simulator.commonroad_io import load_commonroad_bytes
 from services.simulator.episode import Episode, EpisodeConfig
+from services.simulator.evaluate import error_summary
 from services.simulator.generator import generate_scenario
 
 PLAN_TIMEOUT = 3.0          # s; L2S_PLAN_TIMEOUT overrides
@@ -123,11 +124,7 @@ def failed_summary(run: Run, reason: str) -> dict:
     spec = run.spec or {}
     name = (f"{spec.get('suite')}-{spec.get('seed')}-{int(spec.get('index', 0)):04d}"
             if spec.get("kind") == "generated" else str(spec.get("name") or "upload.xml"))
-    return {"scenario": name, "setting": run.setting, "outcome": "error", "reason": reason,
-            "cycles": 0, "time": 0.0, "speed_at_s": {"3": None, "5": None, "7": None},
-            "min_obstacle_distance_m": None, "candidates": 0,
-            "counts": {k: 0 for k in ("feasible", "invalid", "kinematic", "boundary", "obstacle")},
-            "fallback_cycles": 0, "runtime_ms": []}
+    return error_summary(name, run.setting, reason)
 
 
 def result_body(run: Run, simulator: str, reason: str = "") -> dict:

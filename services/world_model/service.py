@@ -19,6 +19,7 @@ import zenoh
 from l2s import wire
 from l2s.bus import Bus, env_number, run_keys, startup_failed
 from services.world_model.inference import OBS_KEYS, BatchProposer
+from services.world_model.replay import FIELDS
 
 MAX_BATCH = 64
 
@@ -56,9 +57,13 @@ class WorldModelService:
         wire.require(msg, "run_id", "cycle", "setting", "obs", "planner", "is_first")
         if str(msg["setting"]).startswith("RL") and str(msg["run_id"]) not in self.finished:
             obs = msg["obs"]
-            for k in OBS_KEYS:
+            for k in OBS_KEYS:       # one malformed observation must not fail a whole batch
                 if k not in obs:
                     raise wire.WireError(f"observation.obs lacks {k}")
+                shape = np.shape(obs[k])
+                if shape != FIELDS[k][0]:
+                    raise wire.WireError(f"observation.obs.{k} has shape {shape}, "
+                                         f"expected {FIELDS[k][0]}")
             msg["_received"] = time.time()
             self.queue.put(("obs", msg))
 
