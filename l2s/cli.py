@@ -24,7 +24,15 @@ def _goal(text: str | None):
     return parts
 
 
+def _at_least(name: str, value, minimum) -> None:
+    if value < minimum:
+        raise CliError(f"{name} must be >= {minimum}, got {value}")
+
+
 def cmd_bench(args) -> int:
+    for name, value, minimum in (("--reps", args.reps, 1), ("--warmup", args.warmup, 0),
+                                 ("--steps", args.steps, 1), ("--n", args.n, 1)):
+        _at_least(name, value, minimum)
     if args.what == "world-model":
         from services.world_model import report
 
@@ -90,11 +98,14 @@ def scenario_factories(args):
             seed, index = int(parts[1]), int(parts[2])
         except ValueError:
             raise CliError(f"--scenario: seed and index must be integers, got {spec!r}") from None
+        if seed < 0 or index < 0:
+            raise CliError(f"--scenario: seed and index must be >= 0, got {spec!r}")
         return [lambda: generate_scenario(parts[0], seed, index)], f"gen:{spec}", 1
     if args.suite not in SUITE_ID:
         raise CliError(f"--suite: unknown suite {args.suite!r}; choose one of {', '.join(SUITE_ID)}")
     if not 1 <= args.n <= 100000:
         raise CliError(f"--n must be in [1, 100000], got {args.n}")
+    _at_least("--seed", args.seed, 0)
     facs = [(lambda i=i: generate_scenario(args.suite, args.seed, i)) for i in range(args.n)]
     return facs, f"suite:{args.suite}:{args.n}:{args.seed}", args.n
 
@@ -136,16 +147,24 @@ def cmd_render(args) -> int:
     from services.simulator.evaluate import run_episode
     from services.simulator.render import render_gif, render_png
 
+    import os
+
+    if not args.scenario:
+        raise CliError("--scenario is required: FILE.xml or suite:seed:index")
+    if not args.out.endswith((".gif", ".png")):
+        raise CliError(f"--out must end in .png or .gif, got {args.out!r}")
+    for flag, path in (("--out", args.out), ("--solution", args.solution)):
+        folder = os.path.dirname(os.path.abspath(path)) if path else None
+        if folder and not os.path.isdir(folder):      # before driving, not after
+            raise CliError(f"{flag}: no directory {folder}")
     factories, _, _ = scenario_factories(args)
     config = episode_config(args)
     proposer, _ = proposer_for(args)
     ep = run_episode(factories[0](), config, Planner(config.planner), proposer)
     if args.out.endswith(".gif"):
         render_gif(ep, args.out)
-    elif args.out.endswith(".png"):
-        render_png(ep, args.out)
     else:
-        raise CliError(f"--out must end in .png or .gif, got {args.out!r}")
+        render_png(ep, args.out)
     if args.solution:
         from services.simulator.commonroad_io import export_solution
 
@@ -162,12 +181,44 @@ def cmd_scenarios(args) -> int:
     from services.simulator.commonroad_io import export_commonroad
     from services.simulator.generator import generate_scenario
 
+    from services.simulator.generator import SUITE_ID
+
+    if args.suite not in SUITE_ID:
+        raise CliError(f"--suite: unknown suite {args.suite!r}; choose one of {', '.join(SUITE_ID)}")
+    if not 1 <= args.n <= 100000:
+        raise CliError(f"--n must be in [1, 100000], got {args.n}")
+    _at_least("--seed", args.seed, 0)
     os.makedirs(args.out, exist_ok=True)
     for i in range(args.n):
         sc = generate_scenario(args.suite, args.seed, i)
         export_commonroad(sc, os.path.join(args.out, f"{sc.name}.xml"))
     print(f"wrote {args.n} scenarios to {args.out}")
     return 0
+
+
+UNIT_INTERVAL = {"gamma", "lam", "slow_critic_decay", "return_ema", "unimix"}
+
+
+def _config_value(key: str, value, default):
+    """A --set value of the field's type and range: sizes and counts >= 1 (prefill >= 0),
+    rates finite and >= 0, discounts and decays in [0, 1]."""
+    import math
+
+    if isinstance(default, bool) or isinstance(value, bool):
+        if not (isinstance(default, bool) and isinstance(value, bool)):
+            raise CliError(f"--set {key}: expected {type(default).__name__}, got {value!r}")
+        return value
+    if isinstance(default, int):
+        if not isinstance(value, int):
+            raise CliError(f"--set {key}: expected an integer, got {value!r}")
+        if value < (0 if key == "prefill" else 1):
+            raise CliError(f"--set {key}: must be >= {0 if key == 'prefill' else 1}, got {value}")
+        return value
+    if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+        raise CliError(f"--set {key}: expected a finite number >= 0, got {value!r}")
+    if key in UNIT_INTERVAL and value > 1:
+        raise CliError(f"--set {key}: must be in [0, 1], got {value}")
+    return float(value)
 
 
 def cmd_train(args) -> int:
@@ -184,9 +235,12 @@ def cmd_train(args) -> int:
             raise CliError(f"--set {key}: value must be a JSON number/bool, got {value!r}") from None
     from services.world_model.config import WMConfig
 
-    unknown = set(overrides) - set(WMConfig().to_dict())
+    defaults = WMConfig().to_dict()
+    unknown = set(overrides) - set(defaults)
     if unknown:
         raise CliError(f"--set: unknown setting(s) {sorted(unknown)}")
+    for key, value in overrides.items():
+        overrides[key] = _config_value(key, value, defaults[key])
     if args.minutes <= 0:
         raise CliError(f"--minutes must be positive, got {args.minutes}")
     train.main(args.minutes, args.out, args.device, args.seed, args.resume, overrides)

@@ -2,6 +2,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 from l2s.cli import main
 
 
@@ -50,3 +52,30 @@ def test_eval_errors_are_clear():
     assert p.returncode == 2 and "--suite" in p.stderr
     p = run("eval", "--setting", "B125", "--scenario", "/nonexistent.xml")
     assert p.returncode == 2 and "nonexistent" in p.stderr
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["render", "--out", "x.png"], "--scenario is required"),
+    (["render", "--scenario", "test:0:1", "--out", "x.png", "--solution", "/nonexistent/s.xml"],
+     "--solution: no directory"),
+    (["bench", "planner", "--reps", "0"], "--reps must be >= 1"),
+    (["train", "--minutes", "1", "--out", "x", "--set", "envs=0"], "--set envs: must be >= 1"),
+    (["train", "--minutes", "1", "--out", "x", "--set", 'hidden="x"'], "expected an integer"),
+    (["train", "--minutes", "1", "--out", "x", "--set", "gamma=1.5"], "must be in [0, 1]"),
+    (["scenarios", "export", "--n", "-1", "--out", "x"], "--n must be in [1, 100000]"),
+    (["eval", "--setting", "B125", "--seed", "-1", "--n", "2"], "--seed must be >= 0"),
+    (["eval", "--setting", "B125", "--scenario", "test:-1:0"], "must be >= 0"),
+])
+def test_bad_cli_arguments_are_one_line_errors(argv, message, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+    assert not list(tmp_path.iterdir())             # nothing was written before the check
+
+
+def test_an_unreadable_checkpoint_is_a_checkpoint_error(tmp_path, capsys):
+    (tmp_path / "model.pt").write_text("garbage\n")
+    assert main(["eval", "--setting", "RL", "--scenario", "test:0:1",
+                 "--checkpoint", str(tmp_path)]) == 2
+    assert "is unreadable" in capsys.readouterr().err

@@ -39,8 +39,9 @@ def load_checkpoint(path: str, device=None):
         wm, ac = build(cfg, dev)
         wm.load_state_dict(blob["wm"])
         ac.load_state_dict(blob["ac"])
-    except (KeyError, RuntimeError, TypeError, EOFError) as exc:
-        raise CheckpointError(f"checkpoint {file!r} is unreadable: {exc}") from None
+    except Exception as exc:    # noqa: BLE001 - whatever torch.load meets in a bad file
+        raise CheckpointError(f"checkpoint {file!r} is unreadable "
+                              f"({type(exc).__name__}: {exc})") from None
     wm.eval()
     ac.eval()
     with open(file, "rb") as fh:
