@@ -91,8 +91,9 @@ class Dispatcher:
                 self.storage.mark_running(run["id"], sim)
                 self.sticky.pop(run["id"], None)
                 load[sim] += 1
-            elif reply.get("busy"):
+            elif reply.get("busy"):                 # not taken: any replica may have it next
                 load[sim] = self.capacity
+                self.sticky.pop(run["id"], None)
             else:
                 self.sticky.pop(run["id"], None)
                 self.storage.mark_failed(run["id"], f"rejected by simulator: {reply.get('error')}")

@@ -74,8 +74,9 @@ def load_commonroad_bytes(data: bytes, name: str = "upload.xml") -> Scenario:
                 warnings.simplefilter("ignore")
                 cr, pps = CommonRoadFileReader(tmp.name).open()
         except Exception as exc:  # commonroad-io raises many types on bad content
+            detail = str(exc).replace(tmp.name, name)     # never show the server's temp path
             raise ScenarioError(f"{name}: commonroad-io cannot read it ({type(exc).__name__}: "
-                                f"{exc})") from None
+                                f"{detail})") from None
     if not pps.planning_problem_dict:
         raise ScenarioError(f"{name}: no planning problem")
     pp = pps.planning_problem_dict[sorted(pps.planning_problem_dict)[0]]
