@@ -61,6 +61,16 @@ def test_bad_run_requests_are_422_naming_the_field(client, body, field):
     assert field in json.dumps(r.json()["detail"])
 
 
+def test_a_bad_scenario_field_gets_one_error_from_its_own_kind(client):
+    """The scenario union is told apart by its keys: errors name one kind's field only."""
+    r = client.post("/scenarios", json={"setting": "B125", "scenario": {
+        "commonroad_xml": "<x/>", "name": "bad name!"}})
+    assert r.status_code == 422
+    assert [e["loc"] for e in r.json()["detail"]] == [["body", "scenario", "commonroad", "name"]]
+    r = client.post("/scenarios", json={**GOOD, "scenario": {**GOOD["scenario"], "seed": -1}})
+    assert [e["loc"] for e in r.json()["detail"]] == [["body", "scenario", "generated", "seed"]]
+
+
 @pytest.mark.parametrize("xml, reason", [
     ("<commonRoad><lanelet", "not well-formed"), (XXE, "unsafe XML"), (LAUGHS, "unsafe XML"),
     ("<html/>", "not a CommonRoad document"),

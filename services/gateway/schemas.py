@@ -1,9 +1,9 @@
 """Request and response models of the HTTP API (they are the OpenAPI document)."""
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Annotated, Any, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, field_validator
 
 from services.planner.sampling import SettingError, parse_setting
 
@@ -36,11 +36,24 @@ class CommonRoadScenario(BaseModel):
     name: str | None = Field(default=None, max_length=200, pattern=r"^[\w.\-]+$")
 
 
+def _scenario_kind(value) -> str:
+    """Pick the branch by its distinctive key, so a bad field gets one error, not one per
+    branch of the union."""
+    if isinstance(value, dict):
+        return "commonroad" if "commonroad_xml" in value else "generated"
+    return "commonroad" if isinstance(value, CommonRoadScenario) else "generated"
+
+
+ScenarioSpec = Annotated[Union[Annotated[GeneratedScenario, Tag("generated")],
+                               Annotated[CommonRoadScenario, Tag("commonroad")]],
+                         Discriminator(_scenario_kind)]
+
+
 class RunRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
     setting: str = Field(description="B800, B605, B236, B125, B1, random, RL, RL1, RL2, RL3, B<n>",
                          max_length=16)
-    scenario: GeneratedScenario | CommonRoadScenario
+    scenario: ScenarioSpec
     replan_steps: int = Field(default=1, ge=1, le=10)
 
     @field_validator("setting")
