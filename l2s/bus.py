@@ -99,6 +99,26 @@ def open_router(listen: list[str]) -> zenoh.Session:
     return zenoh.open(BusSettings(mode="router", connect=[], listen=listen).config())
 
 
+def run_service(service: str, build: Callable[["Bus"], object],
+                prepare: Callable[[], None] | None = None) -> None:
+    """The common main of the Zenoh services: check settings and build (`prepare`, then the
+    bus, then `build(bus)`; any failure is one startup_failed line and exit 2), then serve
+    until SIGTERM/SIGINT with the session closed at the end."""
+    bus = None
+    try:
+        if prepare is not None:
+            prepare()
+        bus = Bus(service)
+        svc = build(bus)
+    except (ValueError, OSError, RuntimeError, zenoh.ZError) as exc:
+        startup_failed(service, exc, bus)
+    bus.install_signal_handlers()
+    try:
+        svc.run_forever()
+    finally:
+        bus.close()
+
+
 class Logger:
     def __init__(self, service: str, replica: str):
         self.service, self.replica = service, replica

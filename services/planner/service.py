@@ -15,10 +15,9 @@ import zlib
 from collections import OrderedDict
 
 import numpy as np
-import zenoh
 
 from l2s import wire
-from l2s.bus import Bus, env_number, run_keys, sim_keys, startup_failed
+from l2s.bus import Bus, env_number, run_keys, run_service, sim_keys
 from l2s.geometry import RoadBounds, reference_path
 from services.planner.planner import Planner
 from services.planner.problem import FrenetState, Obstacles, PlanningProblem
@@ -174,16 +173,10 @@ class PlannerService:
 def main() -> None:
     from services.planner.buffers import set_planner_threads
 
-    bus = None
-    try:
+    settings: dict = {}
+
+    def prepare() -> None:                  # settings first: a bad one needs no session
         set_planner_threads(env_number("L2S_PLANNER_THREADS", 1, int, minimum=1))
-        goal_timeout = env_number("L2S_GOAL_TIMEOUT", GOAL_TIMEOUT, minimum=0.01)
-        bus = Bus("planner")
-        svc = PlannerService(bus, goal_timeout)
-    except (ValueError, OSError, zenoh.ZError) as exc:
-        startup_failed("planner", exc, bus)
-    bus.install_signal_handlers()
-    try:
-        svc.run_forever()
-    finally:
-        bus.close()
+        settings["goal_timeout"] = env_number("L2S_GOAL_TIMEOUT", GOAL_TIMEOUT, minimum=0.01)
+
+    run_service("planner", lambda bus: PlannerService(bus, **settings), prepare)

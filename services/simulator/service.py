@@ -15,10 +15,9 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-import zenoh
 
 from l2s import wire
-from l2s.bus import Bus, env_number, run_keys, sim_keys, startup_failed
+from l2s.bus import Bus, env_number, run_keys, run_service, sim_keys
 from services.planner.config import PlannerConfig
 from services.planner.sampling import parse_setting
 from services.simulator.commonroad_io import load_commonroad_bytes
@@ -329,17 +328,12 @@ class SimulatorService:
 def main() -> None:
     from services.planner.buffers import set_planner_threads
 
-    bus = None
-    try:
+    settings: dict = {}
+
+    def prepare() -> None:                  # settings first: a bad one needs no session
         set_planner_threads(env_number("L2S_PLANNER_THREADS", 1, int, minimum=1))
-        concurrency = env_number("L2S_SIM_CONCURRENCY", CONCURRENCY, int, minimum=1)
-        plan_timeout = env_number("L2S_PLAN_TIMEOUT", PLAN_TIMEOUT, minimum=0.01)
-        bus = Bus("simulator")
-        svc = SimulatorService(bus, concurrency, plan_timeout)
-    except (ValueError, OSError, zenoh.ZError) as exc:
-        startup_failed("simulator", exc, bus)
-    bus.install_signal_handlers()
-    try:
-        svc.run_forever()
-    finally:
-        bus.close()
+        settings.update(
+            concurrency=env_number("L2S_SIM_CONCURRENCY", CONCURRENCY, int, minimum=1),
+            plan_timeout=env_number("L2S_PLAN_TIMEOUT", PLAN_TIMEOUT, minimum=0.01))
+
+    run_service("simulator", lambda bus: SimulatorService(bus, **settings), prepare)

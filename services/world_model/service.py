@@ -14,10 +14,9 @@ import time
 
 import numpy as np
 import torch
-import zenoh
 
 from l2s import wire
-from l2s.bus import Bus, env_number, run_keys, startup_failed
+from l2s.bus import Bus, env_number, run_keys, run_service
 from services.world_model.inference import OBS_KEYS, BatchProposer
 from services.world_model.replay import FIELDS
 
@@ -108,16 +107,9 @@ class WorldModelService:
 
 
 def main() -> None:
-    bus = None
-    try:
-        torch.set_num_threads(env_number("L2S_TORCH_THREADS", 1, int, minimum=1))
-        bus = Bus("world_model")
-        svc = WorldModelService(bus, os.environ.get("L2S_CHECKPOINT", "checkpoints/default"),
-                                os.environ.get("L2S_DEVICE") or None)
-    except (ValueError, OSError, RuntimeError, zenoh.ZError) as exc:
-        startup_failed("world_model", exc, bus)
-    bus.install_signal_handlers()
-    try:
-        svc.run_forever()
-    finally:
-        bus.close()
+    run_service("world_model",
+                lambda bus: WorldModelService(bus, os.environ.get("L2S_CHECKPOINT",
+                                                                  "checkpoints/default"),
+                                              os.environ.get("L2S_DEVICE") or None),
+                lambda: torch.set_num_threads(env_number("L2S_TORCH_THREADS", 1, int,
+                                                         minimum=1)))
