@@ -87,6 +87,10 @@ def run(setting: str = "RL2", n: int = 300, seed: int = 0, latency_runs: int = 2
                 time.sleep(0.05)
             ids.append(r["run_id"])
         cycles = _cycles(http, url, ids)
+        if not cycles:
+            runs = [http.get(f"{url}/runs/{i}").json() for i in ids]
+            raise RuntimeError("bench stack: no cycle was driven; runs ended as "
+                               f"{[(r['outcome'], r['reason']) for r in runs]}")
         latency = _stats([c["loop_ms"] for c in cycles])
         latency["breakdown_median_ms"] = _breakdown(cycles)
         progress(f"latency {latency}; suite of {n}")

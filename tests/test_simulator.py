@@ -235,3 +235,20 @@ def test_a_plan_queued_behind_a_busy_worker_is_not_a_missing_plan():
     svc._check_deadlines()
     assert "r1" not in svc.runs
     assert "no plan from planner p0" in svc.outbox["r1"]["reason"]
+
+
+def test_a_run_started_before_liveliness_arrived_asks_for_peers_instead_of_failing():
+    """Just after start-up the simulator may not have heard the planner's and world model's
+    liveliness yet; an RL run must not fail for that."""
+    from services.simulator.service import Run, SimulatorService
+
+    class Bus(_QuietBus):
+        def alive(self, service, timeout=1.0):
+            return {"planner": ["plan0"], "world_model": ["wm0"]}[service]
+
+    svc = SimulatorService(Bus())
+    svc.runs["r1"] = Run("r1", None, "RL2", {"kind": "generated", "suite": "test", "seed": 0,
+                                             "index": 1})
+    svc._begin("r1")
+    assert "r1" in svc.runs and not svc.outbox
+    assert svc.runs["r1"].planner == "plan0" and svc.world_models == {"wm0"}

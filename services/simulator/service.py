@@ -160,6 +160,12 @@ class SimulatorService:
         bus.watch_alive("planner", lambda r, up: self._track(self.planners, r, up))
         bus.watch_alive("world_model", lambda r, up: self._track(self.world_models, r, up))
 
+    def _refresh(self, group: set, service: str) -> set:
+        ids = set(self.bus.alive(service, timeout=0.5))
+        with self.lock:
+            group.update(ids)
+        return ids
+
     def _track(self, group: set, replica: str, up: bool) -> None:
         with self.lock:
             (group.add if up else group.discard)(replica)
@@ -264,6 +270,11 @@ class SimulatorService:
             planners = sorted(self.planners)
             have_wm = bool(self.world_models)
             others = [r.planner for r in self.runs.values()]
+        # liveliness events can lag a freshly started peer: ask before failing the run
+        if not planners:
+            planners = sorted(self._refresh(self.planners, "planner"))
+        if run.setting.startswith("RL") and not have_wm:
+            have_wm = bool(self._refresh(self.world_models, "world_model"))
         if run.setting.startswith("RL") and not have_wm:
             return self._end(run, "world_model unavailable: RL settings need a live world_model")
         if not planners:
