@@ -36,7 +36,7 @@ class SettingError(ValueError):
     """A bad L2S_* environment variable; the message names it and says what it must be."""
 
 
-def env_number(name: str, default, kind=float, minimum=None):
+def env_number(name: str, default, kind=float, minimum=None, maximum=None):
     """An int or float setting from the environment, checked: `name=raw: expected ...`."""
     raw = os.environ.get(name, "").strip()
     if not raw:
@@ -48,6 +48,8 @@ def env_number(name: str, default, kind=float, minimum=None):
         raise SettingError(f"{name}={raw!r}: expected {what}") from None
     if not math.isfinite(value) or (minimum is not None and value < minimum):
         raise SettingError(f"{name}={raw!r}: must be a finite number >= {minimum}")
+    if maximum is not None and value > maximum:
+        raise SettingError(f"{name}={raw!r}: must be <= {maximum}")
     return value
 
 

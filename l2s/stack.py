@@ -42,7 +42,8 @@ def _require_free(port: int, what: str) -> None:
             s.bind(("127.0.0.1", port))
         except OSError as exc:
             raise StackError(f"{what} port {port} on 127.0.0.1 is in use ({exc.strerror}); "
-                             "stop what holds it or choose another port (l2s up --port / --zenoh-port)") from None
+                             "stop what holds it or choose another port "
+                             "(l2s up --port / --zenoh-port)") from None
 
 
 @dataclass

@@ -20,6 +20,7 @@ from services.gateway.settings import Settings
 from services.gateway.storage import Storage
 from services.simulator.commonroad_io import load_commonroad_bytes
 from services.simulator.evaluate import aggregate, error_summary
+from services.simulator.generator import scenario_name
 from services.simulator.scenario import ScenarioError
 
 SERVICES = ("simulator", "planner", "world_model", "gateway")
@@ -116,7 +117,7 @@ def create_app(settings: Settings, storage: Storage, metrics: Metrics, alive=Non
                                          f"({type(exc).__name__})") from None
             name = sc.name
         else:
-            name = f"{req.scenario.suite}-{req.scenario.seed}-{req.scenario.index:04d}"
+            name = scenario_name(req.scenario.suite, req.scenario.seed, req.scenario.index)
         run_id = uuid.uuid4().hex
         storage.add_runs([{"id": run_id, "setting": req.setting, "scenario": scenario,
                            "replan_steps": req.replan_steps, "scenario_name": name}])
@@ -129,7 +130,7 @@ def create_app(settings: Settings, storage: Storage, metrics: Metrics, alive=Non
         suite_id = uuid.uuid4().hex
         runs = [{"id": uuid.uuid4().hex, "suite_id": suite_id, "setting": s,
                  "scenario": {"suite": req.suite, "seed": req.seed, "index": i},
-                 "scenario_name": f"{req.suite}-{req.seed}-{i:04d}"}
+                 "scenario_name": scenario_name(req.suite, req.seed, i)}
                 for s in req.settings for i in range(req.n)]
         storage.add_runs(runs, {"id": suite_id, "settings": req.settings, "suite": req.suite,
                                 "n": req.n, "seed": req.seed})

@@ -39,8 +39,6 @@ def main() -> None:
     bus = None
     try:
         settings = Settings.from_env()
-        if settings.port > 65535:
-            raise SettingError(f"L2S_PORT={settings.port}: must be a TCP port (1-65535)")
         bus = Bus("gateway")
         storage = Storage(settings.db_path)
     except sqlite3.Error as exc:

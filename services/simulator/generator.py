@@ -49,6 +49,11 @@ def generate_suite(suite: str, n: int, seed: int) -> list[Scenario]:
     return [generate_scenario(suite, seed, i) for i in range(n)]
 
 
+def scenario_name(suite: str, seed: int, index: int) -> str:
+    """The name of a generated scenario, as runs, results and exports show it."""
+    return f"{suite}-{seed}-{int(index):04d}"
+
+
 def generate_scenario(suite: str, seed: int, index: int, dt: float = 0.1) -> Scenario:
     if suite not in SUITE_ID:
         raise ValueError(f"unknown suite {suite!r}; choose one of {', '.join(SUITE_ID)}")
@@ -56,7 +61,7 @@ def generate_scenario(suite: str, seed: int, index: int, dt: float = 0.1) -> Sce
     for attempt in range(MAX_ATTEMPTS):
         sc = _draw(rng, dt)
         if sc is not None:
-            sc.name = f"{suite}-{seed}-{index:04d}"
+            sc.name = scenario_name(suite, seed, index)
             sc.meta.update(suite=suite, seed=int(seed), index=int(index), attempts=attempt + 1)
             return sc
     raise RuntimeError(f"{suite}-{seed}-{index}: no solvable draw in {MAX_ATTEMPTS} attempts")

@@ -23,7 +23,7 @@ from services.planner.sampling import parse_setting
 from services.simulator.commonroad_io import load_commonroad_bytes
 from services.simulator.episode import Episode, EpisodeConfig
 from services.simulator.evaluate import error_summary
-from services.simulator.generator import generate_scenario
+from services.simulator.generator import generate_scenario, scenario_name
 
 PLAN_TIMEOUT = 3.0          # s; L2S_PLAN_TIMEOUT overrides
 CONCURRENCY = 8             # runs at a time; L2S_SIM_CONCURRENCY overrides
@@ -121,7 +121,7 @@ def latency_breakdown(sent: float, timing: dict, received: float, applied: float
 def failed_summary(run: Run, reason: str) -> dict:
     """The summary of a run that ended before its episode existed (bad scenario, crash)."""
     spec = run.spec or {}
-    name = (f"{spec.get('suite')}-{spec.get('seed')}-{int(spec.get('index', 0)):04d}"
+    name = (scenario_name(spec.get("suite"), spec.get("seed"), spec.get("index", 0))
             if spec.get("kind") == "generated" else str(spec.get("name") or "upload.xml"))
     return error_summary(name, run.setting, reason)
 
