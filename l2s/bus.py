@@ -114,6 +114,7 @@ def run_service(service: str, build: Callable[["Bus"], object],
         svc = build(bus)
     except (ValueError, OSError, RuntimeError, zenoh.ZError) as exc:
         startup_failed(service, exc, bus)
+    bus.announce()
     bus.install_signal_handlers()
     try:
         svc.run_forever()
@@ -154,8 +155,15 @@ class Bus:
         self._publishers: dict[str, object] = {}
         self._closed = False
         self.stop = threading.Event()
-        self.token = self.session.liveliness().declare_token(self.alive_key(service, self.replica))
+        self.token = None
         self.log("started", mode=self.settings.mode, connect=self.settings.connect)
+
+    def announce(self) -> None:
+        """Declare the liveliness token: only once the service is subscribed and ready (a
+        world model still loading its checkpoint must not be handed runs)."""
+        if self.token is None:
+            self.token = self.session.liveliness().declare_token(
+                self.alive_key(self.service, self.replica))
 
     @staticmethod
     def alive_key(service: str, replica: str = "*") -> str:
@@ -264,7 +272,8 @@ class Bus:
             except Exception:
                 pass
         try:
-            self.token.undeclare()
+            if self.token is not None:
+                self.token.undeclare()
         except Exception:
             pass
         self.session.close()

@@ -290,10 +290,13 @@ def test_a_wildcard_query_gets_every_replicas_reply():
     try:
         for b in buses:
             b.queryable(sim_keys(b.replica)["results"], lambda _k, _m, r=b.replica: r.encode())
-        time.sleep(1.5)
-        for _ in range(10):
-            got = sorted(p.decode() for p in poller.query(sim_keys("*")["results"], timeout=2.0))
-            assert got == ["s0", "s1", "s2"]
+        poll = lambda: sorted(p.decode() for p in  # noqa: E731
+                              poller.query(sim_keys("*")["results"], timeout=2.0))
+        deadline = time.time() + 15.0          # discovery of the three peers first
+        while poll() != ["s0", "s1", "s2"] and time.time() < deadline:
+            time.sleep(0.2)
+        for _ in range(10):                    # then every poll has every replica's reply
+            assert poll() == ["s0", "s1", "s2"]
     finally:
         for b in buses + [poller]:
             b.close()

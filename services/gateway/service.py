@@ -49,6 +49,7 @@ def main() -> None:
     dispatcher = Dispatcher(bus, storage, metrics, settings.sim_capacity)
     app = create_app(settings, storage, metrics, AliveCache(bus))
     dispatcher.start()
+    bus.announce()
     bus.log("listening", url=f"http://{settings.host}:{settings.port}", db=settings.db_path)
     server = uvicorn.Server(uvicorn.Config(app, host=settings.host, port=settings.port,
                                            log_level="warning", access_log=False))
