@@ -10,7 +10,7 @@ COPY pyproject.toml README.md ./
 COPY l2s l2s
 COPY services services
 COPY proto proto
-RUN pip install . && python -c "import services.planner.planner"
+RUN pip install . && python -c "import l2s.planner.planner"
 RUN useradd --uid 1000 --create-home l2s && mkdir /data && chown l2s /data
 USER l2s
 ENV L2S_ZENOH_MODE=client L2S_ZENOH_CONNECT=tcp/router:7447

@@ -26,7 +26,7 @@ services:
       <<: *l2s-env
       L2S_SIM_CONCURRENCY: "8"
     healthcheck:
-      test: ["CMD", "python", "-m", "l2s.healthcheck", "simulator"]
+      test: ["CMD", "python", "-m", "l2s.net.healthcheck", "simulator"]
       interval: 10s
       timeout: 5s
       retries: 5
@@ -41,7 +41,7 @@ services:
       <<: *l2s-env
       L2S_PLANNER_THREADS: "1"
     healthcheck:
-      test: ["CMD", "python", "-m", "l2s.healthcheck", "planner"]
+      test: ["CMD", "python", "-m", "l2s.net.healthcheck", "planner"]
       interval: 10s
       timeout: 5s
       retries: 5
@@ -56,7 +56,7 @@ services:
       <<: *l2s-env
       L2S_TORCH_THREADS: "1"
     healthcheck:
-      test: ["CMD", "python", "-m", "l2s.healthcheck", "world_model"]
+      test: ["CMD", "python", "-m", "l2s.net.healthcheck", "world_model"]
       interval: 10s
       timeout: 5s
       retries: 5
@@ -83,7 +83,7 @@ services:
       planner:
         condition: service_healthy
     healthcheck:
-      test: ["CMD", "python", "-m", "l2s.healthcheck", "gateway"]
+      test: ["CMD", "python", "-m", "l2s.net.healthcheck", "gateway"]
       interval: 10s
       timeout: 5s
       retries: 5

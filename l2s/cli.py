@@ -5,7 +5,7 @@ import argparse
 import json
 import sys
 
-from l2s.stack import StackError
+from l2s.net.stack import StackError
 
 
 class CliError(Exception):
@@ -34,22 +34,22 @@ def cmd_bench(args) -> int:
                                  ("--steps", args.steps, 1), ("--n", args.n, 1)):
         _at_least(name, value, minimum)
     if args.what == "world-model":
-        from services.world_model import report
+        from l2s.tools import bench_world_model as report
 
         report.main(args.json, args.checkpoint, args.n if args.n != 300 else 40, args.device)
         return 0
     if args.what == "stack":
-        from l2s import bench_stack
+        from l2s.tools import bench_stack
 
         bench_stack.main(args.json, args.setting, args.n, args.checkpoint)
         return 0
     if args.what == "env":
-        from services.simulator import bench_env
+        from l2s.tools import bench_env
 
         bench_env.main(args.json, args.setting, args.steps)
         return 0
     if args.what == "planner":
-        from services.planner import bench
+        from l2s.tools import bench_planner as bench
 
         res = bench.main(args.json, args.reps, args.warmup)
         print(json.dumps(res["scenes"]["straight4"] if "straight4" in res["scenes"] else res,
@@ -60,9 +60,9 @@ def cmd_bench(args) -> int:
 
 
 def cmd_plan(args) -> int:
-    from services.planner.planner import Planner
-    from services.planner.plot import plot_cycle
-    from services.planner.scenes import BENCH_GOAL, scene
+    from l2s.planner.planner import Planner
+    from l2s.tools.plot import plot_cycle
+    from l2s.planner.scenes import BENCH_GOAL, scene
 
     problem = scene(args.scene)
     goal = _goal(args.goal)
@@ -78,8 +78,8 @@ def cmd_plan(args) -> int:
 
 def scenario_factories(args):
     """(factories, source, total) from --scenario FILE.xml|suite:seed:index or --suite/--n/--seed."""
-    from services.simulator.commonroad_io import load_commonroad
-    from services.simulator.generator import SUITE_ID, generate_scenario
+    from l2s.sim.commonroad_io import load_commonroad
+    from l2s.sim.generator import SUITE_ID, generate_scenario
 
     if getattr(args, "scenario", None):
         spec = args.scenario
@@ -111,8 +111,8 @@ def scenario_factories(args):
 
 
 def episode_config(args):
-    from services.planner.sampling import parse_setting
-    from services.simulator.episode import EpisodeConfig
+    from l2s.planner.sampling import parse_setting
+    from l2s.sim.episode import EpisodeConfig
 
     parse_setting(args.setting)
     return EpisodeConfig(setting=args.setting, replan_steps=args.replan_steps,
@@ -123,14 +123,14 @@ def proposer_for(args):
     """The world model's goal proposer for RL settings (None for uniform settings)."""
     if not args.setting.startswith("RL"):
         return None, ""
-    from services.world_model.inference import load_proposer
+    from l2s.world_model.inference import load_proposer
 
     proposer = load_proposer(args.checkpoint, device=getattr(args, "device", None))
     return proposer, proposer.checkpoint_id
 
 
 def cmd_eval(args) -> int:
-    from services.simulator.evaluate import evaluate
+    from l2s.sim.evaluate import evaluate
 
     factories, source, total = scenario_factories(args)
     config = episode_config(args)
@@ -143,9 +143,9 @@ def cmd_eval(args) -> int:
 
 
 def cmd_render(args) -> int:
-    from services.planner.planner import Planner
-    from services.simulator.evaluate import run_episode
-    from services.simulator.render import render_gif, render_png
+    from l2s.planner.planner import Planner
+    from l2s.sim.evaluate import run_episode
+    from l2s.tools.render import render_gif, render_png
 
     import os
 
@@ -166,7 +166,7 @@ def cmd_render(args) -> int:
     else:
         render_png(ep, args.out)
     if args.solution:
-        from services.simulator.commonroad_io import export_solution
+        from l2s.sim.commonroad_io import export_solution
 
         export_solution(ep, args.solution)
         print(f"wrote {args.solution}")
@@ -178,10 +178,10 @@ def cmd_render(args) -> int:
 def cmd_scenarios(args) -> int:
     import os
 
-    from services.simulator.commonroad_io import export_commonroad
-    from services.simulator.generator import generate_scenario
+    from l2s.sim.commonroad_io import export_commonroad
+    from l2s.sim.generator import generate_scenario
 
-    from services.simulator.generator import SUITE_ID
+    from l2s.sim.generator import SUITE_ID
 
     if args.suite not in SUITE_ID:
         raise CliError(f"--suite: unknown suite {args.suite!r}; choose one of {', '.join(SUITE_ID)}")
@@ -222,7 +222,7 @@ def _config_value(key: str, value, default):
 
 
 def cmd_train(args) -> int:
-    from services.world_model import train
+    from l2s.world_model import train
 
     overrides = {}
     for item in args.set or []:
@@ -233,7 +233,7 @@ def cmd_train(args) -> int:
             overrides[key] = json.loads(value)
         except json.JSONDecodeError:
             raise CliError(f"--set {key}: value must be a JSON number/bool, got {value!r}") from None
-    from services.world_model.config import WMConfig
+    from l2s.world_model.config import WMConfig
 
     defaults = WMConfig().to_dict()
     unknown = set(overrides) - set(defaults)
@@ -251,7 +251,7 @@ def cmd_up(args) -> int:
     """The main job: the whole stack as local processes with an embedded SQLite database."""
     import os
 
-    from l2s.stack import Stack, run_until_interrupted
+    from l2s.net.stack import Stack, run_until_interrupted
 
     has_wm = os.path.exists(os.path.join(args.checkpoint, "model.pt"))
     if not has_wm:
@@ -269,7 +269,7 @@ def cmd_demo(args) -> int:
 
     import httpx
 
-    from l2s.stack import Stack
+    from l2s.net.stack import Stack
 
     own = None
     try:

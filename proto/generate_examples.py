@@ -14,10 +14,10 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from l2s import wire  # noqa: E402
-from services.planner.planner import Planner  # noqa: E402
-from services.simulator.episode import Episode, EpisodeConfig  # noqa: E402
-from services.simulator.generator import generate_scenario  # noqa: E402
+from l2s.net import wire  # noqa: E402
+from l2s.planner.planner import Planner  # noqa: E402
+from l2s.sim.episode import Episode, EpisodeConfig  # noqa: E402
+from l2s.sim.generator import generate_scenario  # noqa: E402
 from services.simulator.service import Run, observation_message, result_body, scene_message  # noqa: E402
 
 OUT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "examples")

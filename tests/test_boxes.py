@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from shapely.geometry import Polygon
 
-from l2s.boxes import box_corners, box_distance, fcl_overlap, sat_overlap
+from l2s.core.boxes import box_corners, box_distance, fcl_overlap, sat_overlap
 
 
 def _random_pairs(rng, n):

@@ -1,13 +1,13 @@
 import numpy as np
 import pytest
 
-from services.planner.planner import Planner
-from services.simulator.commonroad_io import (export_commonroad, export_solution,
+from l2s.planner.planner import Planner
+from l2s.sim.commonroad_io import (export_commonroad, export_solution,
                                               load_commonroad, load_commonroad_bytes)
-from services.simulator.episode import EpisodeConfig
-from services.simulator.evaluate import run_episode
-from services.simulator.generator import generate_scenario
-from services.simulator.scenario import ScenarioError
+from l2s.sim.episode import EpisodeConfig
+from l2s.sim.evaluate import run_episode
+from l2s.sim.generator import generate_scenario
+from l2s.sim.scenario import ScenarioError
 
 FILES = ["DEU_Lohmar-65_1_T-1.xml", "DEU_Flensburg-26_1_T-1.xml"]
 

@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from l2s.geometry import reference_path, straight_polyline
-from services.planner.generation import (evaluate_polynomials, quartic_coefficients,
+from l2s.core.geometry import reference_path, straight_polyline
+from l2s.planner.generation import (evaluate_polynomials, quartic_coefficients,
                                          quintic_coefficients, squared_jerk_integrals,
                                          time_grid, trajectory)
 

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from l2s.geometry import (GeometryError, arc_polyline, cartesian_to_frenet_state,
+from l2s.core.geometry import (GeometryError, arc_polyline, cartesian_to_frenet_state,
                           frenet_to_cartesian_state, reference_path, straight_polyline)
 
 

@@ -1,16 +1,16 @@
 import numpy as np
 import pytest
 
-from l2s.action import ActionError
-from l2s.boxes import box_corners, sat_overlap
-from l2s.geometry import RoadBounds, arc_polyline, poses_along, reference_path, straight_polyline
-from services.planner import checks
-from services.planner.buffers import COS, SIN, X, Y
-from services.planner.collision import obstacle_table
-from services.planner.config import PlannerConfig
-from services.planner.planner import Planner
-from services.planner.problem import FrenetState, Obstacles, PlanningProblem, ProblemError
-from services.planner.scenes import SCENES, scene
+from l2s.core.action import ActionError
+from l2s.core.boxes import box_corners, sat_overlap
+from l2s.core.geometry import RoadBounds, arc_polyline, poses_along, reference_path, straight_polyline
+from l2s.planner import checks
+from l2s.planner.buffers import COS, SIN, X, Y
+from l2s.planner.collision import obstacle_table
+from l2s.planner.config import PlannerConfig
+from l2s.planner.planner import Planner
+from l2s.planner.problem import FrenetState, Obstacles, PlanningProblem, ProblemError
+from l2s.planner.scenes import SCENES, scene
 
 T = np.arange(31) * 0.1
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from referencing import Registry, Resource
 
-from l2s import wire
+from l2s.net import wire
 
 PROTO = Path(__file__).resolve().parents[1] / "proto"
 TYPES = sorted(p.stem for p in (PROTO / "examples").glob("*.msgpack"))

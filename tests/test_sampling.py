@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from l2s.action import ACTION_HIGH, ACTION_LOW, ActionError, from_unit, to_unit, validate_goal
-from services.planner.sampling import (SettingError, candidate_count, grid_shape,
+from l2s.core.action import ACTION_HIGH, ACTION_LOW, ActionError, from_unit, to_unit, validate_goal
+from l2s.planner.sampling import (SettingError, candidate_count, grid_shape,
                                        neighbourhood_offsets, sample_goals, uniform_goals)
 
 COUNTS = {"B800": 800, "B605": 605, "B236": 236, "B125": 125, "B1": 1, "random": 1,

@@ -8,13 +8,13 @@ import httpx
 import numpy as np
 import pytest
 
-from l2s import wire
-from l2s.bus import Bus, BusSettings, run_keys, sim_keys
-from l2s.stack import Stack
-from services.planner.planner import Planner
-from services.simulator.episode import EpisodeConfig
-from services.simulator.evaluate import aggregate, run_episode
-from services.simulator.generator import generate_scenario
+from l2s.net import wire
+from l2s.net.bus import Bus, BusSettings, run_keys, sim_keys
+from l2s.net.stack import Stack
+from l2s.planner.planner import Planner
+from l2s.sim.episode import EpisodeConfig
+from l2s.sim.evaluate import aggregate, run_episode
+from l2s.sim.generator import generate_scenario
 
 pytestmark = pytest.mark.integration
 REPO = Path(__file__).resolve().parents[1]
@@ -97,7 +97,7 @@ def test_random_setting_reproduces_through_the_stack(stack):
 
 
 def test_rl_run_through_the_stack_matches_in_process(stack):
-    from services.world_model.inference import load_proposer
+    from l2s.world_model.inference import load_proposer
 
     run = wait_run(stack.url, submit(stack.url, "RL2", 4))
     ref = run_episode(generate_scenario("test", 0, 4), EpisodeConfig("RL2"), Planner(),
@@ -263,7 +263,7 @@ def test_api_token_guards_writes_on_the_live_stack(tmp_path):
 
 
 def test_bench_stack_reports_latency_breakdown_and_both_wall_times():
-    from l2s.bench_stack import run
+    from l2s.tools.bench_stack import run
 
     res = run("RL2", n=2, latency_runs=1, checkpoint=str(CHECKPOINT), progress=lambda _m: None)
     lat = res["latency_one_run_at_a_time_ms"]
@@ -280,7 +280,7 @@ def test_bench_stack_reports_latency_breakdown_and_both_wall_times():
 def test_a_wildcard_query_gets_every_replicas_reply():
     """The gateway polls l2s/sim/*/results: each simulator's reply must arrive every time
     (Zenoh's default consolidation would keep one per key expression)."""
-    from l2s.bus import open_router
+    from l2s.net.bus import open_router
 
     port = free_port()
     router = open_router([f"tcp/127.0.0.1:{port}"])
@@ -304,7 +304,7 @@ def test_a_wildcard_query_gets_every_replicas_reply():
 
 
 def test_stack_refuses_a_port_in_use_with_a_clear_error(tmp_path):
-    from l2s.stack import StackError
+    from l2s.net.stack import StackError
 
     with socket.socket() as busy:
         busy.bind(("127.0.0.1", 0))

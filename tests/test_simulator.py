@@ -4,18 +4,18 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from l2s.geometry import poses_along
-from services.planner.planner import PlanResult
-from services.planner.generation import trajectory
-from services.planner.planner import CycleStats
-from services.simulator.env import BatchedEnv, L2SEnv
-from services.simulator.episode import Episode, EpisodeConfig
-from services.simulator.evaluate import evaluate, run_episode
-from services.simulator.generator import (SUITE_ID, corridor_exists, generate_scenario,
+from l2s.core.geometry import poses_along
+from l2s.planner.planner import PlanResult
+from l2s.planner.generation import trajectory
+from l2s.planner.planner import CycleStats
+from l2s.sim.env import BatchedEnv, L2SEnv
+from l2s.sim.episode import Episode, EpisodeConfig
+from l2s.sim.evaluate import evaluate, run_episode
+from l2s.sim.generator import (SUITE_ID, corridor_exists, generate_scenario,
                                           generate_suite)
-from services.simulator.roads import lanes_of, make_road
-from services.simulator.scenario import EgoStart, Goal, Obstacle, Scenario
-from services.planner.planner import Planner
+from l2s.sim.roads import lanes_of, make_road
+from l2s.sim.scenario import EgoStart, Goal, Obstacle, Scenario
+from l2s.planner.planner import Planner
 
 
 def straight_scenario(obstacles=(), lanes=1, width=3.5, goal=(80.0, 100.0), time_limit=20.0,
@@ -164,7 +164,7 @@ def test_env_reset_is_seeded():
 
 
 def test_batched_env_steps_and_autoresets():
-    from services.planner.config import PlannerConfig
+    from l2s.planner.config import PlannerConfig
 
     no_fallback = EpisodeConfig("RL", planner=PlannerConfig(fallback_setting=""))
     env = BatchedEnv(3, suite="train", seed=1, setting="RL", config=no_fallback)
@@ -212,7 +212,7 @@ def test_eval_is_resumable(tmp_path):
 
 
 class _QuietBus:
-    """Just enough of l2s.bus.Bus for a SimulatorService without a network."""
+    """Just enough of l2s.net.bus.Bus for a SimulatorService without a network."""
     replica = "sim-test"
 
     def __getattr__(self, _name):

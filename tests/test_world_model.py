@@ -2,12 +2,12 @@ import numpy as np
 import pytest
 import torch
 
-from services.simulator import observation as om
-from services.world_model.config import WMConfig
-from services.world_model.nets import TwoHot, symexp, symlog
-from services.world_model.replay import FIELDS, Replay
-from services.world_model.sets import (SORT_KEYS, SetDecoder, SetEncoder, canonical_order)
-from services.world_model.train import build, select_device, to_torch
+from l2s.sim import observation as om
+from l2s.world_model.config import WMConfig
+from l2s.world_model.nets import TwoHot, symexp, symlog
+from l2s.world_model.replay import FIELDS, Replay
+from l2s.world_model.sets import (SORT_KEYS, SetDecoder, SetEncoder, canonical_order)
+from l2s.world_model.train import build, select_device, to_torch
 
 TINY = WMConfig(hidden=32, deter=32, stoch=4, classes=4, set_embed=16, batch=4, seq=8,
                 horizon=5, imag_starts=16, envs=2)
@@ -107,7 +107,7 @@ def test_a_few_updates_lower_the_world_model_loss_on_a_fixed_batch():
 
 
 def test_checkpoint_save_load_gives_the_same_proposals(tmp_path):
-    from services.world_model.inference import BatchProposer
+    from l2s.world_model.inference import BatchProposer
 
     torch.manual_seed(2)
     wm, ac = build(TINY, "cpu")
@@ -128,7 +128,7 @@ def test_checkpoint_save_load_gives_the_same_proposals(tmp_path):
 
 def test_traced_step_equals_the_eager_model(tmp_path):
     """The frozen TorchScript step serves every batch size and set size like the eager one."""
-    from services.world_model.inference import OBS_KEYS, BatchProposer
+    from l2s.world_model.inference import OBS_KEYS, BatchProposer
 
     torch.manual_seed(3)
     wm, ac = build(TINY, "cpu")
@@ -160,7 +160,7 @@ def test_traced_step_equals_the_eager_model(tmp_path):
 
 
 def test_missing_checkpoint_is_a_clear_error(tmp_path):
-    from services.world_model.inference import CheckpointError, load_proposer
+    from l2s.world_model.inference import CheckpointError, load_proposer
 
     with pytest.raises(CheckpointError, match="no model.pt"):
         load_proposer(str(tmp_path / "nothing"))
@@ -188,9 +188,9 @@ def test_device_selection():
 def test_world_model_service_refuses_a_misshapen_observation_alone():
     """A wrongly shaped observation is dropped on arrival; it never reaches (and fails) the
     batch the other runs' observations share."""
-    from l2s import wire
-    from services.world_model.inference import OBS_KEYS
-    from services.world_model.replay import FIELDS
+    from l2s.net import wire
+    from l2s.world_model.inference import OBS_KEYS
+    from l2s.world_model.replay import FIELDS
     from services.world_model.service import WorldModelService
 
     class QuietBus:

@@ -18,10 +18,10 @@ from services.gateway import schemas as S
 from services.gateway.metrics import Metrics
 from services.gateway.settings import Settings
 from services.gateway.storage import Storage
-from services.simulator.commonroad_io import load_commonroad_bytes
-from services.simulator.evaluate import aggregate, error_summary
-from services.simulator.generator import scenario_name
-from services.simulator.scenario import ScenarioError
+from l2s.sim.commonroad_io import load_commonroad_bytes
+from l2s.sim.evaluate import aggregate, error_summary
+from l2s.sim.generator import scenario_name
+from l2s.sim.scenario import ScenarioError
 
 SERVICES = ("simulator", "planner", "world_model", "gateway")
 ERRORS = {401: {"model": S.Error, "description": "missing or wrong bearer token"},

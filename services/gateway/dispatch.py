@@ -13,8 +13,8 @@ import json
 import threading
 import time
 
-from l2s import wire
-from l2s.bus import Bus, sim_keys
+from l2s.net import wire
+from l2s.net.bus import Bus, sim_keys
 from services.gateway.metrics import Metrics
 from services.gateway.storage import Storage
 

@@ -9,7 +9,7 @@ import time
 import uvicorn
 import zenoh
 
-from l2s.bus import Bus, SettingError, startup_failed
+from l2s.net.bus import Bus, SettingError, startup_failed
 from services.gateway.app import create_app
 from services.gateway.dispatch import Dispatcher
 from services.gateway.metrics import Metrics

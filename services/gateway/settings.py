@@ -4,7 +4,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 
-from l2s.bus import env_number
+from l2s.net.bus import env_number
 
 
 @dataclass(frozen=True)

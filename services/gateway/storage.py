@@ -11,7 +11,7 @@ import sqlite3
 import threading
 import time
 
-from l2s.wire import to_jsonable
+from l2s.net.wire import to_jsonable
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS runs (

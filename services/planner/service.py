@@ -16,11 +16,11 @@ from collections import OrderedDict
 
 import numpy as np
 
-from l2s import wire
-from l2s.bus import Bus, env_number, run_keys, run_service, sim_keys
-from l2s.geometry import RoadBounds, reference_path
-from services.planner.planner import Planner
-from services.planner.problem import FrenetState, Obstacles, PlanningProblem
+from l2s.net import wire
+from l2s.net.bus import Bus, env_number, run_keys, run_service, sim_keys
+from l2s.core.geometry import RoadBounds, reference_path
+from l2s.planner.planner import Planner
+from l2s.planner.problem import FrenetState, Obstacles, PlanningProblem
 
 GOAL_TIMEOUT = 1.5          # s; L2S_GOAL_TIMEOUT overrides
 SCENE_CACHE = 256
@@ -171,7 +171,7 @@ class PlannerService:
 
 
 def main() -> None:
-    from services.planner.buffers import set_planner_threads
+    from l2s.planner.buffers import set_planner_threads
 
     settings: dict = {}
 

@@ -16,14 +16,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from l2s import wire
-from l2s.bus import Bus, env_number, run_keys, run_service, sim_keys
-from services.planner.config import PlannerConfig
-from services.planner.sampling import parse_setting
-from services.simulator.commonroad_io import load_commonroad_bytes
-from services.simulator.episode import Episode, EpisodeConfig
-from services.simulator.evaluate import error_summary
-from services.simulator.generator import generate_scenario, scenario_name
+from l2s.net import wire
+from l2s.net.bus import Bus, env_number, run_keys, run_service, sim_keys
+from l2s.planner.config import PlannerConfig
+from l2s.planner.sampling import parse_setting
+from l2s.sim.commonroad_io import load_commonroad_bytes
+from l2s.sim.episode import Episode, EpisodeConfig
+from l2s.sim.evaluate import error_summary
+from l2s.sim.generator import generate_scenario, scenario_name
 
 PLAN_TIMEOUT = 3.0          # s; L2S_PLAN_TIMEOUT overrides
 CONCURRENCY = 8             # runs at a time; L2S_SIM_CONCURRENCY overrides
@@ -337,7 +337,7 @@ class SimulatorService:
 
 
 def main() -> None:
-    from services.planner.buffers import set_planner_threads
+    from l2s.planner.buffers import set_planner_threads
 
     settings: dict = {}
 

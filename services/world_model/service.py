@@ -15,10 +15,10 @@ import time
 import numpy as np
 import torch
 
-from l2s import wire
-from l2s.bus import Bus, env_number, run_keys, run_service
-from services.world_model.inference import OBS_KEYS, BatchProposer
-from services.world_model.replay import FIELDS
+from l2s.net import wire
+from l2s.net.bus import Bus, env_number, run_keys, run_service
+from l2s.world_model.inference import OBS_KEYS, BatchProposer
+from l2s.world_model.replay import FIELDS
 
 MAX_BATCH = 64
 

@@ -1,0 +1,292 @@
+"""Zenoh plumbing shared by the four services: settings, session, liveliness, safe handlers,
+structured logs and a clean shutdown on SIGTERM/SIGINT.
+
+Settings come from environment variables (one place, documented in docs/services.md):
+  L2S_ZENOH_MODE     client (default) | peer | router
+  L2S_ZENOH_CONNECT  comma-separated endpoints (default tcp/127.0.0.1:7447)
+  L2S_ZENOH_LISTEN   comma-separated endpoints (default none)
+  L2S_REPLICA        replica id of this process (default <hostname>-<pid>)
+  L2S_LOG_LEVEL      debug | info (default) | warning | error
+Multicast scouting is always off: peers are found through the explicit endpoints.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import signal
+import socket
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import zenoh
+
+from l2s.net import wire
+
+LEVELS = {"debug": 10, "info": 20, "warning": 30, "error": 40}
+PREFIX = "l2s"
+REPLICA_RE = re.compile(r"[A-Za-z0-9_.-]{1,64}")
+
+
+class SettingError(ValueError):
+    """A bad L2S_* environment variable; the message names it and says what it must be."""
+
+
+def env_number(name: str, default, kind=float, minimum=None, maximum=None):
+    """An int or float setting from the environment, checked: `name=raw: expected ...`."""
+    raw = os.environ.get(name, "").strip()
+    if not raw:
+        return kind(default)
+    try:
+        value = kind(raw)
+    except ValueError:
+        what = "an integer" if kind is int else "a number"
+        raise SettingError(f"{name}={raw!r}: expected {what}") from None
+    if not math.isfinite(value) or (minimum is not None and value < minimum):
+        raise SettingError(f"{name}={raw!r}: must be a finite number >= {minimum}")
+    if maximum is not None and value > maximum:
+        raise SettingError(f"{name}={raw!r}: must be <= {maximum}")
+    return value
+
+
+def startup_failed(service: str, exc: BaseException, bus: "Bus | None" = None) -> None:
+    """A service that cannot start says why in one log line and exits with status 2
+    (its Zenoh session closed first, or the process would hang at exit)."""
+    error = f"{type(exc).__name__}: {exc}"
+    if isinstance(exc, zenoh.ZError):
+        error = (f"cannot open a Zenoh session (L2S_ZENOH_MODE="
+                 f"{os.environ.get('L2S_ZENOH_MODE', 'client')!r}, L2S_ZENOH_CONNECT="
+                 f"{os.environ.get('L2S_ZENOH_CONNECT', 'tcp/127.0.0.1:7447')!r}): "
+                 f"{str(exc).split(' at /')[0]}")
+    replica = bus.replica if bus is not None else os.environ.get("L2S_REPLICA", "-")
+    Logger(service, replica)("startup_failed", level="error", error=error)
+    if bus is not None:
+        bus.close()
+    sys.exit(2)
+
+
+@dataclass
+class BusSettings:
+    mode: str = "client"
+    connect: list[str] = field(default_factory=lambda: ["tcp/127.0.0.1:7447"])
+    listen: list[str] = field(default_factory=list)
+
+    @staticmethod
+    def from_env() -> "BusSettings":
+        mode = os.environ.get("L2S_ZENOH_MODE", "client")
+        if mode not in ("client", "peer", "router"):
+            raise SettingError(f"L2S_ZENOH_MODE={mode!r}: must be client, peer or router")
+        split = lambda v: [e.strip() for e in v.split(",") if e.strip()]  # noqa: E731
+        return BusSettings(mode=mode,
+                           connect=split(os.environ.get("L2S_ZENOH_CONNECT", "tcp/127.0.0.1:7447")),
+                           listen=split(os.environ.get("L2S_ZENOH_LISTEN", "")))
+
+    def config(self) -> zenoh.Config:
+        c = zenoh.Config()
+        c.insert_json5("mode", json.dumps(self.mode))
+        c.insert_json5("scouting/multicast/enabled", "false")
+        if self.connect and self.mode != "router":
+            c.insert_json5("connect/endpoints", json.dumps(self.connect))
+        if self.listen:
+            c.insert_json5("listen/endpoints", json.dumps(self.listen))
+        return c
+
+
+def open_router(listen: list[str]) -> zenoh.Session:
+    """A Python session in router mode: the local stack's hub (no router binary on PyPI)."""
+    return zenoh.open(BusSettings(mode="router", connect=[], listen=listen).config())
+
+
+def run_service(service: str, build: Callable[["Bus"], object],
+                prepare: Callable[[], None] | None = None) -> None:
+    """The common main of the Zenoh services: check settings and build (`prepare`, then the
+    bus, then `build(bus)`; any failure is one startup_failed line and exit 2), then serve
+    until SIGTERM/SIGINT with the session closed at the end."""
+    bus = None
+    try:
+        if prepare is not None:
+            prepare()
+        bus = Bus(service)
+        svc = build(bus)
+    except (ValueError, OSError, RuntimeError, zenoh.ZError) as exc:
+        startup_failed(service, exc, bus)
+    bus.announce()
+    bus.install_signal_handlers()
+    try:
+        svc.run_forever()
+    finally:
+        bus.close()
+
+
+class Logger:
+    def __init__(self, service: str, replica: str):
+        self.service, self.replica = service, replica
+        self.level = LEVELS.get(os.environ.get("L2S_LOG_LEVEL", "info").lower(), 20)
+        self._lock = threading.Lock()
+
+    def __call__(self, event: str, level: str = "info", **fields) -> None:
+        if LEVELS.get(level, 20) < self.level:
+            return
+        row = {"ts": round(time.time(), 4), "level": level, "service": self.service,
+               "replica": self.replica, "event": event, **fields}
+        with self._lock:
+            print(json.dumps(row, default=str), file=sys.stderr, flush=True)
+
+
+class Bus:
+    """One Zenoh session per process, with everything declared on it undeclared at close."""
+
+    def __init__(self, service: str, settings: BusSettings | None = None,
+                 replica: str | None = None):
+        self.service = service
+        self.replica = replica or os.environ.get("L2S_REPLICA") or \
+            f"{socket.gethostname()}-{os.getpid()}"
+        if not REPLICA_RE.fullmatch(self.replica):
+            raise SettingError(f"L2S_REPLICA={self.replica!r}: use 1-64 letters, digits, '_', "
+                               "'.' or '-' (it is one chunk of Zenoh key expressions)")
+        self.log = Logger(service, self.replica)
+        self.settings = settings or BusSettings.from_env()
+        self.session = zenoh.open(self.settings.config())
+        self._declared: list = []
+        self._publishers: dict[str, object] = {}
+        self._closed = False
+        self.stop = threading.Event()
+        self.token = None
+        self.log("started", mode=self.settings.mode, connect=self.settings.connect)
+
+    def announce(self) -> None:
+        """Declare the liveliness token: only once the service is subscribed and ready (a
+        world model still loading its checkpoint must not be handed runs)."""
+        if self.token is None:
+            self.token = self.session.liveliness().declare_token(
+                self.alive_key(self.service, self.replica))
+
+    @staticmethod
+    def alive_key(service: str, replica: str = "*") -> str:
+        return f"{PREFIX}/alive/{service}/{replica}"
+
+    # -------------------------------------------------------------- handlers
+    def subscribe(self, key: str, handler: Callable[[str, dict], None],
+                  expect: str | tuple | None = None) -> None:
+        """Decode each sample; a malformed one is logged and dropped, never raised."""
+        def on_sample(sample):
+            key_expr = str(sample.key_expr)
+            try:
+                msg = wire.decode(sample.payload.to_bytes(), expect)
+            except wire.WireError as exc:
+                self.log("dropped_message", level="warning", key=key_expr, reason=str(exc))
+                return
+            try:
+                handler(key_expr, msg)
+            except Exception as exc:  # a bad message must not kill the subscriber
+                self.log("handler_error", level="error", key=key_expr,
+                         error=f"{type(exc).__name__}: {exc}")
+
+        self._declared.append(self.session.declare_subscriber(key, on_sample))
+
+    def queryable(self, key: str, handler: Callable[[str, dict | None], bytes]) -> None:
+        """handler(key, decoded payload or None) -> reply bytes; errors become error replies."""
+        def on_query(query):
+            key_expr = str(query.key_expr)
+            try:
+                payload = query.payload.to_bytes() if query.payload is not None else b""
+                msg = wire.decode(payload) if payload else None
+                query.reply(query.key_expr, handler(key_expr, msg))
+            except wire.WireError as exc:
+                self.log("dropped_query", level="warning", key=key_expr, reason=str(exc))
+                query.reply_err(str(exc).encode())
+            except Exception as exc:
+                self.log("query_error", level="error", key=key_expr,
+                         error=f"{type(exc).__name__}: {exc}")
+                query.reply_err(f"{type(exc).__name__}: {exc}".encode())
+
+        self._declared.append(self.session.declare_queryable(key, on_query))
+
+    def publish(self, key: str, payload: bytes) -> None:
+        """Reliable delivery for the closed loop: congestion control BLOCK (default is DROP);
+        express, so a message leaves at once instead of waiting to be batched with others."""
+        pub = self._publishers.get(key)
+        if pub is None:
+            pub = self.session.declare_publisher(
+                key, congestion_control=zenoh.CongestionControl.BLOCK, express=True)
+            self._publishers[key] = pub
+            if len(self._publishers) > 4096:       # per-run keys: keep the cache bounded
+                old_key = next(iter(self._publishers))
+                self._publishers.pop(old_key).undeclare()
+        pub.put(payload)
+
+    def forget_publishers(self, prefix: str) -> None:
+        for k in [k for k in self._publishers if k.startswith(prefix)]:
+            self._publishers.pop(k).undeclare()
+
+    def query(self, key: str, payload: bytes | None = None, timeout: float = 2.0) -> list[bytes]:
+        """Replies' payloads (errors skipped, logged). No consolidation: a wildcard query
+        (the gateway polling `l2s/sim/*/results`) needs every replica's reply, and Zenoh's
+        default keeps one reply per key expression."""
+        out = []
+        for rep in self.session.get(key, payload=payload, timeout=timeout,
+                                    consolidation=zenoh.ConsolidationMode.NONE):
+            if rep.ok is not None:
+                out.append(rep.ok.payload.to_bytes())
+            else:
+                self.log("query_reply_error", level="warning", key=key,
+                         error=rep.err.payload.to_bytes().decode(errors="replace"))
+        return out
+
+    def alive(self, service: str, timeout: float = 1.0) -> list[str]:
+        """Replica ids of a service that hold a liveliness token right now."""
+        out = []
+        for rep in self.session.liveliness().get(self.alive_key(service), timeout=timeout):
+            if rep.ok is not None:
+                out.append(str(rep.ok.key_expr).rsplit("/", 1)[-1])
+        return sorted(set(out))
+
+    def watch_alive(self, service: str, callback: Callable[[str, bool], None]) -> None:
+        def on_sample(sample):
+            replica = str(sample.key_expr).rsplit("/", 1)[-1]
+            callback(replica, sample.kind == zenoh.SampleKind.PUT)
+
+        self._declared.append(self.session.liveliness().declare_subscriber(
+            self.alive_key(service), on_sample, history=True))
+
+    # --------------------------------------------------------------- lifecycle
+    def install_signal_handlers(self) -> None:
+        def handler(signum, _frame):
+            self.log("signal", signal=signal.Signals(signum).name)
+            self.stop.set()
+
+        signal.signal(signal.SIGTERM, handler)
+        signal.signal(signal.SIGINT, handler)
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        for ent in self._declared + list(self._publishers.values()):
+            try:
+                ent.undeclare()
+            except Exception:
+                pass
+        try:
+            if self.token is not None:
+                self.token.undeclare()
+        except Exception:
+            pass
+        self.session.close()
+        self.log("stopped")
+
+
+def run_keys(run_id: str = "*") -> dict[str, str]:
+    """Per-run topics (proto/topics.md)."""
+    base = f"{PREFIX}/run/{run_id}"
+    return {k: f"{base}/{k}" for k in ("scene", "observation", "goal", "plan", "result")}
+
+
+def sim_keys(replica: str = "*") -> dict[str, str]:
+    base = f"{PREFIX}/sim/{replica}"
+    return {"start": f"{base}/start", "results": f"{base}/results", "ack": f"{base}/ack",
+            "scene": f"{base}/scene"}

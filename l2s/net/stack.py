@@ -1,0 +1,187 @@
+"""The local stack: a Zenoh router in this process and the four services as child processes.
+
+`l2s up` (the README's `make up`) runs it until Ctrl-C; the integration tests use the same
+class to start, kill and restart services. Everything binds to 127.0.0.1; each child gets its
+settings through environment variables and logs to its own file under `log_dir`.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from l2s.net.bus import open_router
+
+SERVICES = ("simulator", "planner", "world_model", "gateway")
+
+
+def _last_line(path: Path) -> str:
+    try:
+        lines = [ln for ln in path.read_text(errors="replace").splitlines() if ln.strip()]
+    except OSError:
+        return ""
+    return lines[-1][-300:] if lines else ""
+
+
+class StackError(RuntimeError):
+    """The local stack cannot start (a port in use, a service that exits at start-up)."""
+
+
+def _require_free(port: int, what: str) -> None:
+    with socket.socket() as s:
+        # as the servers do: connections of a stack stopped moments ago (TIME_WAIT) don't count
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError as exc:
+            raise StackError(f"{what} port {port} on 127.0.0.1 is in use ({exc.strerror}); "
+                             "stop what holds it or choose another port "
+                             "(l2s up --port / --zenoh-port)") from None
+
+
+@dataclass
+class Stack:
+    zenoh_port: int = 7447
+    http_port: int = 8000
+    db_path: str = "l2s.db"
+    log_dir: str = "artifacts/logs"
+    simulators: int = 1
+    planners: int = 1
+    world_model: bool = True
+    checkpoint: str = "checkpoints/default"
+    api_token: str | None = None
+    zenoh_mode: str = "peer"     # peers find each other through the router and connect directly
+    extra_env: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.router = None
+        self.procs: dict[str, subprocess.Popen] = {}
+        Path(self.log_dir).mkdir(parents=True, exist_ok=True)
+
+    @property
+    def url(self) -> str:
+        return f"http://127.0.0.1:{self.http_port}"
+
+    def env(self, replica: str) -> dict:
+        env = dict(os.environ)
+        env.update({
+            "L2S_ZENOH_MODE": self.zenoh_mode,
+            "L2S_ZENOH_CONNECT": f"tcp/127.0.0.1:{self.zenoh_port}",
+            "L2S_ZENOH_LISTEN": "tcp/127.0.0.1:0" if self.zenoh_mode == "peer" else "",
+            "L2S_REPLICA": replica, "L2S_DB": self.db_path,
+            "L2S_HOST": "127.0.0.1", "L2S_PORT": str(self.http_port),
+            "L2S_CHECKPOINT": self.checkpoint, "L2S_PLANNER_THREADS": "1",
+            "L2S_TORCH_THREADS": "1", "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1",
+        })
+        if self.api_token:
+            env["L2S_API_TOKEN"] = self.api_token
+        else:
+            env.pop("L2S_API_TOKEN", None)
+        env.update(self.extra_env)
+        return env
+
+    def replicas(self) -> list[tuple[str, str]]:
+        out = [("simulator", f"sim{i}") for i in range(self.simulators)]
+        out += [("planner", f"plan{i}") for i in range(self.planners)]
+        if self.world_model:
+            out.append(("world_model", "wm0"))
+        out.append(("gateway", "gw0"))
+        return out
+
+    def start(self) -> "Stack":
+        _require_free(self.http_port, "gateway (HTTP)")
+        _require_free(self.zenoh_port, "Zenoh router")
+        self.router = open_router([f"tcp/127.0.0.1:{self.zenoh_port}"])
+        for service, replica in self.replicas():
+            self.spawn(service, replica)
+        return self
+
+    def spawn(self, service: str, replica: str) -> subprocess.Popen:
+        log = open(Path(self.log_dir) / f"{replica}.log", "ab")
+        proc = subprocess.Popen([sys.executable, "-m", f"services.{service}"], env=self.env(replica),
+                                stdout=log, stderr=subprocess.STDOUT,
+                                cwd=str(Path(__file__).resolve().parents[1]))
+        self.procs[replica] = proc
+        return proc
+
+    def kill(self, replica: str, sig: int = signal.SIGKILL) -> None:
+        proc = self.procs.get(replica)
+        if proc and proc.poll() is None:
+            proc.send_signal(sig)
+            proc.wait(timeout=15)
+
+    def restart(self, replica: str) -> None:
+        service = dict((r, s) for s, r in self.replicas())[replica]
+        self.kill(replica, signal.SIGTERM)
+        self.spawn(service, replica)
+
+    def health(self) -> dict | None:
+        try:
+            with urllib.request.urlopen(self.url + "/healthz", timeout=2.0) as resp:
+                return json.loads(resp.read())
+        except (OSError, ValueError):
+            return None
+
+    def wait_ready(self, timeout: float = 120.0, require=None) -> dict:
+        """Until /healthz lists the wanted replicas (default: everything started)."""
+        want = require or {}
+        if not want:
+            for service, replica in self.replicas():
+                want.setdefault(service, set()).add(replica)
+        deadline = time.time() + timeout
+        last = None
+        while time.time() < deadline:
+            last = self.health()
+            if last and all(set(last["services"].get(s, [])) >= set(r) for s, r in want.items()):
+                return last
+            for replica, proc in self.procs.items():
+                if proc.poll() is not None and replica in {r for rs in want.values() for r in rs}:
+                    raise StackError(f"{replica} exited with {proc.returncode} at start-up: "
+                                     f"{_last_line(Path(self.log_dir) / f'{replica}.log')} "
+                                     f"(log: {self.log_dir}/{replica}.log)")
+            time.sleep(0.3)
+        raise TimeoutError(f"stack not ready after {timeout} s; last health: {last}")
+
+    def stop(self) -> None:
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+        deadline = time.time() + 15
+        for proc in self.procs.values():
+            try:
+                proc.wait(timeout=max(deadline - time.time(), 0.1))
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        if self.router is not None:
+            self.router.close()
+            self.router = None
+
+
+def run_until_interrupted(stack: Stack) -> int:
+    stop = {"flag": False}
+
+    def handler(_signum, _frame):
+        stop["flag"] = True
+
+    signal.signal(signal.SIGTERM, handler)
+    signal.signal(signal.SIGINT, handler)
+    stack.start()
+    try:
+        health = stack.wait_ready(timeout=180.0)
+        print(f"l2s is up: {stack.url}  (API docs at {stack.url}/docs, Ctrl-C to stop)", flush=True)
+        print(f"services: {json.dumps(health['services'])}", flush=True)
+        while not stop["flag"]:
+            time.sleep(0.2)
+    finally:
+        print("stopping ...", flush=True)
+        stack.stop()
+        print("stopped", flush=True)
+    return 0

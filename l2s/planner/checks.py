@@ -1,0 +1,121 @@
+"""Outcome classes per candidate: invalid, kinematic, boundary, obstacle, feasible.
+
+Every check runs on every candidate and step (no early exit); the class is the first
+failing check in that order, so each candidate gets exactly one class.
+
+- invalid: some step leaves D_Gamma (s off the grid, |d| > the path's half width,
+  1 - kappa d below its min_radius_factor) or is not finite;
+- kinematic (design.md feas_bounds): a_lon > a_max * min(1, v_switch / v) (CommonRoad's
+  longitudinal model), a_lon < -a_max, a_lon^2 + a_lat^2 > a_max^2, reversing
+  (s_dot < -1e-3), and wherever v >= min_speed: |kappa| > kappa_max, |yaw rate| >
+  yaw_rate_max, |kappa_dot| > kappa_dot_max (backward difference in time; the first step
+  uses the second step's value);
+- boundary: a footprint corner leaves [d_right(s), d_left(s)]. A corner at body offset
+  (along, lat) lies at d + lat - kappa along^2 / (2 (1 - kappa (d + lat))) (exact to second
+  order for locally constant curvature) and at arc length s + along / (1 - kappa d);
+- obstacle: collision.py.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from l2s.core.geometry import ReferencePath, RoadBounds, grid_cell, lerp_row
+from l2s.core.vehicle import Vehicle
+from l2s.planner.buffers import (ALAT, ALON, COS, CREL, D, KAPPA, KREF, OMKD, S, SD,
+                                      SREL, V, pick)
+
+CLASSES = ("feasible", "invalid", "kinematic", "boundary", "obstacle")
+FEASIBLE, INVALID, KINEMATIC, BOUNDARY, OBSTACLE = range(5)
+_TOL = 1e-9
+
+
+def _check(buf, road, s0, inv_ds, lim, flags):
+    """lim: s_min, s_max, domain half width, min radius factor, a_max, v_switch, kappa_max,
+    kappa_dot_max, yaw_rate_max, min_speed, dt, half_length, half_width."""
+    n_grid = road.shape[1] - 1
+    s_min, s_max, dom_hw, min_rf = lim[0], lim[1], lim[2], lim[3]
+    a_max = lim[4] * (1.0 + _TOL)
+    v_switch = lim[5]
+    kmax, kdmax, yawmax = lim[6] * (1 + _TOL), lim[7] * (1 + _TOL), lim[8] * (1 + _TOL)
+    min_speed, dt, hl, hw = lim[9], lim[10], lim[11], lim[12]
+    for i in prange(buf.shape[1]):
+        invalid = False
+        kin = False
+        bnd = False
+        k_prev = 0.0
+        mv_prev = False
+        mv0 = False
+        for j in range(buf.shape[2]):
+            s, d, omkd, kap = buf[S, i, j], buf[D, i, j], buf[OMKD, i, j], buf[KAPPA, i, j]
+            if not (s >= s_min and s <= s_max and abs(d) <= dom_hw and omkd >= min_rf
+                    and np.isfinite(kap) and np.isfinite(buf[COS, i, j])):
+                invalid = True
+            v, alon, alat = buf[V, i, j], buf[ALON, i, j], buf[ALAT, i, j]
+            drive = a_max if v <= v_switch else a_max * v_switch / v
+            if alon > drive or alon < -a_max or alon * alon + alat * alat > a_max * a_max:
+                kin = True
+            if buf[SD, i, j] < -1e-3:
+                kin = True
+            mv = v >= min_speed
+            if mv and (abs(kap) > kmax or abs(kap * v) > yawmax):
+                kin = True
+            if j == 0:
+                mv0 = mv
+            else:
+                kd = abs(kap - k_prev) / dt
+                if kd > kdmax and mv and mv_prev:
+                    kin = True
+                if j == 1 and mv0 and kd > kdmax:
+                    kin = True
+            k_prev = kap
+            mv_prev = mv
+            # road boundary: the four footprint corners in curvilinear coordinates
+            kr, cr, sr = buf[KREF, i, j], buf[CREL, i, j], buf[SREL, i, j]
+            a1, a2, l1, l2 = hl * cr, hw * sr, hl * sr, hw * cr
+            inv_omkd = 1.0 / omkd if omkd != 0.0 else 1e12
+            for sa in (1.0, -1.0):
+                for sb in (1.0, -1.0):
+                    along = sa * a1 - sb * a2
+                    dl = d + sa * l1 + sb * l2
+                    den = 2.0 * (1.0 - kr * dl)
+                    dc = dl - (kr * along * along / den if den != 0.0 else 0.0)
+                    g, f = grid_cell((s + along * inv_omkd - s0) * inv_ds, n_grid)
+                    left, right = lerp_row(road, 0, g, f), lerp_row(road, 1, g, f)
+                    if not (dc <= left + _TOL and dc >= right - _TOL):
+                        bnd = True
+        flags[i, 0] = invalid
+        flags[i, 1] = kin
+        flags[i, 2] = bnd
+
+
+_check_serial = njit(cache=True)(_check)
+_check_parallel = njit(cache=True, parallel=True)(_check)
+
+
+def check_limits(path: ReferencePath, vehicle: Vehicle, min_speed: float, dt: float) -> np.ndarray:
+    return np.array([path.s_min, path.s_max, path.half_width, path.min_radius_factor,
+                     vehicle.a_max, vehicle.v_switch, vehicle.kappa_max, vehicle.kappa_dot_max,
+                     vehicle.yaw_rate_max, min_speed, dt, vehicle.half_length,
+                     vehicle.half_width])
+
+
+def check(buf: np.ndarray, path: ReferencePath, road: RoadBounds, limits: np.ndarray
+          ) -> np.ndarray:
+    """Flags (N, 3): invalid, kinematic, boundary."""
+    n = buf.shape[1]
+    flags = np.empty((n, 3), dtype=np.bool_)
+    fn = pick(_check_serial, _check_parallel, n)
+    fn(buf, road.table, path.s_min, 1.0 / path.ds, limits, flags)
+    return flags
+
+
+def classify(invalid, kinematic, boundary, obstacle) -> np.ndarray:
+    """One class per candidate, first failing check wins."""
+    return np.select([invalid, kinematic, boundary, obstacle],
+                     [INVALID, KINEMATIC, BOUNDARY, OBSTACLE], FEASIBLE).astype(np.int8)
+
+
+def class_counts(classes: np.ndarray) -> dict[str, int]:
+    counts = np.bincount(classes, minlength=len(CLASSES))
+    return {name: int(counts[i]) for i, name in enumerate(CLASSES)}

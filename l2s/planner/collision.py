@@ -1,0 +1,123 @@
+"""Obstacle screening for all candidates, exact verification and clearance.
+
+The screening kernel visits every (candidate, step, obstacle) triple: a circle test rules
+out far pairs, the obstacle's own two axes give the clearance gap (the gap between the
+obstacle box and the ego's obstacle-aligned bounding box, a lower bound of the true gap)
+and, where both overlap, the ego's two axes complete the separating-axis test. The SAT is
+the same compiled function as `l2s.core.boxes.sat_overlap`, which a property test checks
+against python-fcl.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from l2s.core.boxes import box_distance, fcl_overlap, sat_gaps
+from l2s.core.vehicle import Vehicle
+from l2s.planner.buffers import COS, SIN, X, Y, pick
+
+
+def _screen(buf, obs, ehl, ehw, margin, collide, penalty):
+    """obs: (K, T, 6) x, y, cos, sin, half length, half width."""
+    n_obs = obs.shape[0]
+    reach0 = np.sqrt(ehl * ehl + ehw * ehw) + margin
+    inv_m2 = 1.0 / (margin * margin)
+    for i in prange(buf.shape[1]):
+        hit = False
+        pen = 0.0
+        for j in range(buf.shape[2]):
+            x, y, c, s = buf[X, i, j], buf[Y, i, j], buf[COS, i, j], buf[SIN, i, j]
+            for k in range(n_obs):
+                ox, oy, oc, os_, ohl, ohw = (obs[k, j, 0], obs[k, j, 1], obs[k, j, 2],
+                                             obs[k, j, 3], obs[k, j, 4], obs[k, j, 5])
+                reach = reach0 + np.sqrt(ohl * ohl + ohw * ohw)
+                dx, dy = ox - x, oy - y
+                if dx * dx + dy * dy > reach * reach:
+                    continue
+                g1, g2, g3, g4 = sat_gaps(x, y, c, s, ehl, ehw, ox, oy, oc, os_, ohl, ohw)
+                gx, gy = max(g3, 0.0), max(g4, 0.0)
+                gap = np.sqrt(gx * gx + gy * gy)
+                if gap < margin:
+                    pen += (margin - gap) * (margin - gap) * inv_m2
+                if g1 <= 0.0 and g2 <= 0.0 and g3 <= 0.0 and g4 <= 0.0:
+                    hit = True
+        collide[i] = hit
+        penalty[i] = pen
+
+
+_screen_serial = njit(cache=True)(_screen)
+_screen_parallel = njit(cache=True, parallel=True)(_screen)
+
+
+def obstacle_table(poses: np.ndarray, dims: np.ndarray) -> np.ndarray:
+    """(K, T, 6) x, y, cos, sin, half length, half width: what the kernels read."""
+    k, t = poses.shape[0], poses.shape[1]
+    tab = np.empty((k, t, 6))
+    tab[..., 0], tab[..., 1] = poses[..., 0], poses[..., 1]
+    tab[..., 2], tab[..., 3] = np.cos(poses[..., 2]), np.sin(poses[..., 2])
+    tab[..., 4] = 0.5 * dims[:, 0:1]
+    tab[..., 5] = 0.5 * dims[:, 1:2]
+    return tab
+
+
+def screen(buf: np.ndarray, obs_table: np.ndarray, vehicle: Vehicle, margin: float
+           ) -> tuple[np.ndarray, np.ndarray]:
+    """Collision flag (N,) and summed clearance penalty (N,) (before the dt factor)."""
+    n = buf.shape[1]
+    collide = np.zeros(n, dtype=np.bool_)
+    penalty = np.zeros(n)
+    if obs_table.shape[0]:
+        fn = pick(_screen_serial, _screen_parallel, n)
+        fn(buf, obs_table, vehicle.half_length, vehicle.half_width, float(margin),
+           collide, penalty)
+    return collide, penalty
+
+
+@njit(cache=True)
+def _unresolved_pairs(x, y, c, s, obs, ehl, ehw):
+    """(k, t) pairs that neither the circle test nor an obstacle axis separates."""
+    out = []
+    r_e = np.sqrt(ehl * ehl + ehw * ehw)
+    for k in range(obs.shape[0]):
+        for j in range(x.shape[0]):
+            ox, oy, oc, os_, ohl, ohw = (obs[k, j, 0], obs[k, j, 1], obs[k, j, 2],
+                                         obs[k, j, 3], obs[k, j, 4], obs[k, j, 5])
+            reach = r_e + np.sqrt(ohl * ohl + ohw * ohw)
+            if (ox - x[j]) ** 2 + (oy - y[j]) ** 2 > reach * reach:
+                continue
+            g1, g2, g3, g4 = sat_gaps(x[j], y[j], c[j], s[j], ehl, ehw, ox, oy, oc, os_, ohl, ohw)
+            if g3 <= 0.0 and g4 <= 0.0:
+                out.append((k, j))
+    return out
+
+
+def verify_trajectory_fcl(traj: dict, poses: np.ndarray, dims: np.ndarray, obs_table,
+                          vehicle: Vehicle) -> bool:
+    """Exact (python-fcl) collision check of one trajectory; True when collision-free.
+
+    Pairs that an exact cheap test already separates cannot touch; the rest go to fcl.
+    """
+    if poses.shape[0] == 0:
+        return True
+    x, y, psi = traj["x"], traj["y"], traj["psi"]
+    pairs = _unresolved_pairs(x, y, np.cos(psi), np.sin(psi), obs_table,
+                              vehicle.half_length, vehicle.half_width)
+    if not pairs:
+        return True
+    k, t = np.array(pairs).T
+    hit = fcl_overlap(x[t], y[t], psi[t], vehicle.length, vehicle.width,
+                      poses[k, t, 0], poses[k, t, 1], poses[k, t, 2], dims[k, 0], dims[k, 1])
+    return not bool(hit.any())
+
+
+def trajectory_obstacle_distance(traj: dict, obs_table: np.ndarray, vehicle: Vehicle
+                                 ) -> float | None:
+    """Exact minimum distance (m) of one trajectory's footprint to any obstacle; None if none."""
+    if obs_table.shape[0] == 0:
+        return None
+    psi = traj["psi"]
+    o = obs_table
+    dist = box_distance(traj["x"][None], traj["y"][None], np.cos(psi)[None], np.sin(psi)[None],
+                        vehicle.half_length, vehicle.half_width,
+                        o[..., 0], o[..., 1], o[..., 2], o[..., 3], o[..., 4], o[..., 5])
+    return float(dist.min())

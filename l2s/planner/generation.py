@@ -1,0 +1,146 @@
+"""Jerk-optimal polynomial trajectories in the Frenet frame.
+
+Longitudinal: quartic s(t) from (s0, s_dot0, s_ddot0) to (s_dot = v1, s_ddot = 0) at tau.
+Lateral: quintic d(t) from (d0, d_dot0, d_ddot0) to (d1, 0, 0) at tau.
+After tau the motion is extended at constant terminal speed and offset up to the horizon.
+Evaluating each polynomial at min(t, tau) gives the extension for free: the first and second
+derivatives at tau already equal the terminal conditions, only s needs + v1 (t - tau).
+The polynomial functions are scalar and compiled, so the candidate kernel (`generate`, one
+loop over candidates and steps, parallel for large sets) and the single-trajectory path
+(`trajectory`) share one implementation.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from l2s.core.geometry import ReferencePath, frenet_point, frenet_to_cartesian_state
+from l2s.planner.buffers import D, FIELDS, S, SD, X, pick
+
+
+def time_grid(horizon: float, dt: float) -> np.ndarray:
+    if not (np.isfinite(horizon) and np.isfinite(dt) and dt > 0):
+        raise ValueError(f"horizon ({horizon}) and dt ({dt}) must be finite, dt > 0")
+    n = int(round(horizon / dt))
+    if n < 1 or abs(n * dt - horizon) > 1e-9:
+        raise ValueError(f"horizon ({horizon}) must be a positive multiple of dt ({dt})")
+    return np.arange(n + 1) * dt
+
+
+@njit(cache=True)
+def quartic_coefficients(s0, v0, a0, v1, tau):
+    """c0..c4 of s(t) = sum c_k t^k: s(0)=s0, s'(0)=v0, s''(0)=a0, s'(tau)=v1, s''(tau)=0."""
+    big_a = v1 - v0 - a0 * tau
+    big_b = -a0
+    c3 = (3.0 * big_a - tau * big_b) / (3.0 * tau * tau)
+    c4 = (tau * big_b - 2.0 * big_a) / (4.0 * tau * tau * tau)
+    return s0, v0, 0.5 * a0, c3, c4
+
+
+@njit(cache=True)
+def quintic_coefficients(d0, dv0, da0, d1, tau):
+    """c0..c5 of d(t): d(0)=d0, d'(0)=dv0, d''(0)=da0, d(tau)=d1, d'(tau)=0, d''(tau)=0."""
+    h = d1 - d0 - dv0 * tau - 0.5 * da0 * tau * tau
+    vd = -dv0 - da0 * tau
+    ad = -da0
+    t2 = tau * tau
+    t3 = t2 * tau
+    c3 = (10.0 * h - 4.0 * vd * tau + 0.5 * ad * t2) / t3
+    c4 = (-15.0 * h + 7.0 * vd * tau - ad * t2) / (t3 * tau)
+    c5 = (6.0 * h - 3.0 * vd * tau + 0.5 * ad * t2) / (t3 * t2)
+    return d0, dv0, 0.5 * da0, c3, c4, c5
+
+
+@njit(cache=True)
+def squared_jerk_integrals(c3, c4, q3, q4, q5, tau):
+    """Integrals over [0, tau] of s'''(t)^2 and d'''(t)^2 (zero after tau)."""
+    a, b = 6.0 * c3, 24.0 * c4
+    lon = a * a * tau + a * b * tau ** 2 + b * b * tau ** 3 / 3.0
+    a, b, c = 6.0 * q3, 24.0 * q4, 60.0 * q5
+    lat = (a * a * tau + a * b * tau ** 2 + (b * b + 2 * a * c) * tau ** 3 / 3.0
+           + b * c * tau ** 4 / 2.0 + c * c * tau ** 5 / 5.0)
+    return lon, lat
+
+
+@njit(cache=True, inline="always")
+def evaluate_polynomials(c0, c1, c2, c3, c4, q0, q1, q2, q3, q4, q5, v1, tau, t):
+    """(s, s_dot, s_ddot, d, d_dot, d_ddot) at time t, with the extension after tau."""
+    tt = t if t < tau else tau
+    s = c0 + tt * (c1 + tt * (c2 + tt * (c3 + tt * c4))) + v1 * (t - tt)
+    sd = c1 + tt * (2.0 * c2 + tt * (3.0 * c3 + tt * (4.0 * c4)))
+    sdd = 2.0 * c2 + tt * (6.0 * c3 + tt * (12.0 * c4))
+    d = q0 + tt * (q1 + tt * (q2 + tt * (q3 + tt * (q4 + tt * q5))))
+    dd = q1 + tt * (2.0 * q2 + tt * (3.0 * q3 + tt * (4.0 * q4 + tt * (5.0 * q5))))
+    ddd = 2.0 * q2 + tt * (6.0 * q3 + tt * (12.0 * q4 + tt * (20.0 * q5)))
+    return s, sd, sdd, d, dd, ddd
+
+
+def _generate(goals, ego, t, table, s0, inv_ds, v_des, buf, terms):
+    for i in prange(goals.shape[0]):
+        d1, v1, tau = goals[i, 0], goals[i, 1], goals[i, 2]
+        c0, c1, c2, c3, c4 = quartic_coefficients(ego[0], ego[1], ego[2], v1, tau)
+        q0, q1, q2, q3, q4, q5 = quintic_coefficients(ego[3], ego[4], ego[5], d1, tau)
+        jlon, jlat = squared_jerk_integrals(c3, c4, q3, q4, q5, tau)
+        speed = 0.0
+        offset = 0.0
+        for j in range(t.shape[0]):
+            s, sd, sdd, d, dd, ddd = evaluate_polynomials(c0, c1, c2, c3, c4, q0, q1, q2, q3,
+                                                          q4, q5, v1, tau, t[j])
+            r = frenet_point(table, s0, inv_ds, s, sd, sdd, d, dd, ddd)
+            buf[S, i, j] = s
+            buf[SD, i, j] = sd
+            buf[D, i, j] = d
+            for m in range(12):            # x .. sin_rel, in FIELDS order
+                buf[X + m, i, j] = r[m]
+            dv = sd - v_des
+            speed += dv * dv
+            offset += d * d
+        dt = t[1] - t[0] if t.shape[0] > 1 else 1.0
+        terms[i, 0] = jlat
+        terms[i, 1] = jlon
+        terms[i, 2] = speed * dt
+        terms[i, 3] = offset * dt
+
+
+_generate_serial = njit(cache=True)(_generate)
+_generate_parallel = njit(cache=True, parallel=True)(_generate)
+
+
+def generate(path: ReferencePath, ego, goals: np.ndarray, t: np.ndarray,
+             desired_speed: float) -> tuple[np.ndarray, np.ndarray]:
+    """All candidates on the time grid: buffer (F, N, T) (see buffers.FIELDS) and the terms
+    (N, 4) that need the whole series (buffers.TERMS_FROM_GENERATION)."""
+    n = goals.shape[0]
+    buf = np.empty((len(FIELDS), n, t.shape[0]))
+    terms = np.empty((n, 4))
+    fn = pick(_generate_serial, _generate_parallel, n)
+    fn(np.ascontiguousarray(goals, dtype=float), np.asarray(ego, dtype=float), t, path.table,
+       path.s_min, 1.0 / path.ds, float(desired_speed), buf, terms)
+    return buf, terms
+
+
+@njit(cache=True)
+def _frenet_series(ego, goal, t, out):
+    c0, c1, c2, c3, c4 = quartic_coefficients(ego[0], ego[1], ego[2], goal[1], goal[2])
+    q0, q1, q2, q3, q4, q5 = quintic_coefficients(ego[3], ego[4], ego[5], goal[0], goal[2])
+    for j in range(t.shape[0]):
+        r = evaluate_polynomials(c0, c1, c2, c3, c4, q0, q1, q2, q3, q4, q5,
+                                 goal[1], goal[2], t[j])
+        for m in range(6):
+            out[m, j] = r[m]
+
+
+def trajectory(path: ReferencePath, ego, goal, t: np.ndarray) -> dict[str, np.ndarray]:
+    """The full trajectory for one goal: Frenet series and Cartesian kinematics."""
+    ego = np.asarray(ego, dtype=float)
+    goal = np.asarray(goal, dtype=float)
+    fr = np.empty((6, t.shape[0]))
+    _frenet_series(ego, goal, t, fr)
+    cart = frenet_to_cartesian_state(path, *fr)
+    return {
+        "t": t.copy(), "s": fr[0], "s_dot": fr[1], "s_ddot": fr[2],
+        "d": fr[3], "d_dot": fr[4], "d_ddot": fr[5],
+        "x": cart["x"], "y": cart["y"], "psi": np.unwrap(cart["psi"]), "v": cart["v"],
+        "a": cart["a_lon"], "a_lat": cart["a_lat"], "kappa": cart["kappa"],
+        "yaw_rate": cart["yaw_rate"],
+    }

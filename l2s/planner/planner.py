@@ -1,0 +1,164 @@
+"""One planning cycle: sample goals, generate, check, collide, cost, select (design.md 1).
+
+The final choice is the argmin of the analytic cost over feasible candidates; it never
+depends on which goal the agent proposed. If nothing is feasible the planner re-plans with
+uniform sampling (flagged `uniform`), and if still nothing is feasible it returns a braking
+trajectory along Gamma (flagged `brake`) that the caller executes regardless.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from l2s.planner import checks
+from l2s.planner.buffers import X, Y
+from l2s.planner.collision import (obstacle_table, screen, trajectory_obstacle_distance,
+                                        verify_trajectory_fcl)
+from l2s.planner.config import PlannerConfig
+from l2s.planner.cost import TERMS, cost_terms, total_cost
+from l2s.planner.generation import generate, time_grid, trajectory
+from l2s.planner.problem import PlanningProblem
+from l2s.planner.sampling import parse_setting, sample_goals, uniform_goals
+
+@dataclass
+class CycleStats:
+    """Plain per-cycle record (JSON-ready via to_dict)."""
+
+    setting: str
+    candidates: int
+    counts: dict[str, int]
+    chosen_goal: list[float]
+    chosen_class: str
+    chosen_cost: dict[str, float]
+    fallback: str = "none"                 # none | uniform | brake
+    fallback_candidates: int = 0
+    fallback_feasible: int = 0
+    min_obstacle_distance: float | None = None
+    fcl_verified: bool | None = None
+    runtime_ms: dict[str, float] = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        # flat and shallow: dataclasses.asdict deep-copies and costs ~0.2 ms per cycle
+        return {"setting": self.setting, "candidates": self.candidates,
+                "counts": dict(self.counts), "chosen_goal": list(self.chosen_goal),
+                "chosen_class": self.chosen_class, "chosen_cost": dict(self.chosen_cost),
+                "fallback": self.fallback, "fallback_candidates": self.fallback_candidates,
+                "fallback_feasible": self.fallback_feasible,
+                "min_obstacle_distance": self.min_obstacle_distance,
+                "fcl_verified": self.fcl_verified, "runtime_ms": dict(self.runtime_ms)}
+
+
+@dataclass
+class PlanResult:
+    trajectory: dict[str, np.ndarray]
+    stats: CycleStats
+    goals: np.ndarray
+    classes: np.ndarray
+    candidate_xy: tuple[np.ndarray, np.ndarray] | None = None
+
+
+class Planner:
+    """Holds the configuration, time grid and the seeded generator for `random`."""
+
+    def __init__(self, config: PlannerConfig | None = None):
+        self.config = config or PlannerConfig()
+        self.t = time_grid(self.config.horizon, self.config.dt)
+        self.rng = np.random.default_rng(self.config.seed)
+
+    def reseed(self, seed: int) -> None:
+        self.rng = np.random.default_rng(seed)
+
+    def evaluate(self, problem: PlanningProblem, goals: np.ndarray, timer: dict,
+                 obs_table: np.ndarray) -> dict:
+        """Generate, check and cost every candidate (the argmin is taken by the caller)."""
+        cfg, veh = self.config, self.config.vehicle
+        ego = np.array(problem.ego.as_tuple())
+        t0 = time.perf_counter()
+        buf, gen_terms = generate(problem.path, ego, goals, self.t, problem.desired_speed)
+        t1 = time.perf_counter()
+        flags = checks.check(buf, problem.path, problem.road, self._limits(problem))
+        t2 = time.perf_counter()
+        obstacle, penalty = screen(buf, obs_table, veh, cfg.clearance_margin)
+        t3 = time.perf_counter()
+        classes = checks.classify(flags[:, 0], flags[:, 1], flags[:, 2], obstacle)
+        terms = cost_terms(gen_terms, penalty, cfg.dt)
+        cost = total_cost(terms, cfg.weights)
+        t4 = time.perf_counter()
+        for key, a, b in (("generate", t0, t1), ("check", t1, t2), ("collide", t2, t3),
+                          ("cost", t3, t4)):
+            timer[key] = timer.get(key, 0.0) + (b - a) * 1e3
+        return {"goals": goals, "buf": buf, "classes": classes, "terms": terms, "cost": cost}
+
+    def _limits(self, problem: PlanningProblem) -> np.ndarray:
+        return checks.check_limits(problem.path, self.config.vehicle,
+                                   self.config.min_speed_for_curvature, self.config.dt)
+
+    def _select(self, problem: PlanningProblem, ev: dict, timer: dict, obs_table
+                ) -> tuple[int | None, dict | None]:
+        """Cheapest feasible candidate that also passes the exact (fcl) check."""
+        t0 = time.perf_counter()
+        feasible = np.flatnonzero(ev["classes"] == checks.FEASIBLE)
+        chosen, traj = None, None
+        if feasible.size:
+            order = feasible[np.argsort(ev["cost"][feasible], kind="stable")]
+            tries = order if self.config.verify_with_fcl else order[:1]
+            for idx in tries:
+                traj = trajectory(problem.path, problem.ego.as_tuple(), ev["goals"][idx], self.t)
+                if not self.config.verify_with_fcl or verify_trajectory_fcl(
+                        traj, problem.obstacles.poses, problem.obstacles.dims, obs_table,
+                        self.config.vehicle):
+                    chosen = int(idx)
+                    break
+                ev["classes"][idx] = checks.OBSTACLE
+        timer["select"] = timer.get("select", 0.0) + (time.perf_counter() - t0) * 1e3
+        return chosen, (traj if chosen is not None else None)
+
+    def plan(self, problem: PlanningProblem, setting: str, goal=None,
+             keep_candidates: bool = False) -> PlanResult:
+        cfg = self.config
+        start = time.perf_counter()
+        parse_setting(setting)
+        problem.validate(self.t.shape[0])
+        timer: dict[str, float] = {}
+        obs_table = obstacle_table(problem.obstacles.poses, problem.obstacles.dims)
+        goals = np.asarray(sample_goals(setting, goal, self.rng), dtype=float)
+        ev = self.evaluate(problem, goals, timer, obs_table)
+        chosen, traj = self._select(problem, ev, timer, obs_table)
+        primary = ev
+        counts = checks.class_counts(ev["classes"])
+        fallback, fb_n, fb_feasible = "none", 0, 0
+        if chosen is None and cfg.fallback_setting and setting != cfg.fallback_setting:
+            fb_goals = np.asarray(uniform_goals(parse_setting(cfg.fallback_setting)[1]), float)
+            fb = self.evaluate(problem, fb_goals, timer, obs_table)
+            fb_chosen, fb_traj = self._select(problem, fb, timer, obs_table)
+            fallback, fb_n = "uniform", int(fb_goals.shape[0])
+            fb_feasible = int(np.count_nonzero(fb["classes"] == checks.FEASIBLE))
+            if fb_chosen is not None:
+                ev, chosen, traj = fb, fb_chosen, fb_traj
+        if chosen is None:
+            fallback = "brake"
+            ego = problem.ego
+            tau = float(np.clip(ego.s_dot / cfg.brake_deceleration, 0.3, cfg.horizon))
+            ev = self.evaluate(problem, np.array([[ego.d, 0.0, tau]]), timer, obs_table)
+            chosen = 0
+            traj = trajectory(problem.path, ego.as_tuple(), ev["goals"][0], self.t)
+        t0 = time.perf_counter()
+        dist = trajectory_obstacle_distance(traj, obs_table, cfg.vehicle)
+        timer["select"] = timer.get("select", 0.0) + (time.perf_counter() - t0) * 1e3
+        timer["total"] = (time.perf_counter() - start) * 1e3
+        cls = int(ev["classes"][chosen])
+        stats = CycleStats(
+            setting=setting, candidates=int(goals.shape[0]), counts=counts,
+            chosen_goal=[float(v) for v in ev["goals"][chosen]],
+            chosen_class=checks.CLASSES[cls],
+            chosen_cost={**{k: float(ev["terms"][k][chosen]) for k in TERMS},
+                         "total": float(ev["cost"][chosen])},
+            fallback=fallback, fallback_candidates=fb_n, fallback_feasible=fb_feasible,
+            min_obstacle_distance=dist,
+            fcl_verified=(fallback != "brake") if cfg.verify_with_fcl else None,
+            runtime_ms={k: round(v, 4) for k, v in timer.items()})
+        xy = (primary["buf"][X], primary["buf"][Y]) if keep_candidates else None
+        return PlanResult(trajectory=traj, stats=stats, goals=primary["goals"],
+                          classes=primary["classes"], candidate_xy=xy)

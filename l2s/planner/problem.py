@@ -1,0 +1,84 @@
+"""What the planner needs for one cycle, independent of how a scenario is represented."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from l2s.core.geometry import ReferencePath, RoadBounds
+
+
+class ProblemError(ValueError):
+    """A planning problem with missing, non-finite or inconsistent fields."""
+
+
+@dataclass(frozen=True)
+class FrenetState:
+    """Ego state in the curvilinear frame (time derivatives)."""
+
+    s: float
+    s_dot: float
+    s_ddot: float = 0.0
+    d: float = 0.0
+    d_dot: float = 0.0
+    d_ddot: float = 0.0
+
+    def validate(self) -> "FrenetState":
+        for name in ("s", "s_dot", "s_ddot", "d", "d_dot", "d_ddot"):
+            v = getattr(self, name)
+            if not np.isfinite(v):
+                raise ProblemError(f"ego.{name} must be finite, got {v}")
+        if self.s_dot < -0.01:
+            raise ProblemError(f"ego.s_dot must be >= 0 (no reversing), got {self.s_dot}")
+        return self
+
+    def as_tuple(self) -> tuple[float, ...]:
+        return (self.s, self.s_dot, self.s_ddot, self.d, self.d_dot, self.d_ddot)
+
+
+@dataclass(frozen=True)
+class Obstacles:
+    """Predicted obstacle boxes on the planner's time grid.
+
+    poses: (K, T, 3) centre x, y and heading psi at t = 0, dt, ..., horizon;
+    dims: (K, 2) full length and width.
+    """
+
+    poses: np.ndarray = field(default_factory=lambda: np.zeros((0, 1, 3)))
+    dims: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+
+    @property
+    def count(self) -> int:
+        return int(self.poses.shape[0])
+
+    def validate(self, steps: int) -> "Obstacles":
+        p, dm = np.asarray(self.poses, float), np.asarray(self.dims, float)
+        if p.shape[0] == 0:
+            return self
+        if p.ndim != 3 or p.shape[1:] != (steps, 3):
+            raise ProblemError(f"obstacles.poses must have shape (K, {steps}, 3), got {p.shape}")
+        if dm.shape != (p.shape[0], 2):
+            raise ProblemError(f"obstacles.dims must have shape ({p.shape[0]}, 2), got {dm.shape}")
+        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(dm))):
+            raise ProblemError("obstacles: poses and dims must be finite")
+        if np.any(dm <= 0):
+            raise ProblemError("obstacles.dims must be positive")
+        return self
+
+
+@dataclass(frozen=True)
+class PlanningProblem:
+    path: ReferencePath
+    road: RoadBounds
+    ego: FrenetState
+    obstacles: Obstacles = field(default_factory=Obstacles)
+    desired_speed: float = 10.0
+
+    def validate(self, steps: int) -> "PlanningProblem":
+        self.ego.validate()
+        self.obstacles.validate(steps)
+        if not (np.isfinite(self.desired_speed) and self.desired_speed >= 0):
+            raise ProblemError(f"desired_speed must be finite and >= 0, got {self.desired_speed}")
+        if self.road.d_left.shape != self.path.s.shape:
+            raise ProblemError("road bounds must be sampled on the path's grid")
+        return self

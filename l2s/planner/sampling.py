@@ -1,0 +1,110 @@
+"""Goal samplers named after the paper's settings.
+
+- `B<n>` (B800, B605, B236, B125, B1, any n >= 1): uniform terminal sampling of the whole
+  action domain with exactly n goals: a regular grid when n factors into three balanced
+  counts (largest/smallest <= 2.5; tau gets the smallest), otherwise a fixed-seed Latin
+  hypercube (space-filling and stratified in every axis). Both are deterministic.
+- `random`: one goal drawn uniformly from the action domain per cycle (seeded generator).
+- `RL`, `RL1`, `RL2`, `RL3` (`RL<k>` in general): the agent's goal g plus a (2k+1)^3 grid
+  of offsets around it; layer j's offset is base * j(j+1)/2 per axis, so offsets grow with
+  each layer. Offsets are clipped to the domain, so the count is exact even at its edge.
+"""
+from __future__ import annotations
+
+import re
+from functools import lru_cache
+
+import numpy as np
+from scipy.stats import qmc
+
+from l2s.core.action import ACTION_HIGH, ACTION_LOW, validate_goal
+
+NEIGHBOURHOOD_BASE = np.array([0.3, 0.75, 0.1])   # (d m, s_dot m/s, tau s) of layer 1
+_SETTING = re.compile(r"^(?:B(?P<n>[1-9]\d*)|RL(?P<k>\d*)|(?P<random>random))$")
+
+
+class SettingError(ValueError):
+    """An unknown sampling setting name."""
+
+
+def parse_setting(name: str) -> tuple[str, int]:
+    """'B800' -> ('uniform', 800); 'RL2' -> ('neighbourhood', 2); 'random' -> ('random', 1)."""
+    m = _SETTING.match(name or "")
+    if not m:
+        raise SettingError(f"unknown setting {name!r}: use B<n> (e.g. B800, B125), "
+                           "random, RL, RL1, RL2 or RL3")
+    if m.group("n"):
+        n = int(m.group("n"))
+        if n > 20000:
+            raise SettingError(f"setting {name!r}: at most 20000 candidates")
+        return "uniform", n
+    if m.group("random"):
+        return "random", 1
+    k = int(m.group("k") or 0)
+    if k > 6:
+        raise SettingError(f"setting {name!r}: at most 6 neighbourhood layers")
+    return "neighbourhood", k
+
+
+def candidate_count(name: str) -> int:
+    kind, n = parse_setting(name)
+    return (2 * n + 1) ** 3 if kind == "neighbourhood" else n
+
+
+def grid_shape(n: int) -> tuple[int, int, int] | None:
+    """(n_d, n_sdot, n_tau) with n_d*n_sdot*n_tau == n and max/min <= 2.5, else None."""
+    if n == 1:
+        return (1, 1, 1)
+    best = None
+    for a in range(1, n + 1):
+        if n % a:
+            continue
+        for b in range(1, n // a + 1):
+            if (n // a) % b:
+                continue
+            c = n // a // b
+            dims = sorted((a, b, c), reverse=True)
+            ratio = dims[0] / dims[2]
+            if ratio <= 2.5 and (best is None or ratio < best[0]):
+                best = (ratio, (dims[0], dims[1], dims[2]))
+    return None if best is None else best[1]
+
+
+@lru_cache(maxsize=64)
+def uniform_goals(n: int) -> np.ndarray:
+    """n goals (n, 3) covering the action domain; cached and read-only."""
+    shape = grid_shape(n)
+    if shape is not None:
+        axes = [np.linspace(lo, hi, m) if m > 1 else np.array([(lo + hi) / 2])
+                for lo, hi, m in zip(ACTION_LOW, ACTION_HIGH, shape)]
+        goals = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    else:
+        unit = qmc.LatinHypercube(d=3, seed=0).random(n)
+        goals = ACTION_LOW + unit * (ACTION_HIGH - ACTION_LOW)
+    goals.setflags(write=False)
+    return goals
+
+
+@lru_cache(maxsize=16)
+def neighbourhood_offsets(layers: int) -> np.ndarray:
+    """((2k+1)^3, 3) offsets, the zero offset first."""
+    j = np.arange(1, layers + 1)
+    steps = (j * (j + 1) / 2)[:, None] * NEIGHBOURHOOD_BASE          # (k, 3)
+    axes = [np.concatenate([[0.0], -steps[:, a], steps[:, a]]) for a in range(3)]
+    off = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    off.setflags(write=False)
+    return off
+
+
+def sample_goals(name: str, goal=None, rng: np.random.Generator | None = None) -> np.ndarray:
+    """Candidate goals (N, 3) for a setting; RL settings need the agent's goal."""
+    kind, n = parse_setting(name)
+    if kind == "uniform":
+        return uniform_goals(n)
+    if kind == "random":
+        rng = rng if rng is not None else np.random.default_rng(0)
+        return (ACTION_LOW + rng.random(3) * (ACTION_HIGH - ACTION_LOW))[None, :]
+    if goal is None:
+        raise SettingError(f"setting {name!r} needs a goal proposal g = (d, s_dot, tau)")
+    g = validate_goal(goal)
+    return np.clip(g + neighbourhood_offsets(n), ACTION_LOW, ACTION_HIGH)

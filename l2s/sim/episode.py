@@ -1,0 +1,284 @@
+"""One closed-loop episode: planning problem out, trajectory in, outcome and reward.
+
+The same object serves the in-process environment, `l2s eval` and the simulator service
+(which sends `problem()` over the wire and feeds the planner's reply to `apply()`), so the
+closed loop has one implementation.
+
+Outcomes (checked after every executed 0.1 s step, in this order):
+- collision: the executed ego footprint overlaps an obstacle present at that step (exact,
+  python-fcl for every pair whose circumscribed circles meet);
+- boundary: a footprint corner (exact projection onto Gamma) leaves the drivable area, or the
+  ego leaves D_Gamma;
+- success: the ego centre is inside the goal region (s and d interval on Gamma) within the
+  goal's time window;
+- timelimit: the time limit is reached without any of the above (truncation, not failure
+  of the agent's choice);
+- planner_failure: the planner found no feasible candidate even after its uniform fallback
+  (its braking trajectory is not executed; the episode ends before the step).
+Reward (paper): r = ds * (1 - |d|)^2 + {+1 success, -1 collision/boundary/planner_failure},
+ds = progress along Gamma over the cycle divided by the goal's s_lo (so it sums to 1 at the
+goal), d = lateral offset / 5 m clipped to [-1, 1]. With `fallback_penalty` p > 0 (training),
+a cycle that needed the uniform fallback also costs p (an "error" that does not end the run).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from l2s.core.boxes import box_corners, box_distance, footprint_collides
+from l2s.core.geometry import cartesian_to_frenet_state
+from l2s.planner.config import PlannerConfig
+from l2s.planner.planner import Planner, PlanResult
+from l2s.planner.problem import FrenetState, Obstacles, PlanningProblem
+from l2s.sim import observation as obsmod
+from l2s.sim.scenario import Scenario
+from l2s.sim.tracking import TRACKING_MODES, track_single_track
+
+OUTCOMES = ("success", "collision", "boundary", "timelimit", "planner_failure")
+D_NORM = 5.0
+OBSTACLE_RADIUS = 100.0      # obstacles farther than this (centre distance) are not planned for
+
+
+@dataclass(frozen=True)
+class EpisodeConfig:
+    setting: str = "B800"
+    replan_steps: int = 1
+    tracking: str = "perfect"
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    # reward for a cycle whose own candidates were all infeasible (the planner had to fall
+    # back to uniform sampling): the paper's "error" penalty without ending the episode.
+    # 0 in evaluation (the paper's reward); the training environment uses 1.
+    fallback_penalty: float = 0.0
+
+    def validate(self) -> "EpisodeConfig":
+        if self.tracking not in TRACKING_MODES:
+            raise ValueError(f"tracking must be one of {TRACKING_MODES}, got {self.tracking!r}")
+        if not 1 <= self.replan_steps <= 10:
+            raise ValueError(f"replan_steps must be in [1, 10], got {self.replan_steps}")
+        return self
+
+
+class Episode:
+    def __init__(self, scenario: Scenario, config: EpisodeConfig | None = None,
+                 planner: Planner | None = None):
+        self.config = (config or EpisodeConfig()).validate()
+        self.planner = planner or Planner(self.config.planner)
+        pc = self.planner.config
+        self.scenario = scenario.prepare(pc.horizon)
+        self.n_plan = self.planner.t.shape[0]
+        sc = self.scenario
+        self.path, self.road, self.goal = sc.path, sc.road, sc.goal
+        self.vehicle = pc.vehicle
+        self._precompute_obstacles()
+        self.pieces = obsmod.lanelet_pieces(self.path, sc.lanes)
+        e = sc.ego
+        s, sd, sdd, d, dd, ddd = (float(v) for v in cartesian_to_frenet_state(
+            self.path, e.x, e.y, e.psi, e.v, e.a, 0.0))
+        self.frenet = (s, max(sd, 0.0), sdd, d, dd, ddd)
+        self.cart = {"x": e.x, "y": e.y, "psi": e.psi, "v": e.v, "a": e.a, "kappa": 0.0}
+        self.s_start = s
+        self.step_index = 0
+        self.done = False
+        self.outcome: str | None = None
+        self.reason = ""
+        self.last_reward = 0.0
+        self.ego_log = [self._log_row()]
+        self.cycles: list[dict] = []
+        self.min_obstacle_distance = np.inf
+
+    # ----------------------------------------------------------- precompute
+    def _precompute_obstacles(self):
+        sc = self.scenario
+        k = len(sc.obstacles)
+        poses, present = sc._poses, sc._present
+        n = poses.shape[1]
+        sd = np.full((k, n, 2), np.nan)
+        if k:
+            s, d = self.path.to_curvilinear(np.where(present, poses[..., 0], 0.0),
+                                            np.where(present, poses[..., 1], 0.0))
+            sd[..., 0] = np.where(present, s, np.nan)
+            sd[..., 1] = np.where(present, d, np.nan)
+        self._obs_sd = sd
+        self._obs_sd_dot = np.gradient(sd, sc.dt, axis=1) if n > 1 else np.zeros_like(sd)
+        self._obs_sd_dot = np.nan_to_num(self._obs_sd_dot)
+        theta = self.path.heading_at(np.nan_to_num(sd[..., 0]))
+        self._obs_rel_heading = np.arctan2(np.sin(poses[..., 2] - theta),
+                                           np.cos(poses[..., 2] - theta))
+
+    @property
+    def t(self) -> float:
+        return self.step_index * self.scenario.dt
+
+    # ------------------------------------------------------------ interfaces
+    def problem(self) -> PlanningProblem:
+        """The planning problem for the current cycle (nearby obstacles only)."""
+        poses, present = self.scenario.obstacle_window(self.step_index, self.n_plan)
+        dims = self.scenario.obstacle_dims
+        if poses.shape[0]:
+            dist2 = (poses[:, :, 0] - self.cart["x"]) ** 2 + (poses[:, :, 1] - self.cart["y"]) ** 2
+            keep = (present & (dist2 <= OBSTACLE_RADIUS ** 2)).any(axis=1)
+            obstacles = Obstacles(poses[keep], dims[keep])
+        else:
+            obstacles = Obstacles(np.zeros((0, self.n_plan, 3)), np.zeros((0, 2)))
+        return PlanningProblem(path=self.path, road=self.road, ego=FrenetState(*self.frenet),
+                               obstacles=obstacles, desired_speed=self.desired_speed())
+
+    def desired_speed(self) -> float:
+        """The scenario's desired speed; for a goal with a time window opening later
+        (CommonRoad benchmarks) the speed that reaches the goal region's middle at the
+        window's middle, capped by the desired speed."""
+        v = self.scenario.desired_speed
+        g = self.goal
+        if g.t_lo > 0.0:
+            dt_left = max(0.5 * (g.t_lo + g.t_hi) - self.t, 0.5)
+            v = float(np.clip((0.5 * (g.s_lo + g.s_hi) - self.frenet[0]) / dt_left, 0.0, v))
+        return v
+
+    def observation(self) -> dict[str, np.ndarray]:
+        sc = self.scenario
+        i = min(self.step_index, sc._poses.shape[1] - 1)
+        fut = min(i + 15, sc._poses.shape[1] - 1)
+        s = self.frenet[0]
+        theta = float(self.path.heading_at(np.array([s]))[0])
+        rel = float(np.arctan2(np.sin(self.cart["psi"] - theta), np.cos(self.cart["psi"] - theta)))
+        ego = obsmod.ego_vector(self.frenet, self.path, self.road, self.goal, self.t,
+                                sc.time_limit, sc.desired_speed, rel)
+        present = sc._present[:, i] if len(sc.obstacles) else np.zeros(0, bool)
+        obs, obs_mask = obsmod.obstacle_set(
+            s, self.frenet[1], np.nan_to_num(self._obs_sd[:, i]), self._obs_sd_dot[:, i],
+            self._obs_rel_heading[:, i], np.nan_to_num(self._obs_sd[:, fut]),
+            sc.obstacle_dims, present)
+        lan, lan_mask = obsmod.lanelet_set(s, self.pieces)
+        return {"ego": ego, "obstacles": obs, "obstacles_mask": obs_mask,
+                "lanelets": lan, "lanelets_mask": lan_mask}
+
+    def run_cycle(self, goal=None) -> tuple[float, bool, bool, dict]:
+        """Plan with the episode's setting (around `goal` for RL settings) and execute."""
+        result = self.planner.plan(self.problem(), self.config.setting, goal)
+        return self.apply(result)
+
+    def apply(self, result: PlanResult) -> tuple[float, bool, bool, dict]:
+        """Execute a plan for one replanning interval; (reward, terminated, truncated, info)."""
+        return self.apply_plan(result.trajectory, result.stats.to_dict())
+
+    def apply_plan(self, traj: dict[str, np.ndarray], stats: dict) -> tuple[float, bool, bool, dict]:
+        """The same with the plan as plain data (what arrives from the planner service)."""
+        if self.done:
+            raise RuntimeError("episode is over; reset before stepping")
+        self.cycles.append(stats)
+        s_before = self.frenet[0]
+        if stats["fallback"] == "brake":
+            return self._finish("planner_failure", s_before, stats)
+        k_max = self.config.replan_steps
+        tracked = (track_single_track(self.cart, traj, k_max, self.scenario.dt, self.vehicle)
+                   if self.config.tracking == "single_track" else None)
+        for k in range(1, k_max + 1):
+            self.step_index += 1
+            if tracked is None:
+                self.frenet = tuple(float(traj[key][k]) for key in
+                                    ("s", "s_dot", "s_ddot", "d", "d_dot", "d_ddot"))
+                self.cart = {key: float(traj[src][k]) for key, src in
+                             (("x", "x"), ("y", "y"), ("psi", "psi"), ("v", "v"),
+                              ("a", "a"), ("kappa", "kappa"))}
+            else:
+                self.cart = tracked[k - 1]
+                c = self.cart
+                fs = cartesian_to_frenet_state(self.path, c["x"], c["y"], c["psi"], c["v"],
+                                               c["a"], c["kappa"])
+                self.frenet = tuple(float(v) for v in fs)
+            self.ego_log.append(self._log_row())
+            outcome = self._check_step()
+            if outcome is not None:
+                return self._finish(outcome, s_before, stats)
+        return self._finish(None, s_before, stats)
+
+    # -------------------------------------------------------------- checks
+    def _check_step(self) -> str | None:
+        c = self.cart
+        poses, speed, present = self.scenario.obstacle_state(self.step_index)
+        idx = np.flatnonzero(present)
+        if idx.size:
+            dims = self.scenario.obstacle_dims[idx]
+            # clearance of the executed footprint (what the car drove, not what was planned)
+            dist = box_distance(c["x"], c["y"], np.cos(c["psi"]), np.sin(c["psi"]),
+                                self.vehicle.half_length, self.vehicle.half_width,
+                                poses[idx, 0], poses[idx, 1], np.cos(poses[idx, 2]),
+                                np.sin(poses[idx, 2]), 0.5 * dims[:, 0], 0.5 * dims[:, 1])
+            self.min_obstacle_distance = min(self.min_obstacle_distance, float(dist.min()))
+            if footprint_collides(c["x"], c["y"], c["psi"], self.vehicle.length,
+                                  self.vehicle.width, poses[idx], dims):
+                return "collision"
+        if self._off_road():
+            return "boundary"
+        s, d = self.frenet[0], self.frenet[3]
+        if self.goal.reached(s, d, self.t):
+            return "success"
+        if self.t >= self.scenario.time_limit - 1e-9:
+            return "timelimit"
+        return None
+
+    def _off_road(self) -> bool:
+        c = self.cart
+        corners = box_corners(c["x"], c["y"], np.cos(c["psi"]), np.sin(c["psi"]),
+                              self.vehicle.half_length, self.vehicle.half_width)
+        s_c, d_c = self.path.to_curvilinear(corners[:, 0], corners[:, 1], s_hint=self.frenet[0])
+        if not np.all(self.path.in_domain(s_c, d_c)):
+            return True
+        left, right = self.road.at(self.path, s_c)
+        return bool(np.any(d_c > left + 1e-9) or np.any(d_c < right - 1e-9))
+
+    def abort(self, reason: str) -> None:
+        """End the episode for an infrastructure reason (a peer went away): outcome `error`."""
+        self.done = True
+        self.outcome = "error"
+        self.reason = reason
+
+    def _finish(self, outcome, s_before, stats) -> tuple[float, bool, bool, dict]:
+        ds = (self.frenet[0] - s_before) / max(self.goal.s_lo - self.s_start, 1.0)
+        dn = min(abs(self.frenet[3]) / D_NORM, 1.0)
+        reward = ds * (1.0 - dn) ** 2
+        terminated = truncated = False
+        if outcome is not None:
+            self.done = True
+            self.outcome = outcome
+            if outcome == "success":
+                reward += 1.0
+            elif outcome == "timelimit":
+                truncated = True
+            else:
+                reward -= 1.0
+            terminated = outcome != "timelimit"
+        if stats["fallback"] == "uniform":
+            reward -= self.config.fallback_penalty
+        self.last_reward = float(reward)
+        # timings stay in self.cycles: step info must be deterministic (gymnasium's checker)
+        info = {"stats": {k: v for k, v in stats.items() if k != "runtime_ms"},
+                "outcome": outcome, "t": self.t, "s": self.frenet[0], "d": self.frenet[3]}
+        return float(reward), terminated, truncated, info
+
+    def _log_row(self) -> dict:
+        c = self.cart
+        return {"t": round(self.t, 6), "x": c["x"], "y": c["y"], "psi": c["psi"], "v": c["v"],
+                "a": c["a"], "kappa": c["kappa"], "s": self.frenet[0], "d": self.frenet[3]}
+
+    # --------------------------------------------------------------- summary
+    def summary(self) -> dict:
+        cyc = self.cycles
+        speeds = {}
+        for t_at in (3, 5, 7):
+            row = next((r for r in self.ego_log if abs(r["t"] - t_at) < 1e-6), None)
+            speeds[str(t_at)] = None if row is None else round(row["v"], 3)
+        return {
+            "scenario": self.scenario.name, "setting": self.config.setting,
+            "outcome": self.outcome, "reason": self.reason, "cycles": len(cyc),
+            "time": round(self.t, 3),
+            "speed_at_s": speeds,
+            "min_obstacle_distance_m": (None if not np.isfinite(self.min_obstacle_distance)
+                                        else round(float(self.min_obstacle_distance), 4)),
+            "candidates": int(sum(c["candidates"] for c in cyc)),
+            "counts": {k: int(sum(c["counts"][k] for c in cyc))
+                       for k in ("feasible", "invalid", "kinematic", "boundary", "obstacle")},
+            "fallback_cycles": int(sum(c["fallback"] != "none" for c in cyc)),
+            "runtime_ms": [c["runtime_ms"]["total"] for c in cyc],
+        }

@@ -1,0 +1,188 @@
+"""The scenario model shared by generated suites and CommonRoad imports.
+
+A scenario is: lanes (polygons with centrelines, for drawing, export and the lanelet
+observation), the reference path Gamma (polyline from the ego's start to the goal, possibly
+changing lanes), the drivable area as lateral bounds along Gamma, obstacles with a footprint
+and a trajectory sampled on the scenario's time grid (ground truth = prediction), the ego's
+initial state, a goal region (an s-interval and d-interval on Gamma plus a time window) and
+a time limit. Everything the closed loop needs per step is precomputed here once.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import shapely
+from shapely.geometry import LineString, Polygon
+from shapely.ops import unary_union
+
+from l2s.core.geometry import ReferencePath, RoadBounds, reference_path
+
+
+class ScenarioError(ValueError):
+    """A scenario l2s cannot use; the message names the source and the reason."""
+
+
+@dataclass(frozen=True)
+class Lane:
+    """One lanelet: centre, left and right boundary polylines (M, 2), all same direction."""
+
+    id: int
+    center: np.ndarray
+    left: np.ndarray
+    right: np.ndarray
+    successors: tuple[int, ...] = ()
+    left_neighbour: int | None = None
+    right_neighbour: int | None = None
+
+    def polygon(self) -> Polygon:
+        return Polygon(np.vstack([self.right, self.left[::-1]])).buffer(0)
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A vehicle box with its trajectory on the scenario grid t_k = k * dt.
+
+    poses: (n, 3) x, y, psi; speed: (n,). Before `first_step` and after the last sample the
+    obstacle is absent (CommonRoad obstacles enter and leave); `present` says when it is in.
+    """
+
+    id: int
+    length: float
+    width: float
+    poses: np.ndarray
+    speed: np.ndarray
+    first_step: int = 0
+    kind: str = "car"
+
+    @property
+    def last_step(self) -> int:
+        return self.first_step + self.poses.shape[0] - 1
+
+
+@dataclass(frozen=True)
+class Goal:
+    """Goal region on Gamma: s in [s_lo, s_hi], d in [d_lo, d_hi], time in [t_lo, t_hi]."""
+
+    s_lo: float
+    s_hi: float
+    d_lo: float
+    d_hi: float
+    t_lo: float
+    t_hi: float
+
+    def reached(self, s: float, d: float, t: float) -> bool:
+        return (self.s_lo <= s <= self.s_hi and self.d_lo <= d <= self.d_hi
+                and self.t_lo - 1e-9 <= t <= self.t_hi + 1e-9)
+
+
+@dataclass(frozen=True)
+class EgoStart:
+    x: float
+    y: float
+    psi: float
+    v: float
+    a: float = 0.0
+
+
+@dataclass
+class Scenario:
+    name: str
+    lanes: list[Lane]
+    reference: np.ndarray                 # Gamma as a polyline (M, 2)
+    obstacles: list[Obstacle]
+    ego: EgoStart
+    goal: Goal
+    time_limit: float
+    dt: float = 0.1
+    desired_speed: float = 12.0
+    meta: dict = field(default_factory=dict)
+    # derived (filled by `prepare`)
+    path: ReferencePath | None = None
+    road: RoadBounds | None = None
+    steps: int = 0
+
+    # ------------------------------------------------------------- prepare
+    def prepare(self, horizon: float = 3.0) -> "Scenario":
+        """Build Gamma, the drivable bounds and the dense obstacle tables (once)."""
+        if self.path is not None:
+            return self
+        try:
+            self.path = reference_path(self.reference)
+        except ValueError as exc:
+            raise ScenarioError(f"{self.name}: reference path: {exc}") from None
+        self.road = drivable_bounds(self.path, [ln.polygon() for ln in self.lanes])
+        self.steps = int(round(self.time_limit / self.dt))
+        n = self.steps + int(round(horizon / self.dt)) + 1
+        k = len(self.obstacles)
+        self._poses = np.zeros((k, n, 3))
+        self._present = np.zeros((k, n), dtype=bool)
+        self._dims = np.array([[o.length, o.width] for o in self.obstacles]).reshape(k, 2)
+        self._speed = np.zeros((k, n))
+        for i, ob in enumerate(self.obstacles):
+            lo = min(max(ob.first_step, 0), n)
+            hi = min(ob.last_step + 1, n)
+            if hi > lo:
+                src = slice(lo - ob.first_step, hi - ob.first_step)
+                self._poses[i, lo:hi] = ob.poses[src]
+                self._speed[i, lo:hi] = ob.speed[src]
+                self._present[i, lo:hi] = True
+            # absent obstacles are parked far away so no check ever sees them
+            self._poses[i, ~self._present[i]] = (1e6, 1e6, 0.0)
+        self._poses[..., 2] = np.unwrap(self._poses[..., 2], axis=1)
+        return self
+
+    @property
+    def obstacle_dims(self) -> np.ndarray:
+        return self._dims
+
+    def obstacle_window(self, step: int, length: int) -> tuple[np.ndarray, np.ndarray]:
+        """Poses (K, length, 3) from `step` on (the planner's prediction) and presence."""
+        n = self._poses.shape[1]
+        idx = np.minimum(np.arange(step, step + length), n - 1)
+        return self._poses[:, idx], self._present[:, idx]
+
+    def obstacle_state(self, step: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        step = min(step, self._poses.shape[1] - 1)
+        return self._poses[:, step], self._speed[:, step], self._present[:, step]
+
+
+def drivable_bounds(path: ReferencePath, polygons: list[Polygon], spacing: float = 1.0,
+                    reach: float = 15.0) -> RoadBounds:
+    """Lateral bounds of the drivable area along Gamma's normals.
+
+    The drivable area is the union of the lane polygons; at each sample s the normal line
+    through Gamma is intersected with it and the piece containing (or nearest to) Gamma
+    gives [d_right(s), d_left(s)]. Samples where Gamma is off the road get a zero-width
+    interval at d = 0, so any footprint there is a boundary violation.
+    """
+    area = unary_union(polygons) if polygons else None
+    if area is None or area.is_empty:
+        raise ScenarioError("drivable area is empty (no lanes)")
+    s = np.arange(path.s_min, path.s_max + 1e-9, spacing)
+    fr = path.frame_at(s)
+    nx, ny = -fr["sin"], fr["cos"]
+    starts = np.column_stack([fr["x"] - reach * nx, fr["y"] - reach * ny])
+    ends = np.column_stack([fr["x"] + reach * nx, fr["y"] + reach * ny])
+    lines = shapely.linestrings(np.stack([starts, ends], axis=1))
+    shapely.prepare(area)
+    cuts = shapely.intersection(lines, area)
+    left = np.zeros_like(s)
+    right = np.zeros_like(s)
+    for k, geom in enumerate(cuts):
+        pieces = [] if geom.is_empty else (
+            list(geom.geoms) if hasattr(geom, "geoms") else [geom])
+        best = None
+        for piece in pieces:
+            if not isinstance(piece, LineString) or piece.length == 0:
+                continue
+            coords = np.asarray(piece.coords)
+            t = (coords - starts[k]) @ np.array([nx[k], ny[k]]) - reach
+            lo, hi = float(t.min()), float(t.max())
+            dist = 0.0 if lo <= 0.0 <= hi else min(abs(lo), abs(hi))
+            if best is None or dist < best[0]:
+                best = (dist, lo, hi)
+        if best is not None and best[0] < 0.5:
+            right[k], left[k] = best[1], best[2]
+    # resample onto the path grid
+    return RoadBounds(np.interp(path.s, s, left), np.interp(path.s, s, right))

@@ -1,0 +1,88 @@
+"""`l2s bench planner`: per-cycle runtime and outcome counts on the fixed scenes.
+
+Timing covers one full `Planner.plan` call (sampling, generation, checks, collision,
+cost, selection with exact fcl verification, statistics). `median_ms` runs with the
+fallback disabled so it measures the setting's own candidate set (the paper's figure);
+`*_with_fallback` is the same cycle with the fallback enabled, which only differs where
+the setting finds nothing feasible (the fixed RL goal can be infeasible in a scene).
+"""
+from __future__ import annotations
+
+import os
+import platform
+import sys
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from l2s.planner.config import PlannerConfig
+from l2s.planner.planner import Planner
+from l2s.planner.scenes import BENCH_GOAL, SCENES, scene
+from l2s.core.results import write_json
+
+SETTINGS = ("B800", "B125", "RL", "RL1", "RL2", "RL3")
+FRENETIX_MS = {"800": [48.0, 113.0], "125": [7.0, 15.0]}   # design.md section 4, 2 cores
+
+
+def _time(planner: Planner, problem, setting, goal, reps: int, warmup: int):
+    for _ in range(warmup):
+        planner.plan(problem, setting, goal)
+    times, result = [], None
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        result = planner.plan(problem, setting, goal)
+        times.append((time.perf_counter() - t0) * 1e3)
+    return np.array(times), result
+
+
+def run(reps: int = 200, warmup: int = 20, scenes=SCENES, settings=SETTINGS,
+        progress=None) -> dict:
+    base = PlannerConfig()
+    strict = Planner(replace(base, fallback_setting=""))
+    full = Planner(base)
+    out: dict = {"scenes": {}}
+    for name in scenes:
+        problem = scene(name)
+        rows = {}
+        for setting in settings:
+            goal = BENCH_GOAL if setting.startswith("RL") else None
+            times, res = _time(strict, problem, setting, goal, reps, warmup)
+            times_fb, res_fb = _time(full, problem, setting, goal, reps, warmup)
+            rows[setting] = {
+                "candidates": res.stats.candidates, **res.stats.counts,
+                "median_ms": round(float(np.median(times)), 4),
+                "p95_ms": round(float(np.percentile(times, 95)), 4),
+                "fallback": res_fb.stats.fallback,
+                "median_ms_with_fallback": round(float(np.median(times_fb)), 4),
+                "p95_ms_with_fallback": round(float(np.percentile(times_fb, 95)), 4),
+                "chosen_goal": res_fb.stats.chosen_goal,
+            }
+            if progress:
+                progress(f"{name:10s} {setting:5s} median {rows[setting]['median_ms']:.3f} ms")
+        out["scenes"][name] = rows
+    s4 = out["scenes"].get("straight4", {})
+    ratios = {}
+    if "B800" in s4:
+        ratios["frenetix_800_over_l2s_B800"] = [round(v / s4["B800"]["median_ms"], 1)
+                                                for v in FRENETIX_MS["800"]]
+    if "B125" in s4:
+        ratios["frenetix_125_over_l2s_B125"] = [round(v / s4["B125"]["median_ms"], 1)
+                                                for v in FRENETIX_MS["125"]]
+    if "B800" in s4 and "RL2" in s4:
+        ratios["B800_over_RL2"] = round(s4["B800"]["median_ms"] / s4["RL2"]["median_ms"], 2)
+    out["ratios"] = ratios
+    out["reference"] = {"frenetix_0.4.0_ms_2_cores": FRENETIX_MS,
+                        "targets_ms_straight4": {"B800": 3.0, "B125": 0.8, "RL2": 0.8, "RL": 0.25}}
+    out["run"] = {"reps": reps, "warmup": warmup, "rl_goal": list(BENCH_GOAL),
+                  "python": sys.version.split()[0], "numpy": np.__version__,
+                  "platform": platform.platform(), "cpus": os.cpu_count(),
+                  "config": base.to_dict()}
+    return out
+
+
+def main(json_path: str | None, reps: int, warmup: int) -> dict:
+    res = run(reps, warmup, progress=lambda m: print(m, file=sys.stderr, flush=True))
+    if json_path:
+        write_json(json_path, res)
+    return res

@@ -1,0 +1,314 @@
+"""`l2s train`: DreamerV3-style training on the in-process batched environment (setting RL).
+
+Read top to bottom: collect one step in every environment with the current actor, store it,
+then do as many updates as the train ratio owes (world model on a replayed batch, then actor
+and critic on rollouts imagined from its posterior states). Logs go to train_log.csv, the
+learning curve to curve.png; checkpoints (weights, optimisers, replay, counters) every few
+minutes and at the end, so `--resume` continues where a run stopped. `--minutes` is the total
+wall-clock budget of the run, resumed parts included.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shlex
+import sys
+import time
+from collections import deque
+from dataclasses import asdict, replace
+
+import numpy as np
+import torch
+
+from l2s.core.action import from_unit
+from l2s.planner.buffers import set_planner_threads
+from l2s.sim.env import BatchedEnv, training_config
+from l2s.sim.generator import generate_scenario
+from l2s.world_model.agent import INIT_MEAN, ActorCritic
+from l2s.world_model.config import WMConfig
+from l2s.world_model.model import WorldModel
+from l2s.world_model.replay import Replay
+from l2s.world_model.rssm import RSSM
+
+CHECKPOINT_EVERY_S = 300.0
+FINAL_SAVE_RESERVE_S = 15.0      # stop this early so the final checkpoint fits the budget
+LOG_EVERY_S = 30.0
+OBS_KEYS = ("ego", "obstacles", "obstacles_mask", "lanelets", "lanelets_mask")
+
+
+def select_device(name: str | None) -> torch.device:
+    """cuda when asked for or available (never hard-coded); a clear error if absent."""
+    if name in (None, "", "auto"):
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ValueError("device: cuda requested but torch sees no CUDA device")
+    if name not in ("cpu", "cuda") and not name.startswith("cuda:"):
+        raise ValueError(f"device must be cpu or cuda, got {name!r}")
+    return torch.device(name)
+
+
+def to_torch(batch: dict[str, np.ndarray], device) -> dict[str, torch.Tensor]:
+    return {k: torch.as_tensor(v, device=device) for k, v in batch.items()}
+
+
+def build(cfg: WMConfig, device) -> tuple[WorldModel, ActorCritic]:
+    wm = WorldModel(cfg).to(device)
+    ac = ActorCritic(cfg, wm.rssm.feat_size).to(device)
+    return wm, ac
+
+
+class Trainer:
+    def __init__(self, cfg: WMConfig, out: str, seed: int = 0, device: str | None = None,
+                 minutes: float = 60.0, command: str = ""):
+        self.cfg, self.out, self.seed, self.minutes = cfg, out, seed, minutes
+        self.t_start = time.time()        # the budget covers set-up (scenario pool) too
+        self.device = select_device(device)
+        torch.manual_seed(seed)
+        np.random.seed(seed)
+        torch.set_num_threads(max(1, os.cpu_count() or 1))
+        set_planner_threads(1)
+        self.wm, self.ac = build(cfg, self.device)
+        self.opt_wm = torch.optim.Adam(self.wm.parameters(), cfg.lr_model, eps=1e-8)
+        self.opt_actor = torch.optim.Adam(self.ac.actor.parameters(), cfg.lr_actor, eps=1e-5)
+        self.opt_critic = torch.optim.Adam(self.ac.critic.parameters(), cfg.lr_critic, eps=1e-5)
+        self.replay = Replay(cfg.envs, cfg.replay_capacity, seed)
+        t0 = time.time()
+        pool = [generate_scenario("train", seed, i).prepare() for i in range(cfg.scenario_pool)]
+        print(f"generated {len(pool)} train scenarios in {time.time() - t0:.1f} s",
+              file=sys.stderr, flush=True)
+        self.envs = BatchedEnv(cfg.envs, suite="train", seed=seed, setting="RL",
+                               config=training_config("RL"), scenarios=pool)
+        self.rng = np.random.default_rng(seed + 1)
+        self.env_steps = self.updates = self.episodes = 0
+        self.elapsed_before = 0.0
+        self.recent = deque(maxlen=200)          # (outcome, return, length, feasible share)
+        self.ep_return = np.zeros(cfg.envs)
+        self.ep_len = np.zeros(cfg.envs, np.int64)
+        self.ep_feasible = np.zeros(cfg.envs)
+        self.command = command
+        os.makedirs(out, exist_ok=True)
+
+    # ---------------------------------------------------------------- state
+    def save(self) -> None:
+        torch.save({"wm": self.wm.state_dict(), "ac": self.ac.state_dict(),
+                    "config": self.cfg.to_dict(),
+                    "counters": {"env_steps": self.env_steps, "updates": self.updates,
+                                 "episodes": self.episodes, "elapsed_s": self.elapsed()},
+                    "seed": self.seed}, os.path.join(self.out, "model.pt"))
+        torch.save({"opt_wm": self.opt_wm.state_dict(), "opt_actor": self.opt_actor.state_dict(),
+                    "opt_critic": self.opt_critic.state_dict(),
+                    "rng": self.rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
+                    "replay_rng": self.replay.rng.bit_generator.state},
+                   os.path.join(self.out, "train_state.pt"))
+        self.replay.save(os.path.join(self.out, "replay.npz"))
+        with open(os.path.join(self.out, "config.json"), "w") as fh:
+            json.dump({"world_model": self.cfg.to_dict(), "seed": self.seed,
+                       "minutes": self.minutes, "device": str(self.device),
+                       "suite": "train", "setting": "RL",
+                       "env": asdict(training_config("RL")),
+                       "counters": {"env_steps": self.env_steps, "updates": self.updates,
+                                    "episodes": self.episodes,
+                                    "elapsed_s": round(self.elapsed(), 1)}},
+                      fh, indent=1, default=str)
+        self.plot()
+
+    def load(self) -> None:
+        model = torch.load(os.path.join(self.out, "model.pt"), map_location=self.device,
+                           weights_only=False)
+        state = torch.load(os.path.join(self.out, "train_state.pt"), map_location="cpu",
+                           weights_only=False)
+        self.wm.load_state_dict(model["wm"])
+        self.ac.load_state_dict(model["ac"])
+        self.opt_wm.load_state_dict(state["opt_wm"])
+        self.opt_actor.load_state_dict(state["opt_actor"])
+        self.opt_critic.load_state_dict(state["opt_critic"])
+        self.rng.bit_generator.state = state["rng"]
+        torch.set_rng_state(state["torch_rng"])
+        self.replay.load(os.path.join(self.out, "replay.npz"))
+        self.replay.rng.bit_generator.state = state["replay_rng"]
+        c = model["counters"]
+        self.env_steps, self.updates, self.episodes = c["env_steps"], c["updates"], c["episodes"]
+        self.elapsed_before = c["elapsed_s"]
+
+    def elapsed(self) -> float:
+        return self.elapsed_before + (time.time() - self.t_start)
+
+    # --------------------------------------------------------------- update
+    def update(self) -> dict:
+        cfg = self.cfg
+        batch = to_torch(self.replay.sample(cfg.batch, cfg.seq), self.device)
+        self.opt_wm.zero_grad(set_to_none=True)
+        wm_loss, post, metrics = self.wm.loss(batch)
+        wm_loss.backward()
+        torch.nn.utils.clip_grad_norm_(self.wm.parameters(), cfg.grad_clip)
+        self.opt_wm.step()
+        self.opt_actor.zero_grad(set_to_none=True)
+        actor_loss, critic_loss, ac_metrics = self.ac.losses(self.wm, post,
+                                                              batch["cont"].reshape(-1))
+        actor_loss.backward()
+        torch.nn.utils.clip_grad_norm_(self.ac.actor.parameters(), cfg.grad_clip)
+        self.opt_actor.step()
+        self.opt_critic.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        torch.nn.utils.clip_grad_norm_(self.ac.critic.parameters(), cfg.grad_clip)
+        self.opt_critic.step()
+        self.ac.update_slow()
+        self.updates += 1
+        metrics.update(ac_metrics)
+        return metrics
+
+    # -------------------------------------------------------------- collect
+    def _record(self, stream: int, obs: dict, action, reward, cont, first) -> None:
+        """obs: one environment's observation (not batched)."""
+        rec = {k: obs[k] for k in OBS_KEYS}
+        rec.update(action=action, reward=reward, cont=cont, is_first=first)
+        self.replay.add(stream, rec)
+
+    @torch.no_grad()
+    def policy(self, obs: dict, state: dict, prev_action: torch.Tensor, is_first: np.ndarray):
+        t = {k: torch.as_tensor(obs[k], device=self.device, dtype=torch.float32) for k in OBS_KEYS}
+        embed = self.wm.encode(t)
+        first = torch.as_tensor(is_first, device=self.device, dtype=torch.float32)
+        post, _ = self.wm.rssm.obs_step(state, prev_action, embed, first)
+        action = self.ac.actor.sample(RSSM.feat(post))
+        return post, action
+
+    def run(self, resume: bool = False) -> None:
+        cfg = self.cfg
+        if resume:
+            self.load()
+            print(f"resumed at {self.env_steps} env steps, {self.updates} updates, "
+                  f"{self.elapsed_before / 60:.1f} min", file=sys.stderr)
+        with open(os.path.join(self.out, "command.txt"), "w") as fh:
+            fh.write(self.command + "\n")
+        log_path = os.path.join(self.out, "train_log.csv")
+        new_log = not (resume and os.path.exists(log_path))
+        log_fh = open(log_path, "w" if new_log else "a", newline="")
+        writer = None
+        obs = self.envs.reset()
+        n = cfg.envs
+        state = self.wm.rssm.initial(n, self.device)
+        prev = torch.zeros(n, 3, device=self.device)
+        is_first = np.ones(n)
+        for i in range(n):
+            self._record(i, {k: obs[k][i] for k in OBS_KEYS}, np.zeros(3), 0.0, 1.0, 1.0)
+        last_log = last_ckpt = time.time()
+        metrics: dict = {}
+        budget = max(self.minutes * 60.0 - FINAL_SAVE_RESERVE_S, 1.0)
+        try:
+            while self.elapsed() < budget:
+                if len(self.replay) < cfg.prefill:
+                    action = torch.as_tensor(self.rng.normal(0, 0.15, (n, 3))
+                                             + INIT_MEAN, dtype=torch.float32)
+                    state, _ = self.policy(obs, state, prev, is_first)
+                else:
+                    state, action = self.policy(obs, state, prev, is_first)
+                a_np = action.cpu().numpy().clip(-1, 1)
+                obs_next, rew, term, trunc, infos = self.envs.step(from_unit(a_np))
+                self.env_steps += n
+                is_first = np.zeros(n)
+                for i, info in enumerate(infos):
+                    self.ep_return[i] += rew[i]
+                    self.ep_len[i] += 1
+                    self.ep_feasible[i] += info["stats"]["counts"]["feasible"]
+                    this = {k: obs_next[k][i] for k in OBS_KEYS}
+                    if term[i] or trunc[i]:
+                        self._record(i, info["final_observation"], a_np[i], rew[i],
+                                     0.0 if term[i] else 1.0, 0.0)
+                        self._record(i, this, np.zeros(3), 0.0, 1.0, 1.0)
+                        self.recent.append((info["outcome"], self.ep_return[i], self.ep_len[i],
+                                            self.ep_feasible[i] / max(self.ep_len[i], 1)))
+                        self.episodes += 1
+                        self.ep_return[i] = self.ep_len[i] = self.ep_feasible[i] = 0
+                        is_first[i] = 1.0
+                    else:
+                        self._record(i, this, a_np[i], rew[i], 1.0, 0.0)
+                obs = obs_next
+                prev = torch.as_tensor(a_np, device=self.device) * torch.as_tensor(
+                    1.0 - is_first, device=self.device, dtype=torch.float32).unsqueeze(-1)
+                if len(self.replay) >= cfg.prefill:
+                    owed = self.env_steps * cfg.train_ratio / (cfg.batch * cfg.seq)
+                    while self.updates < owed:
+                        metrics = self.update()
+                now = time.time()
+                if now - last_log >= LOG_EVERY_S or self.elapsed() >= budget:
+                    row = self.log_row(metrics)
+                    if writer is None:
+                        writer = csv.DictWriter(log_fh, fieldnames=list(row))
+                        if new_log:
+                            writer.writeheader()
+                    writer.writerow(row)
+                    log_fh.flush()
+                    print(" ".join(f"{k}={v}" for k, v in row.items() if k in (
+                        "minutes", "env_steps", "updates", "episodes", "success_rate",
+                        "feasible_share", "return", "wm_loss")), file=sys.stderr, flush=True)
+                    last_log = now
+                if now - last_ckpt >= CHECKPOINT_EVERY_S:
+                    self.save()
+                    last_ckpt = now
+        finally:
+            log_fh.close()
+            self.save()
+
+    def log_row(self, metrics: dict) -> dict:
+        rec = list(self.recent)
+        outcomes = [r[0] for r in rec]
+        row = {"minutes": round(self.elapsed() / 60, 2), "env_steps": self.env_steps,
+               "updates": self.updates, "episodes": self.episodes,
+               "success_rate": round(outcomes.count("success") / len(rec), 4) if rec else 0.0,
+               "collision_rate": round(outcomes.count("collision") / len(rec), 4) if rec else 0.0,
+               "planner_failure_rate": round(outcomes.count("planner_failure") / len(rec), 4)
+               if rec else 0.0,
+               "return": round(float(np.mean([r[1] for r in rec])), 4) if rec else 0.0,
+               "episode_length": round(float(np.mean([r[2] for r in rec])), 1) if rec else 0.0,
+               "feasible_share": round(float(np.mean([r[3] for r in rec])), 4) if rec else 0.0}
+        for k in ("wm_loss", "wm_ego", "wm_obstacles_card", "wm_obstacles_elems",
+                  "wm_lanelets_card", "wm_reward", "wm_cont", "wm_dyn", "wm_rep", "actor_loss",
+                  "critic_loss", "imag_return", "entropy", "ret_scale"):
+            row[k] = round(metrics.get(k, float("nan")), 5)
+        return row
+
+    def plot(self) -> None:
+        path = os.path.join(self.out, "train_log.csv")
+        if not os.path.exists(path):
+            return
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        with open(path) as fh:
+            rows = list(csv.DictReader(fh))
+        if not rows:
+            return
+        x = [int(r["env_steps"]) for r in rows]
+        fig, ax = plt.subplots(1, 3, figsize=(14, 3.8))
+        ax[0].plot(x, [float(r["success_rate"]) for r in rows], label="success")
+        ax[0].plot(x, [float(r["feasible_share"]) for r in rows], label="feasible share")
+        ax[0].plot(x, [float(r["planner_failure_rate"]) for r in rows], label="planner failure")
+        ax[0].set_ylim(0, 1.02)
+        ax[0].legend()
+        ax[1].plot(x, [float(r["return"]) for r in rows])
+        ax[1].set_title("episode return")
+        ax[2].plot(x, [float(r["wm_loss"]) for r in rows])
+        ax[2].set_yscale("log")
+        ax[2].set_title("world-model loss")
+        for a in ax:
+            a.set_xlabel("environment steps")
+        fig.suptitle("l2s training (train suite, setting RL, last 200 episodes)")
+        fig.tight_layout()
+        fig.savefig(os.path.join(self.out, "curve.png"), dpi=100)
+        plt.close(fig)
+
+
+def main(minutes: float, out: str, device: str | None, seed: int, resume: bool,
+         overrides: dict | None = None) -> None:
+    cfg = replace(WMConfig(), **(overrides or {}))
+    command = "l2s train " + " ".join(shlex.quote(a) for a in sys.argv[2:])
+    if resume and os.path.exists(os.path.join(out, "config.json")):
+        with open(os.path.join(out, "config.json")) as fh:
+            cfg = WMConfig(**json.load(fh)["world_model"])
+    Trainer(cfg, out, seed, device, minutes, command).run(resume=resume)
+
+
