@@ -60,13 +60,14 @@ def cmd_bench(args) -> int:
 
 
 def cmd_plan(args) -> int:
+    from l2s.core.setting import needs_goal
     from l2s.planner.planner import Planner
     from l2s.tools.plot import plot_cycle
     from l2s.planner.scenes import BENCH_GOAL, scene
 
     problem = scene(args.scene)
     goal = _goal(args.goal)
-    if goal is None and args.setting.startswith("RL"):
+    if goal is None and needs_goal(args.setting):
         goal = list(BENCH_GOAL)
     planner = Planner()
     result = planner.plan(problem, args.setting, goal, keep_candidates=True)
@@ -111,7 +112,7 @@ def scenario_factories(args):
 
 
 def episode_config(args):
-    from l2s.planner.sampling import parse_setting
+    from l2s.core.setting import parse_setting
     from l2s.sim.episode import EpisodeConfig
 
     parse_setting(args.setting)
@@ -121,7 +122,9 @@ def episode_config(args):
 
 def proposer_for(args):
     """The world model's goal proposer for RL settings (None for uniform settings)."""
-    if not args.setting.startswith("RL"):
+    from l2s.core.setting import needs_goal
+
+    if not needs_goal(args.setting):
         return None, ""
     from l2s.world_model.inference import load_proposer
 

@@ -129,7 +129,7 @@ def test_suite_validation_and_progress(client):
 def test_suite_table_counts_runs_that_never_drove_as_errors(tmp_path):
     """A run the simulator rejected has no episode summary; it still is one of the n
     episodes of its setting (as an error), so the rates are not computed over fewer."""
-    from l2s.sim.evaluate import error_summary
+    from l2s.sim.metrics import error_summary
 
     c, storage = make(tmp_path)
     try:

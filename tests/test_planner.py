@@ -3,8 +3,9 @@ import pytest
 
 from l2s.core.action import ActionError
 from l2s.core.boxes import box_corners, sat_overlap
+from l2s.core import outcomes
 from l2s.core.geometry import RoadBounds, arc_polyline, poses_along, reference_path, straight_polyline
-from l2s.planner import checks
+from l2s.core.outcomes import CANDIDATE_CLASSES
 from l2s.planner.buffers import COS, SIN, X, Y
 from l2s.planner.collision import obstacle_table
 from l2s.planner.config import PlannerConfig
@@ -32,7 +33,7 @@ def classify_one(prob, goal):
     timer = {}
     ev = planner.evaluate(prob, np.array([goal], float), timer,
                           obstacle_table(prob.obstacles.poses, prob.obstacles.dims))
-    return checks.CLASSES[ev["classes"][0]]
+    return CANDIDATE_CLASSES[ev.classes[0]]
 
 
 @pytest.mark.parametrize("case, goal, expected", [
@@ -60,7 +61,7 @@ def test_class_order_first_failing_check_wins():
 def test_every_candidate_gets_exactly_one_class(name, setting):
     res = Planner().plan(scene(name), setting, (1.0, 9.0, 1.2))
     assert res.classes.shape == (res.stats.candidates,)
-    assert set(np.unique(res.classes)) <= set(range(len(checks.CLASSES)))
+    assert set(np.unique(res.classes)) <= set(range(len(CANDIDATE_CLASSES)))
     assert sum(res.stats.counts.values()) == res.stats.candidates
 
 
@@ -69,15 +70,15 @@ def test_obstacle_screen_agrees_with_pairwise_sat():
     planner = Planner()
     obs_t = obstacle_table(prob.obstacles.poses, prob.obstacles.dims)
     ev = planner.evaluate(prob, np.array(Planner().plan(prob, "B800").goals), {}, obs_t)
-    b, v = ev["buf"], planner.config.vehicle
+    b, v = ev.states, planner.config.vehicle
     hit = sat_overlap(b[X][:, :, None], b[Y][:, :, None], b[COS][:, :, None], b[SIN][:, :, None],
                       v.half_length, v.half_width,
                       obs_t[None, :, :, 0].transpose(0, 2, 1), obs_t[None, :, :, 1].transpose(0, 2, 1),
                       obs_t[None, :, :, 2].transpose(0, 2, 1), obs_t[None, :, :, 3].transpose(0, 2, 1),
                       obs_t[None, :, :, 4].transpose(0, 2, 1), obs_t[None, :, :, 5].transpose(0, 2, 1)
                       ).any(axis=(1, 2))
-    earlier = np.isin(ev["classes"], [checks.INVALID, checks.KINEMATIC, checks.BOUNDARY])
-    assert np.array_equal((ev["classes"] == checks.OBSTACLE), hit & ~earlier)
+    earlier = np.isin(ev.classes, [outcomes.INVALID, outcomes.KINEMATIC, outcomes.BOUNDARY])
+    assert np.array_equal((ev.classes == outcomes.OBSTACLE), hit & ~earlier)
     assert hit.sum() > 10
 
 
@@ -87,13 +88,13 @@ def test_boundary_check_agrees_with_exact_corner_projection():
     planner = Planner()
     goals = np.array(planner.plan(prob, "B800").goals)
     ev = planner.evaluate(prob, goals, {}, obstacle_table(prob.obstacles.poses, prob.obstacles.dims))
-    b, v = ev["buf"], planner.config.vehicle
+    b, v = ev.states, planner.config.vehicle
     corners = box_corners(b[X], b[Y], b[COS], b[SIN], v.half_length, v.half_width)
     s, d = path.to_curvilinear(corners[..., 0], corners[..., 1])
     exact = ((d > 3.0) | (d < -1.75)).any(axis=(1, 2))
-    cls = ev["classes"]
-    considered = ~np.isin(cls, [checks.INVALID, checks.KINEMATIC])
-    ours = cls == checks.BOUNDARY
+    cls = ev.classes
+    considered = ~np.isin(cls, [outcomes.INVALID, outcomes.KINEMATIC])
+    ours = cls == outcomes.BOUNDARY
     disagree = (ours != exact) & considered
     # second-order corner model: disagreements only within millimetres of the boundary
     margin = np.minimum(np.abs(d - 3.0), np.abs(d + 1.75)).min(axis=(1, 2))
@@ -107,10 +108,10 @@ def test_chosen_trajectory_is_the_feasible_argmin():
     res = planner.plan(prob, "B125")
     ev = planner.evaluate(prob, np.array(res.goals), {}, obstacle_table(prob.obstacles.poses,
                                                                      prob.obstacles.dims))
-    feasible = np.flatnonzero(ev["classes"] == checks.FEASIBLE)
-    best = feasible[np.argmin(ev["cost"][feasible])]
-    assert np.allclose(res.stats.chosen_goal, ev["goals"][best])
-    assert res.stats.chosen_cost["total"] == pytest.approx(ev["cost"][best])
+    feasible = np.flatnonzero(ev.classes == outcomes.FEASIBLE)
+    best = feasible[np.argmin(ev.cost[feasible])]
+    assert np.allclose(res.stats.chosen_goal, ev.goals[best])
+    assert res.stats.chosen_cost["total"] == pytest.approx(ev.cost[best])
     assert res.stats.chosen_class == "feasible" and res.stats.fcl_verified
 
 

@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from l2s.core.action import ACTION_HIGH, ACTION_LOW, ActionError, from_unit, to_unit, validate_goal
+from l2s.core.setting import needs_goal
 from l2s.planner.sampling import (SettingError, candidate_count, grid_shape,
                                        neighbourhood_offsets, sample_goals, uniform_goals)
 
@@ -12,7 +13,7 @@ COUNTS = {"B800": 800, "B605": 605, "B236": 236, "B125": 125, "B1": 1, "random":
 @pytest.mark.parametrize("setting, n", COUNTS.items())
 def test_candidate_counts_are_exact(setting, n):
     goal = (4.9, 14.9, 1.45)   # near the domain corner: clipping must not drop any
-    goals = sample_goals(setting, goal if setting.startswith("RL") else None,
+    goals = sample_goals(setting, goal if needs_goal(setting) else None,
                          np.random.default_rng(0))
     assert goals.shape == (n, 3)
     assert candidate_count(setting) == n

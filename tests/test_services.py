@@ -13,8 +13,9 @@ from l2s.net.bus import Bus, BusSettings, run_keys, sim_keys
 from l2s.net.stack import Stack
 from l2s.planner.planner import Planner
 from l2s.sim.episode import EpisodeConfig
-from l2s.sim.evaluate import aggregate, run_episode
+from l2s.sim.evaluate import run_episode, suite_rng
 from l2s.sim.generator import generate_scenario
+from l2s.sim.metrics import aggregate
 
 pytestmark = pytest.mark.integration
 REPO = Path(__file__).resolve().parents[1]
@@ -88,9 +89,8 @@ def test_random_setting_reproduces_through_the_stack(stack):
     submissions and the in-process run agree."""
     a = wait_run(stack.url, submit(stack.url, "random", 5))
     b = wait_run(stack.url, submit(stack.url, "random", 5))
-    planner = Planner()
-    planner.reseed(planner.config.seed + 5)
-    ref = run_episode(generate_scenario("test", 0, 5), EpisodeConfig("random"), planner)
+    config = EpisodeConfig("random")
+    ref = run_episode(generate_scenario("test", 0, 5), config, Planner(), rng=suite_rng(config, 5))
     assert a["outcome"] == b["outcome"] == ref.outcome
     for run in (a, b):
         assert np.allclose(run["trajectory"]["x"], [r["x"] for r in ref.ego_log], atol=1e-9)

@@ -1,4 +1,5 @@
-"""Outcome classes per candidate: invalid, kinematic, boundary, obstacle, feasible.
+"""Outcome classes per candidate (`l2s.core.outcomes`): invalid, kinematic, boundary, obstacle,
+feasible.
 
 Every check runs on every candidate and step (no early exit); the class is the first
 failing check in that order, so each candidate gets exactly one class.
@@ -21,12 +22,11 @@ import numpy as np
 from numba import njit, prange
 
 from l2s.core.geometry import ReferencePath, RoadBounds, grid_cell, lerp_row
+from l2s.core.outcomes import BOUNDARY, CANDIDATE_CLASSES, FEASIBLE, INVALID, KINEMATIC, OBSTACLE
 from l2s.core.vehicle import Vehicle
 from l2s.planner.buffers import (ALAT, ALON, COS, CREL, D, KAPPA, KREF, OMKD, S, SD,
                                       SREL, V, pick)
 
-CLASSES = ("feasible", "invalid", "kinematic", "boundary", "obstacle")
-FEASIBLE, INVALID, KINEMATIC, BOUNDARY, OBSTACLE = range(5)
 _TOL = 1e-9
 
 
@@ -117,5 +117,5 @@ def classify(invalid, kinematic, boundary, obstacle) -> np.ndarray:
 
 
 def class_counts(classes: np.ndarray) -> dict[str, int]:
-    counts = np.bincount(classes, minlength=len(CLASSES))
-    return {name: int(counts[i]) for i, name in enumerate(CLASSES)}
+    counts = np.bincount(classes, minlength=len(CANDIDATE_CLASSES))
+    return {name: int(counts[i]) for i, name in enumerate(CANDIDATE_CLASSES)}

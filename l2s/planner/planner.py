@@ -1,9 +1,12 @@
-"""One planning cycle: sample goals, generate, check, collide, cost, select (design.md 1).
+"""One planning cycle: sample goals, generate, check, collide, cost, select (docs/planner.md).
 
 The final choice is the argmin of the analytic cost over feasible candidates; it never
 depends on which goal the agent proposed. If nothing is feasible the planner re-plans with
 uniform sampling (flagged `uniform`), and if still nothing is feasible it returns a braking
 trajectory along Gamma (flagged `brake`) that the caller executes regardless.
+
+The planner holds no state between cycles: the generator of the `random` setting belongs to
+the run and is passed to `plan` (one per episode, seeded by the caller's rule).
 """
 from __future__ import annotations
 
@@ -12,6 +15,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from l2s.core.outcomes import CANDIDATE_CLASSES, FEASIBLE, OBSTACLE
+from l2s.core.setting import parse_setting
 from l2s.planner import checks
 from l2s.planner.buffers import X, Y
 from l2s.planner.collision import (obstacle_table, screen, trajectory_obstacle_distance,
@@ -20,7 +25,8 @@ from l2s.planner.config import PlannerConfig
 from l2s.planner.cost import TERMS, cost_terms, total_cost
 from l2s.planner.generation import generate, time_grid, trajectory
 from l2s.planner.problem import PlanningProblem
-from l2s.planner.sampling import parse_setting, sample_goals, uniform_goals
+from l2s.planner.sampling import sample_goals, uniform_goals
+
 
 @dataclass
 class CycleStats:
@@ -51,6 +57,21 @@ class CycleStats:
 
 
 @dataclass
+class Evaluation:
+    """Every candidate of one goal set, generated, checked and costed (row i is goal i)."""
+
+    goals: np.ndarray                      # (N, 3) d, s_dot, tau
+    states: np.ndarray                     # (F, N, T) per-step states, fields in buffers.FIELDS
+    classes: np.ndarray                    # (N,) int8 codes of core.outcomes.CANDIDATE_CLASSES
+    terms: dict[str, np.ndarray]           # cost term name -> (N,)
+    cost: np.ndarray                       # (N,) weighted sum of the terms
+
+    def feasible(self) -> np.ndarray:
+        """Indices of the feasible candidates."""
+        return np.flatnonzero(self.classes == FEASIBLE)
+
+
+@dataclass
 class PlanResult:
     trajectory: dict[str, np.ndarray]
     stats: CycleStats
@@ -60,18 +81,14 @@ class PlanResult:
 
 
 class Planner:
-    """Holds the configuration, time grid and the seeded generator for `random`."""
+    """Holds the configuration and its time grid; nothing that changes between cycles."""
 
     def __init__(self, config: PlannerConfig | None = None):
         self.config = config or PlannerConfig()
         self.t = time_grid(self.config.horizon, self.config.dt)
-        self.rng = np.random.default_rng(self.config.seed)
-
-    def reseed(self, seed: int) -> None:
-        self.rng = np.random.default_rng(seed)
 
     def evaluate(self, problem: PlanningProblem, goals: np.ndarray, timer: dict,
-                 obs_table: np.ndarray) -> dict:
+                 obs_table: np.ndarray) -> Evaluation:
         """Generate, check and cost every candidate (the argmin is taken by the caller)."""
         cfg, veh = self.config, self.config.vehicle
         ego = np.array(problem.ego.as_tuple())
@@ -89,52 +106,58 @@ class Planner:
         for key, a, b in (("generate", t0, t1), ("check", t1, t2), ("collide", t2, t3),
                           ("cost", t3, t4)):
             timer[key] = timer.get(key, 0.0) + (b - a) * 1e3
-        return {"goals": goals, "buf": buf, "classes": classes, "terms": terms, "cost": cost}
+        return Evaluation(goals=goals, states=buf, classes=classes, terms=terms, cost=cost)
 
     def _limits(self, problem: PlanningProblem) -> np.ndarray:
         return checks.check_limits(problem.path, self.config.vehicle,
                                    self.config.min_speed_for_curvature, self.config.dt)
 
-    def _select(self, problem: PlanningProblem, ev: dict, timer: dict, obs_table
+    def _select(self, problem: PlanningProblem, ev: Evaluation, timer: dict, obs_table
                 ) -> tuple[int | None, dict | None]:
         """Cheapest feasible candidate that also passes the exact (fcl) check."""
         t0 = time.perf_counter()
-        feasible = np.flatnonzero(ev["classes"] == checks.FEASIBLE)
+        feasible = ev.feasible()
         chosen, traj = None, None
         if feasible.size:
-            order = feasible[np.argsort(ev["cost"][feasible], kind="stable")]
+            order = feasible[np.argsort(ev.cost[feasible], kind="stable")]
             tries = order if self.config.verify_with_fcl else order[:1]
             for idx in tries:
-                traj = trajectory(problem.path, problem.ego.as_tuple(), ev["goals"][idx], self.t)
+                traj = trajectory(problem.path, problem.ego.as_tuple(), ev.goals[idx], self.t)
                 if not self.config.verify_with_fcl or verify_trajectory_fcl(
                         traj, problem.obstacles.poses, problem.obstacles.dims, obs_table,
                         self.config.vehicle):
                     chosen = int(idx)
                     break
-                ev["classes"][idx] = checks.OBSTACLE
+                ev.classes[idx] = OBSTACLE
         timer["select"] = timer.get("select", 0.0) + (time.perf_counter() - t0) * 1e3
         return chosen, (traj if chosen is not None else None)
 
     def plan(self, problem: PlanningProblem, setting: str, goal=None,
-             keep_candidates: bool = False) -> PlanResult:
+             rng: np.random.Generator | None = None, keep_candidates: bool = False
+             ) -> PlanResult:
+        """One cycle. `goal`: the agent's proposal (RL settings). `rng`: the run's generator
+        for the `random` setting; without one, a fresh generator seeded with config.seed (so
+        a single call reproduces alone, and a run that plans many cycles passes its own)."""
         cfg = self.config
         start = time.perf_counter()
         parse_setting(setting)
         problem.validate(self.t.shape[0])
         timer: dict[str, float] = {}
         obs_table = obstacle_table(problem.obstacles.poses, problem.obstacles.dims)
-        goals = np.asarray(sample_goals(setting, goal, self.rng), dtype=float)
+        if rng is None:
+            rng = np.random.default_rng(cfg.seed)
+        goals = np.asarray(sample_goals(setting, goal, rng), dtype=float)
         ev = self.evaluate(problem, goals, timer, obs_table)
         chosen, traj = self._select(problem, ev, timer, obs_table)
         primary = ev
-        counts = checks.class_counts(ev["classes"])
+        counts = checks.class_counts(ev.classes)
         fallback, fb_n, fb_feasible = "none", 0, 0
         if chosen is None and cfg.fallback_setting and setting != cfg.fallback_setting:
-            fb_goals = np.asarray(uniform_goals(parse_setting(cfg.fallback_setting)[1]), float)
+            fb_goals = np.asarray(uniform_goals(parse_setting(cfg.fallback_setting).size), float)
             fb = self.evaluate(problem, fb_goals, timer, obs_table)
             fb_chosen, fb_traj = self._select(problem, fb, timer, obs_table)
             fallback, fb_n = "uniform", int(fb_goals.shape[0])
-            fb_feasible = int(np.count_nonzero(fb["classes"] == checks.FEASIBLE))
+            fb_feasible = int(fb.feasible().size)
             if fb_chosen is not None:
                 ev, chosen, traj = fb, fb_chosen, fb_traj
         if chosen is None:
@@ -143,22 +166,22 @@ class Planner:
             tau = float(np.clip(ego.s_dot / cfg.brake_deceleration, 0.3, cfg.horizon))
             ev = self.evaluate(problem, np.array([[ego.d, 0.0, tau]]), timer, obs_table)
             chosen = 0
-            traj = trajectory(problem.path, ego.as_tuple(), ev["goals"][0], self.t)
+            traj = trajectory(problem.path, ego.as_tuple(), ev.goals[0], self.t)
         t0 = time.perf_counter()
         dist = trajectory_obstacle_distance(traj, obs_table, cfg.vehicle)
         timer["select"] = timer.get("select", 0.0) + (time.perf_counter() - t0) * 1e3
         timer["total"] = (time.perf_counter() - start) * 1e3
-        cls = int(ev["classes"][chosen])
+        cls = int(ev.classes[chosen])
         stats = CycleStats(
             setting=setting, candidates=int(goals.shape[0]), counts=counts,
-            chosen_goal=[float(v) for v in ev["goals"][chosen]],
-            chosen_class=checks.CLASSES[cls],
-            chosen_cost={**{k: float(ev["terms"][k][chosen]) for k in TERMS},
-                         "total": float(ev["cost"][chosen])},
+            chosen_goal=[float(v) for v in ev.goals[chosen]],
+            chosen_class=CANDIDATE_CLASSES[cls],
+            chosen_cost={**{k: float(ev.terms[k][chosen]) for k in TERMS},
+                         "total": float(ev.cost[chosen])},
             fallback=fallback, fallback_candidates=fb_n, fallback_feasible=fb_feasible,
             min_obstacle_distance=dist,
             fcl_verified=(fallback != "brake") if cfg.verify_with_fcl else None,
             runtime_ms={k: round(v, 4) for k, v in timer.items()})
-        xy = (primary["buf"][X], primary["buf"][Y]) if keep_candidates else None
-        return PlanResult(trajectory=traj, stats=stats, goals=primary["goals"],
-                          classes=primary["classes"], candidate_xy=xy)
+        xy = (primary.states[X], primary.states[Y]) if keep_candidates else None
+        return PlanResult(trajectory=traj, stats=stats, goals=primary.goals,
+                          classes=primary.classes, candidate_xy=xy)

@@ -1,4 +1,4 @@
-"""Goal samplers named after the paper's settings.
+"""Goal samplers named after the paper's settings (parsed by `l2s.core.setting`).
 
 - `B<n>` (B800, B605, B236, B125, B1, any n >= 1): uniform terminal sampling of the whole
   action domain with exactly n goals: a regular grid when n factors into three balanced
@@ -11,44 +11,19 @@
 """
 from __future__ import annotations
 
-import re
 from functools import lru_cache
 
 import numpy as np
 from scipy.stats import qmc
 
 from l2s.core.action import ACTION_HIGH, ACTION_LOW, validate_goal
+from l2s.core.setting import SettingError, parse_setting
 
 NEIGHBOURHOOD_BASE = np.array([0.3, 0.75, 0.1])   # (d m, s_dot m/s, tau s) of layer 1
-_SETTING = re.compile(r"^(?:B(?P<n>[1-9]\d*)|RL(?P<k>\d*)|(?P<random>random))$")
-
-
-class SettingError(ValueError):
-    """An unknown sampling setting name."""
-
-
-def parse_setting(name: str) -> tuple[str, int]:
-    """'B800' -> ('uniform', 800); 'RL2' -> ('neighbourhood', 2); 'random' -> ('random', 1)."""
-    m = _SETTING.match(name or "")
-    if not m:
-        raise SettingError(f"unknown setting {name!r}: use B<n> (e.g. B800, B125), "
-                           "random, RL, RL1, RL2 or RL3")
-    if m.group("n"):
-        n = int(m.group("n"))
-        if n > 20000:
-            raise SettingError(f"setting {name!r}: at most 20000 candidates")
-        return "uniform", n
-    if m.group("random"):
-        return "random", 1
-    k = int(m.group("k") or 0)
-    if k > 6:
-        raise SettingError(f"setting {name!r}: at most 6 neighbourhood layers")
-    return "neighbourhood", k
 
 
 def candidate_count(name: str) -> int:
-    kind, n = parse_setting(name)
-    return (2 * n + 1) ** 3 if kind == "neighbourhood" else n
+    return parse_setting(name).candidates
 
 
 def grid_shape(n: int) -> tuple[int, int, int] | None:
@@ -98,13 +73,13 @@ def neighbourhood_offsets(layers: int) -> np.ndarray:
 
 def sample_goals(name: str, goal=None, rng: np.random.Generator | None = None) -> np.ndarray:
     """Candidate goals (N, 3) for a setting; RL settings need the agent's goal."""
-    kind, n = parse_setting(name)
-    if kind == "uniform":
-        return uniform_goals(n)
-    if kind == "random":
+    setting = parse_setting(name)
+    if setting.kind == "uniform":
+        return uniform_goals(setting.size)
+    if setting.kind == "random":
         rng = rng if rng is not None else np.random.default_rng(0)
         return (ACTION_LOW + rng.random(3) * (ACTION_HIGH - ACTION_LOW))[None, :]
     if goal is None:
         raise SettingError(f"setting {name!r} needs a goal proposal g = (d, s_dot, tau)")
     g = validate_goal(goal)
-    return np.clip(g + neighbourhood_offsets(n), ACTION_LOW, ACTION_HIGH)
+    return np.clip(g + neighbourhood_offsets(setting.size), ACTION_LOW, ACTION_HIGH)

@@ -13,6 +13,7 @@ import numpy as np
 from gymnasium import spaces
 
 from l2s.core.action import ACTION_HIGH, ACTION_LOW
+from l2s.core.setting import needs_goal
 from l2s.planner.planner import Planner
 from l2s.sim import observation as om
 from l2s.sim.episode import Episode, EpisodeConfig
@@ -53,6 +54,7 @@ class L2SEnv(gym.Env):
         self.config = EpisodeConfig(setting=setting, replan_steps=base.replan_steps,
                                     tracking=base.tracking, planner=base.planner,
                                     fallback_penalty=base.fallback_penalty).validate()
+        self.needs_goal = needs_goal(setting)
         self.planner = planner or Planner(self.config.planner)
         self.suite, self.suite_seed = suite, int(seed)
         self.scenarios = scenarios
@@ -71,15 +73,15 @@ class L2SEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         scenario = (options or {}).get("scenario") or self._next_scenario()
-        self.planner.reseed(int(self.np_random.integers(2 ** 31)))
-        self.episode = Episode(scenario, self.config, self.planner)
+        rng = np.random.default_rng(int(self.np_random.integers(2 ** 31)))
+        self.episode = Episode(scenario, self.config, self.planner, rng)
         return self.episode.observation(), {"scenario": scenario.name}
 
     def step(self, action):
         if self.episode is None:
             raise RuntimeError("call reset() before step()")
         goal = np.clip(np.asarray(action, dtype=float), ACTION_LOW, ACTION_HIGH)
-        goal = goal if self.config.setting.startswith("RL") else None
+        goal = goal if self.needs_goal else None
         reward, terminated, truncated, info = self.episode.run_cycle(goal)
         return self.episode.observation(), reward, terminated, truncated, info
 

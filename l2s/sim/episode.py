@@ -4,7 +4,8 @@ The same object serves the in-process environment, `l2s eval` and the simulator 
 (which sends `problem()` over the wire and feeds the planner's reply to `apply()`), so the
 closed loop has one implementation.
 
-Outcomes (checked after every executed 0.1 s step, in this order):
+Outcomes (`l2s.core.outcomes.EPISODE_OUTCOMES`; checked after every executed 0.1 s step, in
+this order):
 - collision: the executed ego footprint overlaps an obstacle present at that step (exact,
   python-fcl for every pair whose circumscribed circles meet);
 - boundary: a footprint corner (exact projection onto Gamma) leaves the drivable area, or the
@@ -28,6 +29,7 @@ import numpy as np
 
 from l2s.core.boxes import box_corners, box_distance, footprint_collides
 from l2s.core.geometry import cartesian_to_frenet_state
+from l2s.core.outcomes import CANDIDATE_CLASSES, ERROR
 from l2s.planner.config import PlannerConfig
 from l2s.planner.planner import Planner, PlanResult
 from l2s.planner.problem import FrenetState, Obstacles, PlanningProblem
@@ -35,7 +37,6 @@ from l2s.sim import observation as obsmod
 from l2s.sim.scenario import Scenario
 from l2s.sim.tracking import TRACKING_MODES, track_single_track
 
-OUTCOMES = ("success", "collision", "boundary", "timelimit", "planner_failure")
 D_NORM = 5.0
 OBSTACLE_RADIUS = 100.0      # obstacles farther than this (centre distance) are not planned for
 
@@ -60,11 +61,15 @@ class EpisodeConfig:
 
 
 class Episode:
+    """One run. `rng` is the run's generator for the `random` setting (default: seeded with
+    the planner's config.seed); evaluations seed it per scenario (see evaluate.py)."""
+
     def __init__(self, scenario: Scenario, config: EpisodeConfig | None = None,
-                 planner: Planner | None = None):
+                 planner: Planner | None = None, rng: np.random.Generator | None = None):
         self.config = (config or EpisodeConfig()).validate()
         self.planner = planner or Planner(self.config.planner)
         pc = self.planner.config
+        self.rng = rng if rng is not None else np.random.default_rng(pc.seed)
         self.scenario = scenario.prepare(pc.horizon)
         self.n_plan = self.planner.t.shape[0]
         sc = self.scenario
@@ -155,7 +160,7 @@ class Episode:
 
     def run_cycle(self, goal=None) -> tuple[float, bool, bool, dict]:
         """Plan with the episode's setting (around `goal` for RL settings) and execute."""
-        result = self.planner.plan(self.problem(), self.config.setting, goal)
+        result = self.planner.plan(self.problem(), self.config.setting, goal, self.rng)
         return self.apply(result)
 
     def apply(self, result: PlanResult) -> tuple[float, bool, bool, dict]:
@@ -231,7 +236,7 @@ class Episode:
     def abort(self, reason: str) -> None:
         """End the episode for an infrastructure reason (a peer went away): outcome `error`."""
         self.done = True
-        self.outcome = "error"
+        self.outcome = ERROR
         self.reason = reason
 
     def _finish(self, outcome, s_before, stats) -> tuple[float, bool, bool, dict]:
@@ -278,7 +283,7 @@ class Episode:
                                         else round(float(self.min_obstacle_distance), 4)),
             "candidates": int(sum(c["candidates"] for c in cyc)),
             "counts": {k: int(sum(c["counts"][k] for c in cyc))
-                       for k in ("feasible", "invalid", "kinematic", "boundary", "obstacle")},
+                       for k in CANDIDATE_CLASSES},
             "fallback_cycles": int(sum(c["fallback"] != "none" for c in cyc)),
             "runtime_ms": [c["runtime_ms"]["total"] for c in cyc],
         }

@@ -16,6 +16,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from l2s.core.setting import needs_goal
 from l2s.planner.config import PlannerConfig
 from l2s.planner.planner import Planner
 from l2s.planner.scenes import BENCH_GOAL, SCENES, scene
@@ -46,7 +47,7 @@ def run(reps: int = 200, warmup: int = 20, scenes=SCENES, settings=SETTINGS,
         problem = scene(name)
         rows = {}
         for setting in settings:
-            goal = BENCH_GOAL if setting.startswith("RL") else None
+            goal = BENCH_GOAL if needs_goal(setting) else None
             times, res = _time(strict, problem, setting, goal, reps, warmup)
             times_fb, res_fb = _time(full, problem, setting, goal, reps, warmup)
             rows[setting] = {

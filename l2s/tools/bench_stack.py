@@ -22,6 +22,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 
+from l2s.core.setting import needs_goal
 from l2s.net.stack import Stack
 from l2s.core.results import write_json
 
@@ -71,7 +72,7 @@ def run(setting: str = "RL2", n: int = 300, seed: int = 0, latency_runs: int = 2
     tmp = Path(tempfile.mkdtemp(prefix="l2s-bench-"))
     stack = Stack(zenoh_port=_port(), http_port=_port(), db_path=str(tmp / "bench.db"),
                   log_dir=str(tmp / "logs"), checkpoint=checkpoint,
-                  world_model=setting.startswith("RL")).start()
+                  world_model=needs_goal(setting)).start()
     # one client for the whole benchmark: a new httpx client per request builds an SSL context
     # (~10 ms of CPU), which at 20 polls/s would load the cores the services are measured on
     http = httpx.Client(timeout=60.0)
@@ -113,7 +114,7 @@ def run(setting: str = "RL2", n: int = 300, seed: int = 0, latency_runs: int = 2
 
     set_planner_threads(1)
     proposer, pid = None, ""
-    if setting.startswith("RL"):
+    if needs_goal(setting):
         from l2s.world_model.inference import load_proposer
 
         proposer = load_proposer(checkpoint, "cpu")

@@ -9,7 +9,7 @@ import numpy as np  # noqa: E402
 from matplotlib.patches import Polygon  # noqa: E402
 
 from l2s.core.boxes import box_corners  # noqa: E402
-from l2s.planner.checks import CLASSES  # noqa: E402
+from l2s.core.outcomes import CANDIDATE_CLASSES  # noqa: E402
 
 CLASS_COLOURS = {"feasible": "#2a9d8f", "invalid": "#8d99ae", "kinematic": "#e9c46a",
                  "boundary": "#f4a261", "obstacle": "#e63946"}
@@ -38,7 +38,7 @@ def plot_cycle(problem, result, vehicle, png_path: str, title: str = "") -> None
     draw_road(ax, problem.path, problem.road, (s0 - 15, s0 + 80))
     if result.candidate_xy is not None:
         xs, ys = result.candidate_xy
-        for cls_id, name in enumerate(CLASSES):
+        for cls_id, name in enumerate(CANDIDATE_CLASSES):
             idx = np.flatnonzero(result.classes == cls_id)
             for k in idx:
                 ax.plot(xs[k], ys[k], color=CLASS_COLOURS[name], lw=0.5, alpha=0.5)

@@ -19,7 +19,7 @@ from services.gateway.metrics import Metrics
 from services.gateway.settings import Settings
 from services.gateway.storage import Storage
 from l2s.sim.commonroad_io import load_commonroad_bytes
-from l2s.sim.evaluate import aggregate, error_summary
+from l2s.sim.metrics import aggregate, error_summary
 from l2s.sim.generator import scenario_name
 from l2s.sim.scenario import ScenarioError
 

@@ -5,7 +5,7 @@ from typing import Annotated, Any, Literal, Union
 
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, field_validator
 
-from l2s.planner.sampling import SettingError, parse_setting
+from l2s.core.setting import SettingError, parse_setting
 
 SUITES = ("train", "val", "test")
 MAX_XML_CHARS = 20_000_000

@@ -19,6 +19,7 @@ import numpy as np
 from l2s.net import wire
 from l2s.net.bus import Bus, env_number, run_keys, run_service, sim_keys
 from l2s.core.geometry import RoadBounds, reference_path
+from l2s.core.setting import SettingError, needs_goal
 from l2s.planner.planner import Planner
 from l2s.planner.problem import FrenetState, Obstacles, PlanningProblem
 
@@ -109,7 +110,11 @@ class PlannerService:
         wire.require(msg, "run_id", "cycle", "setting", "ego_frenet", "predictions",
                      "desired_speed", "simulator")
         key = (str(msg["run_id"]), int(msg["cycle"]))
-        if not str(msg["setting"]).startswith("RL"):
+        try:
+            wait_for_goal = needs_goal(str(msg["setting"]))
+        except SettingError:
+            wait_for_goal = False      # planned at once, so the error reply names the setting
+        if not wait_for_goal:
             return self._plan(msg, None)
         slot = self.pending.setdefault(key, {"deadline": time.time() + self.goal_timeout})
         slot["obs"] = msg
@@ -147,8 +152,7 @@ class PlannerService:
             rng = self.rngs.get(run_id)
             if rng is None:
                 rng = self.rngs[run_id] = np.random.default_rng(zlib.crc32(run_id.encode()))
-            self.planner.rng = rng
-            result = self.planner.plan(problem, str(msg["setting"]), goal)
+            result = self.planner.plan(problem, str(msg["setting"]), goal, rng)
         except (ValueError, RuntimeError) as exc:
             return self._reply_error(msg, f"{type(exc).__name__}: {exc}")
         traj = {k: np.asarray(result.trajectory[k], float) for k in TRAJ_KEYS}

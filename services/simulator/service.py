@@ -19,10 +19,10 @@ import numpy as np
 from l2s.net import wire
 from l2s.net.bus import Bus, env_number, run_keys, run_service, sim_keys
 from l2s.planner.config import PlannerConfig
-from l2s.planner.sampling import parse_setting
+from l2s.core.setting import needs_goal, parse_setting
 from l2s.sim.commonroad_io import load_commonroad_bytes
 from l2s.sim.episode import Episode, EpisodeConfig
-from l2s.sim.evaluate import error_summary
+from l2s.sim.metrics import error_summary
 from l2s.sim.generator import generate_scenario, scenario_name
 
 PLAN_TIMEOUT = 3.0          # s; L2S_PLAN_TIMEOUT overrides
@@ -273,9 +273,10 @@ class SimulatorService:
         # liveliness events can lag a freshly started peer: ask before failing the run
         if not planners:
             planners = sorted(self._refresh(self.planners, "planner"))
-        if run.setting.startswith("RL") and not have_wm:
+        wants_goal = needs_goal(run.setting)
+        if wants_goal and not have_wm:
             have_wm = bool(self._refresh(self.world_models, "world_model"))
-        if run.setting.startswith("RL") and not have_wm:
+        if wants_goal and not have_wm:
             return self._end(run, "world_model unavailable: RL settings need a live world_model")
         if not planners:
             return self._end(run, "no planner available")

@@ -15,6 +15,7 @@ import time
 import numpy as np
 import torch
 
+from l2s.core.setting import needs_goal
 from l2s.net import wire
 from l2s.net.bus import Bus, env_number, run_keys, run_service
 from l2s.world_model.inference import OBS_KEYS, BatchProposer
@@ -54,7 +55,7 @@ class WorldModelService:
 
     def on_observation(self, _key, msg: dict) -> None:
         wire.require(msg, "run_id", "cycle", "setting", "obs", "planner", "is_first")
-        if str(msg["setting"]).startswith("RL") and str(msg["run_id"]) not in self.finished:
+        if needs_goal(str(msg["setting"])) and str(msg["run_id"]) not in self.finished:
             obs = msg["obs"]
             for k in OBS_KEYS:       # one malformed observation must not fail a whole batch
                 if k not in obs:

@@ -1,0 +1,57 @@
+"""The suite table: episode summaries in, the paper's rates and shares out.
+
+Plain arithmetic over summary dicts (`Episode.summary`), so the gateway builds its tables
+with the same code as `l2s eval` without importing the planner or the simulator.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from l2s.core.outcomes import CANDIDATE_CLASSES, EPISODE_OUTCOMES, ERROR
+
+
+def _stats(values, keys=("mean", "median", "p95")) -> dict:
+    v = np.asarray([x for x in values if x is not None], float)
+    if v.size == 0:
+        return {k: None for k in keys}
+    fn = {"mean": np.mean, "median": np.median, "p95": lambda a: np.percentile(a, 95),
+          "p5": lambda a: np.percentile(a, 5)}
+    return {k: round(float(fn[k](v)), 4) for k in keys}
+
+
+def error_summary(scenario: str, setting: str, reason: str) -> dict:
+    """The episode summary of a run that never drove (bad scenario, lost, crashed): it counts
+    as an `error` episode in every table."""
+    return {"scenario": scenario, "setting": setting, "outcome": ERROR, "reason": reason,
+            "cycles": 0, "time": 0.0, "speed_at_s": {"3": None, "5": None, "7": None},
+            "min_obstacle_distance_m": None, "candidates": 0,
+            "counts": {k: 0 for k in CANDIDATE_CLASSES}, "fallback_cycles": 0, "runtime_ms": []}
+
+
+def aggregate(setting: str, details: list[dict]) -> dict:
+    """One row of the table: a rate per outcome (`<outcome>_rate`), candidate shares per
+    class, fallback rates, clearance and runtime statistics, and the episodes themselves."""
+    n = len(details)
+    outcomes = EPISODE_OUTCOMES + (ERROR,)
+    rate = {o: (sum(d["outcome"] == o for d in details) / n if n else 0.0) for o in outcomes}
+    cycles = sum(d["cycles"] for d in details)
+    cand = sum(d["candidates"] for d in details)
+    counts = {c: sum(d["counts"][c] for d in details) for c in CANDIDATE_CLASSES}
+    runtimes = [r for d in details for r in d["runtime_ms"]]
+    return {
+        "setting": setting, "episodes": n,
+        **{f"{o}_rate": rate[o] for o in outcomes},
+        "samples_per_cycle": round(cand / cycles, 3) if cycles else 0.0,
+        "feasible_share": round(counts["feasible"] / cand, 4) if cand else 0.0,
+        "outcome_shares": {c: round(counts[c] / cand, 4) if cand else 0.0
+                           for c in CANDIDATE_CLASSES},
+        "fallback_cycle_rate": round(sum(d["fallback_cycles"] for d in details) / cycles, 5)
+        if cycles else 0.0,
+        "episodes_with_fallback_rate": (sum(d["fallback_cycles"] > 0 for d in details) / n
+                                        if n else 0.0),
+        "min_obstacle_distance_m": _stats([d["min_obstacle_distance_m"] for d in details],
+                                          ("mean", "median", "p5")),
+        "runtime_ms": _stats(runtimes),
+        "cycles": cycles,
+        "episodes_detail": [{k: v for k, v in d.items() if k != "runtime_ms"} for d in details],
+    }
