@@ -1,3 +1,4 @@
+import dataclasses
 import json
 
 import numpy as np
@@ -15,6 +16,7 @@ from l2s.sim.generator import (SUITE_ID, corridor_exists, generate_scenario,
                                           generate_suite)
 from l2s.sim.roads import lanes_of, make_road
 from l2s.sim.scenario import EgoStart, Goal, Obstacle, Scenario
+from l2s.planner.config import PlannerConfig
 from l2s.planner.planner import Planner
 
 
@@ -87,6 +89,39 @@ def test_corridor_rule_rejects_a_blocked_road():
     assert not corridor_exists(sc)
     sc2 = straight_scenario(obstacles=[(40.0, 0.0, 0.0, 0)], lanes=2).prepare()
     assert corridor_exists(sc2)
+
+
+def _moving_car(length_s: float = 10.0, speed: float = 2.0) -> Obstacle:
+    """A car in the second lane with a recorded trajectory of `length_s` seconds."""
+    t = np.arange(int(round(length_s / 0.1)) + 1) * 0.1
+    road = make_road("straight", 160.0, 2, 3.5)
+    poses = poses_along(road.base, 40.0 + speed * t, 3.5)
+    return Obstacle(id=7, length=4.5, width=1.8, poses=poses, speed=np.full(t.size, speed))
+
+
+def test_a_scenario_prepared_early_still_predicts_obstacles_over_the_planner_horizon():
+    """The generator and the CommonRoad reader prepare a scenario before any planner config
+    is known; an episode planning 5 s ahead must still see each obstacle's true 5 s
+    trajectory, not its pose at 3 s repeated."""
+    car = _moving_car()
+    sc = dataclasses.replace(straight_scenario(lanes=2, time_limit=1.0), obstacles=[car])
+    sc.prepare()                                            # as the loaders do
+    ep = Episode(sc, EpisodeConfig("B125", planner=PlannerConfig(horizon=5.0)))
+    poses = ep.problem().obstacles.poses
+    assert poses.shape == (1, 51, 3)
+    assert np.allclose(poses[0], car.poses[:51])
+    ep.run_cycle()                                          # and the planner accepts it
+
+
+def test_longer_obstacle_tables_leave_what_a_shorter_horizon_sees_unchanged():
+    """A scenario shared by episodes of different horizons: its tables grow to the longest
+    and never shrink, and what a shorter horizon reads stays the same."""
+    car = _moving_car()
+    sc = dataclasses.replace(straight_scenario(lanes=2, time_limit=1.0), obstacles=[car])
+    before = [a.copy() for a in sc.prepare(3.0).obstacle_window(10, 31)]
+    after = sc.prepare(5.0).obstacle_window(10, 31)
+    assert all(np.array_equal(a, b) for a, b in zip(before, after))
+    assert np.allclose(sc.prepare(3.0).obstacle_window(0, 51)[0][0], car.poses[:51])
 
 
 def test_outcome_success_and_reward_sums_to_one_plus_sparse():

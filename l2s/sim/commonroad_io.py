@@ -29,7 +29,8 @@ import defusedxml.ElementTree as SafeET
 import numpy as np
 from defusedxml import DefusedXmlException
 
-from l2s.sim.scenario import EgoStart, Goal, Lane, Obstacle, Scenario, ScenarioError
+from l2s.sim.scenario import (EgoStart, Goal, Lane, Obstacle, Scenario, ScenarioError,
+                              gamma_path)
 
 LANE_CHANGE_PENALTY = 20.0
 EXTEND_PAST_GOAL = 60.0
@@ -180,6 +181,8 @@ def _extend(lanes: dict[int, Lane], last: int, metres: float) -> list[np.ndarray
 
 
 def _from_commonroad(cr, pp, name: str) -> Scenario:
+    """The Scenario of a CommonRoad scenario and its planning problem, built once Gamma and
+    the goal region on it are known."""
     lanes = _lanes(cr.lanelet_network)
     if not lanes:
         raise ScenarioError(f"{name}: no lanelets")
@@ -189,6 +192,35 @@ def _from_commonroad(cr, pp, name: str) -> Scenario:
     if not start:
         raise ScenarioError(f"{name}: the ego's start {pos.round(2).tolist()} is on no lanelet")
     gstate = pp.goal.state_list[0]
+    goal_ids, goal_shape = _goal_lanelets(cr, pp, gstate, name)
+    seq = route(lanes, list(start), goal_ids)
+    if not seq:
+        raise ScenarioError(f"{name}: no route from lanelet(s) {sorted(start)} to the goal "
+                            f"lanelet(s) {sorted(goal_ids)}")
+    poly = np.vstack([route_polyline(lanes, seq), *_extend(lanes, seq[-1][0], EXTEND_PAST_GOAL)])
+    dt = _time_step(cr, name)
+    t_lo, t_hi = _time_window(gstate, dt, name)
+    ego = _ego_start(init, pos, name)
+    obstacles = [_obstacle(o, dt) for o in list(cr.dynamic_obstacles) + list(cr.static_obstacles)]
+    path = gamma_path(name, poly)
+    goal = _goal_region(path, lanes, goal_ids, goal_shape, t_lo, t_hi, name)
+    sc = Scenario(
+        name=str(cr.scenario_id), lanes=list(lanes.values()), reference=poly,
+        obstacles=obstacles, ego=ego, goal=goal, time_limit=t_hi, dt=dt,
+        desired_speed=_desired_speed(gstate),
+        meta={"source": "commonroad", "file": name, "route": [lid for lid, _ in seq],
+              "goal_lanelets": sorted(goal_ids),
+              "planning_problem_id": int(pp.planning_problem_id)},
+        path=path)
+    try:
+        return sc.prepare()        # the drivable bounds and the tables: fail here, not later
+    except ValueError as exc:
+        raise ScenarioError(f"{name}: {exc}") from None
+
+
+def _goal_lanelets(cr, pp, gstate, name: str) -> tuple[set[int], object]:
+    """The goal lanelets (given, else the lanelet under the goal shape's centre) and the
+    goal shape (None when the goal names only lanelets)."""
     goal_ids: set[int] = set()
     for ids in (pp.goal.lanelets_of_goal_position or {}).values():
         goal_ids.update(ids)
@@ -199,16 +231,20 @@ def _from_commonroad(cr, pp, name: str) -> Scenario:
         goal_ids.update(cr.lanelet_network.find_lanelet_by_position([centre])[0])
     if not goal_ids:
         raise ScenarioError(f"{name}: the goal region lies on no lanelet")
-    seq = route(lanes, list(start), goal_ids)
-    if not seq:
-        raise ScenarioError(f"{name}: no route from lanelet(s) {sorted(start)} to the goal "
-                            f"lanelet(s) {sorted(goal_ids)}")
-    poly = np.vstack([route_polyline(lanes, seq), *_extend(lanes, seq[-1][0], EXTEND_PAST_GOAL)])
+    return goal_ids, goal_shape
+
+
+def _time_step(cr, name: str) -> float:
     dt = float(cr.dt)
     sim_dt = Scenario.dt
     if not np.isfinite(dt) or abs(dt - sim_dt) > 1e-9:
         raise ScenarioError(f"{name}: timeStepSize is {dt}; l2s plans and simulates in "
                             f"{sim_dt} s steps (resample the scenario to {sim_dt} s)")
+    return dt
+
+
+def _time_window(gstate, dt: float, name: str) -> tuple[float, float]:
+    """The goal's time window in seconds (the planning problem's time-step interval)."""
     t_iv = getattr(gstate, "time_step", None)
     t_lo = float(t_iv.start) * dt if t_iv is not None else 0.0
     t_hi = float(t_iv.end) * dt if t_iv is not None else 30.0
@@ -218,30 +254,29 @@ def _from_commonroad(cr, pp, name: str) -> Scenario:
     if t_hi > MAX_TIME_LIMIT_S:
         raise ScenarioError(f"{name}: goal time window ends at {t_hi:g} s; l2s runs scenarios "
                             f"of at most {MAX_TIME_LIMIT_S:g} s")
+    return t_lo, t_hi
+
+
+def _ego_start(init, pos: np.ndarray, name: str) -> EgoStart:
     v0 = float(getattr(init, "velocity", 0.0) or 0.0)
     if not np.isfinite(v0) or v0 < 0.0:
         raise ScenarioError(f"{name}: initial state velocity is {v0}; it must be >= 0 "
                             "(l2s does not reverse)")
-    obstacles = [_obstacle(o, dt) for o in list(cr.dynamic_obstacles) + list(cr.static_obstacles)]
+    return EgoStart(x=float(pos[0]), y=float(pos[1]), psi=float(init.orientation), v=v0,
+                    a=float(getattr(init, "acceleration", 0.0) or 0.0))
+
+
+def _desired_speed(gstate) -> float:
+    """The middle of the goal's velocity interval, else DEFAULT_DESIRED_SPEED; at most 15."""
     v_iv = getattr(gstate, "velocity", None)
     v_des = (0.5 * (v_iv.start + v_iv.end) if v_iv is not None and hasattr(v_iv, "start")
              else DEFAULT_DESIRED_SPEED)
-    sc = Scenario(
-        name=str(cr.scenario_id), lanes=list(lanes.values()), reference=poly,
-        obstacles=obstacles,
-        ego=EgoStart(x=float(pos[0]), y=float(pos[1]), psi=float(init.orientation),
-                     v=v0,
-                     a=float(getattr(init, "acceleration", 0.0) or 0.0)),
-        goal=Goal(0.0, 0.0, 0.0, 0.0, t_lo, t_hi), time_limit=t_hi, dt=dt,
-        desired_speed=float(min(v_des, 15.0)),
-        meta={"source": "commonroad", "file": name, "route": [lid for lid, _ in seq],
-              "goal_lanelets": sorted(goal_ids),
-              "planning_problem_id": int(pp.planning_problem_id)})
-    try:
-        sc.prepare()
-    except ValueError as exc:
-        raise ScenarioError(f"{name}: {exc}") from None
-    # goal region on Gamma: the goal shape's (or goal lanelets') vertices projected
+    return float(min(v_des, 15.0))
+
+
+def _goal_region(path, lanes: dict[int, Lane], goal_ids: set[int], goal_shape, t_lo: float,
+                 t_hi: float, name: str) -> Goal:
+    """The goal region on Gamma: the goal shape's (or goal lanelets') vertices projected."""
     if goal_shape is not None and hasattr(goal_shape, "shapely_object"):
         geom = goal_shape.shapely_object
         verts = np.asarray(geom.exterior.coords if hasattr(geom, "exterior")
@@ -249,13 +284,12 @@ def _from_commonroad(cr, pp, name: str) -> Scenario:
     else:
         verts = np.vstack([np.vstack([lanes[g].left, lanes[g].right]) for g in goal_ids
                            if g in lanes])
-    s_v, d_v = sc.path.to_curvilinear(verts[:, 0], verts[:, 1])
+    s_v, d_v = path.to_curvilinear(verts[:, 0], verts[:, 1])
     ok = np.abs(d_v) < 10.0
     if not ok.any():
         raise ScenarioError(f"{name}: the goal region is not near the route")
-    sc.goal = Goal(float(s_v[ok].min()), float(s_v[ok].max()), float(min(d_v[ok].min(), -0.5)),
-                   float(max(d_v[ok].max(), 0.5)), t_lo, t_hi)
-    return sc
+    return Goal(float(s_v[ok].min()), float(s_v[ok].max()), float(min(d_v[ok].min(), -0.5)),
+                float(max(d_v[ok].max(), 0.5)), t_lo, t_hi)
 
 
 def _obstacle(o, dt: float) -> Obstacle:

@@ -5,7 +5,9 @@ observation), the reference path Gamma (polyline from the ego's start to the goa
 changing lanes), the drivable area as lateral bounds along Gamma, obstacles with a footprint
 and a trajectory sampled on the scenario's time grid (ground truth = prediction), the ego's
 initial state, a goal region (an s-interval and d-interval on Gamma plus a time window) and
-a time limit. Everything the closed loop needs per step is precomputed here once.
+a time limit. Everything the closed loop needs per step is precomputed here once: Gamma
+and the drivable bounds, and obstacle tables that run past the time limit by the planner's
+horizon (the episode asks for its planner's; the tables grow when a longer one asks).
 """
 from __future__ import annotations
 
@@ -19,8 +21,19 @@ from shapely.ops import unary_union
 from l2s.core.geometry import ReferencePath, RoadBounds, reference_path
 
 
+DEFAULT_HORIZON = 3.0      # s, PlannerConfig's default (this module imports no planner)
+
+
 class ScenarioError(ValueError):
     """A scenario l2s cannot use; the message names the source and the reason."""
+
+
+def gamma_path(name: str, reference: np.ndarray) -> ReferencePath:
+    """Gamma from the scenario's reference polyline; a ScenarioError names the scenario."""
+    try:
+        return reference_path(reference)
+    except ValueError as exc:
+        raise ScenarioError(f"{name}: reference path: {exc}") from None
 
 
 @dataclass(frozen=True)
@@ -97,23 +110,29 @@ class Scenario:
     dt: float = 0.1
     desired_speed: float = 12.0
     meta: dict = field(default_factory=dict)
-    # derived (filled by `prepare`)
+    # derived (filled by `prepare`; a builder that already has Gamma may pass `path`)
     path: ReferencePath | None = None
     road: RoadBounds | None = None
     steps: int = 0
+    _poses: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
 
     # ------------------------------------------------------------- prepare
-    def prepare(self, horizon: float = 3.0) -> "Scenario":
-        """Build Gamma, the drivable bounds and the dense obstacle tables (once)."""
-        if self.path is not None:
-            return self
-        try:
-            self.path = reference_path(self.reference)
-        except ValueError as exc:
-            raise ScenarioError(f"{self.name}: reference path: {exc}") from None
-        self.road = drivable_bounds(self.path, [ln.polygon() for ln in self.lanes])
+    def prepare(self, horizon: float = DEFAULT_HORIZON) -> "Scenario":
+        """Build Gamma and the drivable bounds (once) and the obstacle tables for the time
+        limit plus `horizon`. Tables only grow: a longer horizon rebuilds them, a shorter one
+        keeps them, and the rows a shorter horizon reads are the same either way."""
+        if self.path is None:
+            self.path = gamma_path(self.name, self.reference)
+        if self.road is None:
+            self.road = drivable_bounds(self.path, [ln.polygon() for ln in self.lanes])
         self.steps = int(round(self.time_limit / self.dt))
         n = self.steps + int(round(horizon / self.dt)) + 1
+        if self._poses is None or self._poses.shape[1] < n:
+            self._build_tables(n)
+        return self
+
+    def _build_tables(self, n: int) -> None:
+        """Poses, presence and speed of every obstacle on steps 0..n-1 (absent ones parked)."""
         k = len(self.obstacles)
         self._poses = np.zeros((k, n, 3))
         self._present = np.zeros((k, n), dtype=bool)
@@ -130,7 +149,6 @@ class Scenario:
             # absent obstacles are parked far away so no check ever sees them
             self._poses[i, ~self._present[i]] = (1e6, 1e6, 0.0)
         self._poses[..., 2] = np.unwrap(self._poses[..., 2], axis=1)
-        return self
 
     @property
     def obstacle_dims(self) -> np.ndarray:
