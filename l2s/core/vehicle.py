@@ -1,9 +1,9 @@
 """Vehicle parameters shared by planner (feasibility, footprint) and simulator (tracking).
 
 Defaults are the CommonRoad BMW 320i (vehicle type 2): geometry, steering and the
-longitudinal acceleration limit with its switching speed. The limits the planner checks
-(design.md "feas_bounds") are derived from them; see docs/planner.md for the choices made
-where CommonRoad gives no number (curvature rate, yaw rate).
+longitudinal acceleration limit with its switching speed. The kinematic limits the planner
+checks are derived from them; docs/planner.md ("Checks and the decisions behind them") gives
+the choices made where CommonRoad gives no number (curvature rate, yaw rate).
 """
 from __future__ import annotations
 

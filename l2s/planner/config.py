@@ -8,7 +8,7 @@ from l2s.core.vehicle import Vehicle
 
 @dataclass(frozen=True)
 class CostWeights:
-    """Weights of the named cost terms (see services/planner/cost.py for the terms)."""
+    """Weights of the named cost terms (see l2s/planner/cost.py for the terms)."""
 
     jerk_lat: float = 0.005
     jerk_lon: float = 0.005

@@ -1,4 +1,5 @@
-"""Named cost terms and their weighted sum (design.md: comfort, progress, offset, safety).
+"""Named cost terms and their weighted sum: comfort (jerk), progress (speed), offset, safety
+(clearance); the table with the default weights is in docs/planner.md ("Cost terms").
 
 - jerk_lat, jerk_lon: squared jerk integrated over the whole horizon (zero after tau).
 - speed: squared deviation of s_dot from the desired speed, integrated over the horizon.

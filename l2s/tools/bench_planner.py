@@ -23,7 +23,8 @@ from l2s.planner.scenes import BENCH_GOAL, SCENES, scene
 from l2s.core.results import write_json
 
 SETTINGS = ("B800", "B125", "RL", "RL1", "RL2", "RL3")
-FRENETIX_MS = {"800": [48.0, 113.0], "125": [7.0, 15.0]}   # design.md section 4, 2 cores
+# Frenetix 0.4.0 on a 2-core machine, the reference docs/planner.md compares with ("Measured")
+FRENETIX_MS = {"800": [48.0, 113.0], "125": [7.0, 15.0]}
 
 
 def _time(planner: Planner, problem, setting, goal, reps: int, warmup: int):
