@@ -8,9 +8,9 @@ failing check in that order, so each candidate gets exactly one class.
   1 - kappa d below its min_radius_factor) or is not finite;
 - kinematic (limits from `Vehicle`, chosen in docs/planner.md "Checks"): a_lon > a_max *
   min(1, v_switch / v) (CommonRoad's longitudinal model), a_lon < -a_max, a_lon^2 + a_lat^2
-  > a_max^2, reversing (s_dot < -1e-3), and wherever v >= min_speed: |kappa| > kappa_max, |yaw rate| >
-  yaw_rate_max, |kappa_dot| > kappa_dot_max (backward difference in time; the first step
-  uses the second step's value);
+  > a_max^2, reversing (s_dot < -1e-3), and wherever v >= min_speed: |kappa| > kappa_max,
+  |yaw rate| > yaw_rate_max, |kappa_dot| > kappa_dot_max (backward difference in time; the
+  first step uses the second step's value);
 - boundary: a footprint corner leaves [d_right(s), d_left(s)]. A corner at body offset
   (along, lat) lies at d + lat - kappa along^2 / (2 (1 - kappa (d + lat))) (exact to second
   order for locally constant curvature) and at arc length s + along / (1 - kappa d);

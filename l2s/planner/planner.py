@@ -140,11 +140,11 @@ class Planner:
         a single call reproduces alone, and a run that plans many cycles passes its own)."""
         cfg = self.config
         start = time.perf_counter()
-        parse_setting(setting)
+        kind = parse_setting(setting).kind
         problem.validate(self.t.shape[0])
         timer: dict[str, float] = {}
         obs_table = obstacle_table(problem.obstacles.poses, problem.obstacles.dims)
-        if rng is None:
+        if rng is None and kind == "random":
             rng = np.random.default_rng(cfg.seed)
         goals = np.asarray(sample_goals(setting, goal, rng), dtype=float)
         ev = self.evaluate(problem, goals, timer, obs_table)

@@ -41,6 +41,10 @@ CAR = (4.5, 1.8)
 MARGIN = 0.3
 CHECK_DT = 0.5
 MAX_ATTEMPTS = 200
+START_S = 5.0            # m; the ego starts 5 m into the road
+GOAL_LENGTH = 20.0       # m of the goal region along its lane
+ROAD_PAST_GOAL = 60.0    # m the road runs on past the goal
+TRAJECTORY_TAIL = 3.0    # s obstacle trajectories run past the time limit (the default horizon)
 
 
 def generate_suite(suite: str, n: int, seed: int) -> list[Scenario]:
@@ -67,12 +71,6 @@ def generate_scenario(suite: str, seed: int, index: int, dt: float = 0.1) -> Sce
         if sc is not None:
             return sc
     raise RuntimeError(f"{suite}-{seed}-{index}: no solvable draw in {MAX_ATTEMPTS} attempts")
-
-
-START_S = 5.0            # the ego starts 5 m into the road
-GOAL_LENGTH = 20.0       # m of the goal region along its lane
-ROAD_PAST_GOAL = 60.0    # m the road runs on past the goal
-TRAJECTORY_TAIL = 3.0    # s obstacle trajectories run past the time limit (the default horizon)
 
 
 @dataclass(frozen=True)

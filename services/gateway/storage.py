@@ -11,6 +11,7 @@ import sqlite3
 import threading
 import time
 
+from l2s.core.outcomes import ERROR
 from l2s.net.wire import to_jsonable
 
 SCHEMA = """
@@ -121,7 +122,7 @@ class Storage:
                     self.db.execute("COMMIT")
                     return False
                 outcome = body.get("outcome")
-                status = "failed" if outcome == "error" else "finished"
+                status = "failed" if outcome == ERROR else "finished"
                 summary = body.get("summary") or {}
                 self.db.execute(
                     "UPDATE runs SET status=?, outcome=?, reason=?, simulator=?, planner=?,"
