@@ -14,7 +14,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from l2s.net import wire  # noqa: E402
+from l2s.net import messages, wire  # noqa: E402
 from l2s.planner.planner import Planner  # noqa: E402
 from l2s.sim.episode import Episode, EpisodeConfig  # noqa: E402
 from l2s.sim.generator import generate_scenario  # noqa: E402
@@ -23,14 +23,14 @@ from services.simulator.service import Run, observation_message, result_body, sc
 OUT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "examples")
 RUN = "0123456789abcdef0123456789abcdef"
 T0 = 1_800_000_000.0
+TRAJ_KEYS = ("t", "s", "s_dot", "s_ddot", "d", "d_dot", "d_ddot", "x", "y", "psi", "v", "a", "kappa")
 
 
-def fixed(payload: bytes) -> dict:
-    msg = wire.decode(payload)
-    for key in ("sent_at", "started_at", "finished_at"):
-        if key in msg:
-            msg[key] = T0
-    return msg
+def fixed_stats(stats) -> dict:
+    """Planner statistics with the run times replaced by a constant."""
+    out = stats.to_dict()
+    out["runtime_ms"] = {k: 0.1 for k in out["runtime_ms"]}
+    return out
 
 
 def main() -> None:
@@ -39,45 +39,33 @@ def main() -> None:
     run = Run(RUN, ep, "B125", planner="plan0", started_at=T0)
     planner = Planner()
     msgs = {
-        "start": wire.decode(wire.encode("start", {
-            "run_id": RUN, "setting": "B125", "replan_steps": 1,
-            "scenario": {"kind": "generated", "suite": "test", "seed": 0, "index": 1}})),
-        "start_reply": wire.decode(wire.encode("start_reply", {"run_id": RUN, "accepted": True,
-                                                               "busy": False, "error": None})),
-        "scene": fixed(scene_message(run, "sim0")),
-        "observation": fixed(observation_message(run, "sim0")),
-        "goal": wire.decode(wire.encode("goal", {"run_id": RUN, "cycle": 0, "planner": "plan0",
-                                                 "goal": np.array([0.5, 11.0, 1.5]),
-                                                 "checkpoint": "000000000000", "batch": 1,
-                                                 "inference_ms": 0.5})),
+        "start": messages.start(run_id=RUN, setting="B125", replan_steps=1,
+                                scenario=messages.generated_scenario(suite="test", seed=0, index=1)),
+        "start_reply": messages.start_reply(run_id=RUN, accepted=True, busy=False, error=None),
+        "scene": scene_message(run, "sim0"),
+        "observation": observation_message(run, "sim0", sent_at=T0),
+        "goal": messages.goal(run_id=RUN, cycle=0, planner="plan0", goal=np.array([0.5, 11.0, 1.5]),
+                              checkpoint="000000000000", batch=1, inference_ms=0.5),
     }
     res = planner.plan(ep.problem(), "B125")
-    stats = res.stats.to_dict()
-    stats["runtime_ms"] = {k: 0.1 for k in stats["runtime_ms"]}
-    traj = {k: np.asarray(res.trajectory[k], float) for k in
-            ("t", "s", "s_dot", "s_ddot", "d", "d_dot", "d_ddot", "x", "y", "psi", "v", "a", "kappa")}
-    msgs["plan"] = wire.decode(wire.encode("plan", {"run_id": RUN, "cycle": 0, "planner": "plan0",
-                                                    "ok": True, "error": None, "trajectory": traj,
-                                                    "stats": stats}))
+    msgs["plan"] = messages.plan(run_id=RUN, cycle=0, planner="plan0",
+                                 trajectory={k: res.trajectory[k] for k in TRAJ_KEYS},
+                                 stats=fixed_stats(res.stats))
     for _ in range(3):
         r = planner.plan(ep.problem(), "B125")
-        st = r.stats.to_dict()
-        st["runtime_ms"] = {k: 0.1 for k in st["runtime_ms"]}
-        ep.apply_plan(r.trajectory, st)
+        ep.apply_plan(r.trajectory, fixed_stats(r.stats))
     ep.abort("example: stopped after 3 cycles")
-    body = result_body(run, "sim0")
-    body["finished_at"] = T0
+    body = result_body(run, "sim0", finished_at=T0)
     body["summary"]["runtime_ms"] = [0.1] * len(body["summary"]["runtime_ms"])
-    msgs["result"] = wire.decode(wire.encode("result", body))
-    msgs["results"] = wire.decode(wire.encode("results", {"simulator": "sim0", "results": [body]}))
-    msgs["ack"] = wire.decode(wire.encode("ack", {"run_ids": [RUN]}))
-    msgs["ack_reply"] = wire.decode(wire.encode("ack_reply", {"acked": 1}))
-    for name, msg in msgs.items():
-        body = {k: v for k, v in msg.items() if k not in ("v", "type")}
+    msgs["result"] = messages.result(**body)
+    msgs["results"] = messages.results(simulator="sim0", results=[body])
+    msgs["ack"] = messages.ack(run_ids=[RUN])
+    msgs["ack_reply"] = messages.ack_reply(acked=1)
+    for name, payload in msgs.items():
         with open(os.path.join(OUT, f"{name}.msgpack"), "wb") as fh:
-            fh.write(wire.encode(name, body))
+            fh.write(payload)
         with open(os.path.join(OUT, f"{name}.json"), "w") as fh:
-            json.dump(wire.to_jsonable(msg), fh, indent=1)
+            json.dump(wire.to_jsonable(wire.decode(payload, name)), fh, indent=1)
             fh.write("\n")
     print(f"wrote {len(msgs)} examples to {OUT}")
 

@@ -16,7 +16,7 @@ from collections import OrderedDict
 
 import numpy as np
 
-from l2s.net import wire
+from l2s.net import messages, wire
 from l2s.net.bus import Bus, env_number, run_keys, run_service, sim_keys
 from l2s.core.geometry import RoadBounds, reference_path
 from l2s.planner.planner import Planner
@@ -58,7 +58,7 @@ class PlannerService:
 
     # ----------------------------------------------------------------- scenes
     def _store_scene(self, msg: dict) -> None:
-        wire.require(msg, "run_id", "reference", "road_left", "road_right", "setting")
+        messages.read_scene(msg)
         path = reference_path(np.asarray(msg["reference"], float))
         left, right = np.asarray(msg["road_left"], float), np.asarray(msg["road_right"], float)
         if left.shape != path.s.shape or right.shape != path.s.shape:
@@ -97,7 +97,7 @@ class PlannerService:
                 elif kind == "goal":
                     self._on_goal(msg)
                 elif kind == "done":
-                    run_id = str(msg.get("run_id"))
+                    run_id = messages.read_result(msg)["run_id"]
                     self.scenes.pop(run_id, None)
                     self.rngs.pop(run_id, None)
                     self.bus.forget_publishers(f"l2s/run/{run_id}/")
@@ -106,8 +106,7 @@ class PlannerService:
             self._expire()
 
     def _on_observation(self, msg: dict) -> None:
-        wire.require(msg, "run_id", "cycle", "setting", "ego_frenet", "predictions",
-                     "desired_speed", "simulator")
+        messages.read_observation(msg)
         key = (str(msg["run_id"]), int(msg["cycle"]))
         if not str(msg["setting"]).startswith("RL"):
             return self._plan(msg, None)
@@ -117,7 +116,7 @@ class PlannerService:
             self._plan(self.pending.pop(key)["obs"], slot["goal"], slot["goal_msg"])
 
     def _on_goal(self, msg: dict) -> None:
-        wire.require(msg, "run_id", "cycle", "goal")
+        messages.read_goal(msg)
         key = (str(msg["run_id"]), int(msg["cycle"]))
         slot = self.pending.setdefault(key, {"deadline": time.time() + self.goal_timeout})
         slot["goal"] = np.asarray(msg["goal"], float)
@@ -158,16 +157,14 @@ class PlannerService:
                           goal_sent_at=goal_msg.get("sent_at"),
                           world_model_received_at=goal_msg.get("received_at"),
                           inference_ms=goal_msg.get("inference_ms"))
-        self.bus.publish(run_keys(run_id)["plan"], wire.encode("plan", {
-            "run_id": run_id, "cycle": int(msg["cycle"]), "planner": self.bus.replica, "ok": True,
-            "error": None, "trajectory": traj, "stats": result.stats.to_dict(),
-            "timing": timing}))
+        self.bus.publish(run_keys(run_id)["plan"], messages.plan(
+            run_id=run_id, cycle=msg["cycle"], planner=self.bus.replica, trajectory=traj,
+            stats=result.stats.to_dict(), timing=timing))
 
     def _reply_error(self, msg: dict, error: str) -> None:
         self.bus.log("plan_error", level="warning", run_id=msg.get("run_id"), error=error)
-        self.bus.publish(run_keys(str(msg["run_id"]))["plan"], wire.encode("plan", {
-            "run_id": str(msg["run_id"]), "cycle": int(msg["cycle"]), "planner": self.bus.replica,
-            "ok": False, "error": error, "trajectory": {}, "stats": {}}))
+        self.bus.publish(run_keys(str(msg["run_id"]))["plan"], messages.plan(
+            run_id=msg["run_id"], cycle=msg["cycle"], planner=self.bus.replica, error=error))
 
 
 def main() -> None:

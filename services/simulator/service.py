@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from l2s.net import wire
+from l2s.net import messages
 from l2s.net.bus import Bus, env_number, run_keys, run_service, sim_keys
 from l2s.planner.config import PlannerConfig
 from l2s.planner.sampling import parse_setting
@@ -47,17 +47,10 @@ class Run:
 
 
 def build_scenario(spec: dict):
-    kind = spec.get("kind")
-    if kind == "generated":
-        return generate_scenario(str(spec["suite"]), int(spec["seed"]), int(spec["index"]))
-    if kind == "commonroad":
-        xml = spec.get("xml")
-        if isinstance(xml, str):
-            xml = xml.encode()
-        if not isinstance(xml, (bytes, bytearray)):
-            raise ValueError("scenario.xml must be a CommonRoad document")
-        return load_commonroad_bytes(bytes(xml), str(spec.get("name") or "upload.xml"))
-    raise ValueError(f"scenario.kind must be generated or commonroad, got {kind!r}")
+    spec = messages.read_scenario(spec)
+    if spec["kind"] == "generated":
+        return generate_scenario(spec["suite"], spec["seed"], spec["index"])
+    return load_commonroad_bytes(spec["xml"], spec["name"])
 
 
 def planner_seed(run: Run) -> int:
@@ -72,32 +65,28 @@ def scene_message(run: Run, simulator: str) -> bytes:
     ep = run.episode
     sc = ep.scenario
     g = ep.goal
-    return wire.encode("scene", {
-        "run_id": run.run_id, "setting": run.setting, "scenario": sc.name,
-        "simulator": simulator, "planner": run.planner, "dt": sc.dt,
-        "time_limit": sc.time_limit, "reference": np.asarray(sc.reference, float),
-        "road_left": ep.road.d_left, "road_right": ep.road.d_right,
-        "goal": {"s_lo": g.s_lo, "s_hi": g.s_hi, "d_lo": g.d_lo, "d_hi": g.d_hi,
-                 "t_lo": g.t_lo, "t_hi": g.t_hi},
-        "lanes": [{"id": int(ln.id), "center": ln.center, "left": ln.left, "right": ln.right}
-                  for ln in sc.lanes],
-        "obstacles": [{"id": int(o.id), "length": o.length, "width": o.width} for o in sc.obstacles],
-        "ego_start": {"x": sc.ego.x, "y": sc.ego.y, "psi": sc.ego.psi, "v": sc.ego.v},
-        "planner_seed": planner_seed(run),
-    })
+    return messages.scene(
+        run_id=run.run_id, setting=run.setting, scenario=sc.name, simulator=simulator,
+        planner=run.planner, dt=sc.dt, time_limit=sc.time_limit, reference=sc.reference,
+        road_left=ep.road.d_left, road_right=ep.road.d_right,
+        goal={"s_lo": g.s_lo, "s_hi": g.s_hi, "d_lo": g.d_lo, "d_hi": g.d_hi, "t_lo": g.t_lo,
+              "t_hi": g.t_hi},
+        lanes=[{"id": ln.id, "center": ln.center, "left": ln.left, "right": ln.right}
+               for ln in sc.lanes],
+        obstacles=[{"id": o.id, "length": o.length, "width": o.width} for o in sc.obstacles],
+        ego_start={"x": sc.ego.x, "y": sc.ego.y, "psi": sc.ego.psi, "v": sc.ego.v},
+        planner_seed=planner_seed(run))
 
 
-def observation_message(run: Run, simulator: str) -> bytes:
+def observation_message(run: Run, simulator: str, sent_at: float | None = None) -> bytes:
     ep = run.episode
     problem = ep.problem()
-    return wire.encode("observation", {
-        "run_id": run.run_id, "cycle": run.cycle, "t": ep.t, "setting": run.setting,
-        "simulator": simulator, "planner": run.planner, "is_first": run.cycle == 0,
-        "reward": run.reward, "ego_frenet": np.array(problem.ego.as_tuple()),
-        "desired_speed": problem.desired_speed,
-        "predictions": {"poses": problem.obstacles.poses, "dims": problem.obstacles.dims},
-        "obs": ep.observation(), "sent_at": time.time(),
-    })
+    return messages.observation(
+        run_id=run.run_id, cycle=run.cycle, t=ep.t, setting=run.setting, simulator=simulator,
+        planner=run.planner, reward=run.reward, ego_frenet=problem.ego.as_tuple(),
+        desired_speed=problem.desired_speed, poses=problem.obstacles.poses,
+        dims=problem.obstacles.dims, obs=ep.observation(),
+        sent_at=time.time() if sent_at is None else sent_at)
 
 
 def latency_breakdown(sent: float, timing: dict, received: float, applied: float) -> dict:
@@ -122,24 +111,26 @@ def failed_summary(run: Run, reason: str) -> dict:
     """The summary of a run that ended before its episode existed (bad scenario, crash)."""
     spec = run.spec or {}
     name = (scenario_name(spec.get("suite"), spec.get("seed"), spec.get("index", 0))
-            if spec.get("kind") == "generated" else str(spec.get("name") or "upload.xml"))
+            if spec.get("kind") == "generated" else str(spec.get("name") or messages.UPLOAD_NAME))
     return error_summary(name, run.setting, reason)
 
 
-def result_body(run: Run, simulator: str, reason: str = "") -> dict:
+def result_body(run: Run, simulator: str, reason: str = "",
+                finished_at: float | None = None) -> dict:
     ep = run.episode
+    finished_at = time.time() if finished_at is None else finished_at
     if ep is None:
         summary = failed_summary(run, reason)
-        return {"run_id": run.run_id, "simulator": simulator, "planner": run.planner,
-                "setting": run.setting, "scenario": summary["scenario"], "outcome": "error",
-                "reason": reason, "summary": summary, "cycles": [], "trajectory": {},
-                "started_at": run.started_at, "finished_at": time.time()}
+        return messages.result_body(
+            run_id=run.run_id, simulator=simulator, planner=run.planner, setting=run.setting,
+            scenario=summary["scenario"], outcome="error", reason=reason, summary=summary,
+            cycles=[], trajectory={}, started_at=run.started_at, finished_at=finished_at)
     log = ep.ego_log
     traj = {k: np.array([r[k] for r in log], float) for k in ("t", "x", "y", "psi", "v", "a", "s", "d")}
-    return {"run_id": run.run_id, "simulator": simulator, "planner": run.planner,
-            "setting": run.setting, "scenario": ep.scenario.name, "outcome": ep.outcome,
-            "reason": ep.reason, "summary": ep.summary(), "cycles": ep.cycles,
-            "trajectory": traj, "started_at": run.started_at, "finished_at": time.time()}
+    return messages.result_body(
+        run_id=run.run_id, simulator=simulator, planner=run.planner, setting=run.setting,
+        scenario=ep.scenario.name, outcome=ep.outcome, reason=ep.reason, summary=ep.summary(),
+        cycles=ep.cycles, trajectory=traj, started_at=run.started_at, finished_at=finished_at)
 
 
 class SimulatorService:
@@ -175,19 +166,14 @@ class SimulatorService:
         """Validate cheaply, take a slot and reply at once; the worker builds the scenario
         (CommonRoad parsing can take a second), so a dispatcher never times out on a run
         this replica has in fact accepted."""
-        if msg is None or msg.get("type") != "start":
-            raise wire.WireError("start query needs a start message")
-        wire.require(msg, "run_id", "setting", "scenario")
-        run_id = str(msg["run_id"])
-        reply = lambda ok, error=None, busy=False: wire.encode(  # noqa: E731
-            "start_reply", {"run_id": run_id, "accepted": ok, "busy": busy, "error": error})
+        msg = messages.read_start(msg)      # no run id to answer: dropped
+        run_id = msg["run_id"]
+        reply = lambda ok, error=None, busy=False: messages.start_reply(  # noqa: E731
+            run_id=run_id, accepted=ok, busy=busy, error=error)
         try:
             setting = str(msg["setting"])
             parse_setting(setting)
-            spec = dict(msg["scenario"])
-            if spec.get("kind") not in ("generated", "commonroad"):
-                raise ValueError(f"scenario.kind must be generated or commonroad, got "
-                                 f"{spec.get('kind')!r}")
+            spec = messages.read_scenario(msg["scenario"])
             steps = int(msg.get("replan_steps", 1))
         except Exception as exc:
             self.bus.log("start_rejected", level="warning", run_id=run_id, reason=str(exc))
@@ -208,17 +194,14 @@ class SimulatorService:
         with self.lock:
             items = list(self.outbox.values())[:OUTBOX_REPLY_MAX]
             held = list(self.runs) + list(self.outbox)
-        return wire.encode("results", {"simulator": self.bus.replica, "results": items,
-                                       "held": held})
+        return messages.results(simulator=self.bus.replica, results=items, held=held)
 
     def on_ack(self, _key, msg) -> bytes:
-        if msg is None or msg.get("type") != "ack":
-            raise wire.WireError("ack query needs an ack message")
-        ids = [str(i) for i in msg.get("run_ids", [])]
+        ids = messages.read_ack(msg)
         with self.lock:
             for i in ids:
                 self.outbox.pop(i, None)
-        return wire.encode("ack_reply", {"acked": len(ids)})
+        return messages.ack_reply(acked=len(ids))
 
     def on_scene(self, key, _msg) -> bytes:
         run_id = key.rsplit("/", 1)[-1]
@@ -229,7 +212,7 @@ class SimulatorService:
         return scene_message(run, self.bus.replica)
 
     def on_plan(self, _key, msg) -> None:
-        wire.require(msg, "run_id", "cycle", "ok", "planner")
+        messages.read_plan(msg)
         run = self.runs.get(str(msg["run_id"]))
         if run is not None and msg["planner"] == run.planner:   # only the assigned planner
             run.plan_queued = int(msg["cycle"])   # arrived in time, even if the worker is busy
@@ -330,7 +313,7 @@ class SimulatorService:
             self.runs.pop(run.run_id, None)
             self.outbox[run.run_id] = body
         run.deadline = 0.0
-        self.bus.publish(run_keys(run.run_id)["result"], wire.encode("result", body))
+        self.bus.publish(run_keys(run.run_id)["result"], messages.result(**body))
         self.bus.forget_publishers(f"l2s/run/{run.run_id}/")
         self.bus.log("run_finished", run_id=run.run_id, outcome=body["outcome"],
                      reason=body["reason"], cycles=len(body["cycles"]))

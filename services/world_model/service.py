@@ -15,7 +15,7 @@ import time
 import numpy as np
 import torch
 
-from l2s.net import wire
+from l2s.net import messages
 from l2s.net.bus import Bus, env_number, run_keys, run_service
 from l2s.world_model.inference import OBS_KEYS, BatchProposer
 from l2s.world_model.replay import FIELDS
@@ -47,22 +47,17 @@ class WorldModelService:
         self.proposer.warm_up()
         self.queue: queue.Queue = queue.Queue()
         self.finished = _RecentSet(4096)
+        self.obs_shapes = {k: FIELDS[k][0] for k in OBS_KEYS}
         bus.subscribe(run_keys()["observation"], self.on_observation, "observation")
-        bus.subscribe(run_keys()["result"], lambda _k, m: self.queue.put(("done", m)), "result")
+        bus.subscribe(run_keys()["result"],
+                      lambda _k, m: self.queue.put(("done", messages.read_result(m))), "result")
         bus.log("checkpoint_loaded", checkpoint=checkpoint, id=self.proposer.checkpoint_id,
                 device=str(self.proposer.device))
 
     def on_observation(self, _key, msg: dict) -> None:
-        wire.require(msg, "run_id", "cycle", "setting", "obs", "planner", "is_first")
+        # one malformed observation must not fail a whole batch: refused here, alone
+        messages.read_observation_features(msg, self.obs_shapes)
         if str(msg["setting"]).startswith("RL") and str(msg["run_id"]) not in self.finished:
-            obs = msg["obs"]
-            for k in OBS_KEYS:       # one malformed observation must not fail a whole batch
-                if k not in obs:
-                    raise wire.WireError(f"observation.obs lacks {k}")
-                shape = np.shape(obs[k])
-                if shape != FIELDS[k][0]:
-                    raise wire.WireError(f"observation.obs.{k} has shape {shape}, "
-                                         f"expected {FIELDS[k][0]}")
             msg["_received"] = time.time()
             self.queue.put(("obs", msg))
 
@@ -98,12 +93,10 @@ class WorldModelService:
                                       [bool(m["is_first"]) for m in batch])
         ms = (time.perf_counter() - t0) * 1e3
         for msg, goal in zip(batch, goals):
-            self.bus.publish(run_keys(str(msg["run_id"]))["goal"], wire.encode("goal", {
-                "run_id": str(msg["run_id"]), "cycle": int(msg["cycle"]),
-                "planner": msg["planner"], "goal": np.asarray(goal, float),
-                "checkpoint": self.proposer.checkpoint_id, "batch": len(batch),
-                "inference_ms": round(ms, 3), "received_at": msg["_received"],
-                "sent_at": time.time()}))
+            self.bus.publish(run_keys(str(msg["run_id"]))["goal"], messages.goal(
+                run_id=msg["run_id"], cycle=msg["cycle"], planner=msg["planner"], goal=goal,
+                checkpoint=self.proposer.checkpoint_id, batch=len(batch),
+                inference_ms=round(ms, 3), received_at=msg["_received"], sent_at=time.time()))
 
 
 def main() -> None:

@@ -1,0 +1,169 @@
+"""Every builder in l2s.net.messages produces a message its proto/ schema accepts, and every
+reader accepts what the builders produce and names the field it refuses."""
+import numpy as np
+import pytest
+from test_proto import validator
+
+from l2s.net import messages, wire
+
+RUN = "0123456789abcdef0123456789abcdef"
+TRAJ = {k: np.linspace(0.0, 3.0, 31) for k in ("t", "s", "s_dot", "d", "x", "y", "psi", "v")}
+STATS = {"setting": "B125", "candidates": 125, "counts": {"feasible": 3}, "chosen_goal": [0.0, 8.0, 2.0],
+         "fallback": "none", "min_obstacle_distance": None, "runtime_ms": {"total": 0.4}}
+BODY = dict(run_id=RUN, simulator="sim0", planner="plan0", setting="B125", scenario="test-0-0001",
+            outcome="success", reason="", summary={"outcome": "success"}, cycles=[STATS],
+            trajectory={"t": np.arange(3.0), "x": np.zeros(3)}, started_at=1.0, finished_at=2.0)
+OBS = {"ego": np.zeros(8, np.float32), "obstacles": np.zeros((4, 9), np.float32),
+       "obstacles_mask": np.ones(4, bool), "lanelets": np.zeros((3, 5), np.float32),
+       "lanelets_mask": np.ones(3, bool)}
+
+# every builder with the arguments of a typical message, and of its other forms
+CASES = {
+    "start": [dict(run_id=RUN, setting="B125", replan_steps=2,
+                   scenario=messages.generated_scenario(suite="test", seed=0, index=4)),
+              dict(run_id=RUN, setting="RL2",
+                   scenario=messages.commonroad_scenario(xml="<commonRoad/>", name="x.xml"))],
+    "start_reply": [dict(run_id=RUN, accepted=True),
+                    dict(run_id=RUN, accepted=False, busy=True, error="simulator at capacity")],
+    "scene": [dict(run_id=RUN, setting="B125", scenario="test-0-0001", simulator="sim0",
+                   planner="plan0", dt=0.1, time_limit=25.0,
+                   reference=np.stack([np.arange(10.0), np.zeros(10)], 1),
+                   road_left=np.full(46, 3.5), road_right=np.full(46, -3.5),
+                   goal=dict(zip(messages.GOAL_KEYS, (100.0, 120.0, -1.75, 1.75, 0, 25))),
+                   lanes=[{"id": 7, "center": np.zeros((5, 2)), "left": np.ones((5, 2)),
+                           "right": -np.ones((5, 2))}],
+                   obstacles=[{"id": np.int64(100), "length": 4.5, "width": 1.8}],
+                   ego_start={"x": 5.0, "y": 0.0, "psi": 0.0, "v": np.float32(9.0)},
+                   planner_seed=42)],
+    "observation": [dict(run_id=RUN, cycle=0, t=0, setting="RL2", simulator="sim0",
+                         planner="plan0", reward=0.0, ego_frenet=(5.0, 9.0, 0.0, 0.1, 0.0, 0.0),
+                         desired_speed=11.0, poses=np.zeros((2, 31, 3)), dims=np.ones((2, 2)),
+                         obs=OBS, sent_at=1.0)],
+    "goal": [dict(run_id=RUN, cycle=3, planner="plan0", goal=[0.5, 11.0, 1.5],
+                  checkpoint="000000000000", batch=1, inference_ms=0.5),
+             dict(run_id=RUN, cycle=3, planner="plan0", goal=np.array([0.5, 11.0, 1.5]),
+                  checkpoint="abc", batch=8, inference_ms=1.2, received_at=1.0, sent_at=1.1)],
+    "plan": [dict(run_id=RUN, cycle=3, planner="plan0", trajectory=TRAJ, stats=STATS,
+                  timing={"observation_received_at": 1.0, "sent_at": 1.01}),
+             dict(run_id=RUN, cycle=3, planner="plan0", error="no goal from world_model")],
+    "result": [BODY, {**BODY, "outcome": "error", "reason": "scenario: bad", "cycles": [],
+                      "trajectory": {}}],
+    "results": [dict(simulator="sim0", results=[messages.result_body(**BODY)]),
+                dict(simulator="sim0", results=[], held=[RUN])],
+    "ack": [dict(run_ids=[RUN]), dict(run_ids=[])],
+    "ack_reply": [dict(acked=1)],
+}
+BUILT = [(name, i) for name, forms in CASES.items() for i in range(len(forms))]
+
+
+def build(name: str, i: int = 0) -> dict:
+    return wire.decode(messages.BUILDERS[name](**CASES[name][i]), name)
+
+
+def test_there_is_one_builder_per_message_type():
+    assert set(messages.BUILDERS) == set(wire.MESSAGE_TYPES)
+    assert set(CASES) == set(wire.MESSAGE_TYPES)
+
+
+@pytest.mark.parametrize("name, i", BUILT)
+def test_each_builders_output_validates_against_its_schema(name, i):
+    validator(name).validate(wire.to_jsonable(build(name, i)))
+
+
+def test_optional_fields_left_at_none_are_not_sent():
+    assert "timing" not in build("plan", 1) and "timing" in build("plan", 0)
+    assert "sent_at" not in build("goal", 0) and build("goal", 1)["sent_at"] == 1.1
+    assert "held" not in build("results", 0) and build("results", 1)["held"] == [RUN]
+
+
+def test_a_failed_plan_carries_its_error_and_no_trajectory():
+    msg = build("plan", 1)
+    assert msg["ok"] is False and msg["error"] == "no goal from world_model"
+    assert msg["trajectory"] == {} and msg["stats"] == {}
+    with pytest.raises(ValueError, match="trajectory"):
+        messages.plan(run_id=RUN, cycle=0, planner="p")
+
+
+def test_a_commonroad_scenario_travels_as_binary_xml():
+    spec = build("start", 1)["scenario"]
+    assert spec == {"kind": "commonroad", "xml": b"<commonRoad/>", "name": "x.xml"}
+    assert messages.commonroad_scenario(xml=b"<a/>")["name"] == messages.UPLOAD_NAME
+
+
+READERS = [
+    (messages.read_start, "start", 0), (messages.read_start_reply, "start_reply", 1),
+    (messages.read_scene, "scene", 0), (messages.read_observation, "observation", 0),
+    (messages.read_goal, "goal", 1), (messages.read_plan, "plan", 0),
+    (messages.read_plan, "plan", 1), (messages.read_result, "result", 0),
+    (messages.read_results, "results", 1), (messages.read_ack, "ack", 0),
+]
+
+
+@pytest.mark.parametrize("reader, name, i", READERS)
+def test_readers_accept_what_the_builders_build(reader, name, i):
+    reader(build(name, i))
+
+
+def test_the_world_models_reader_accepts_the_builders_observation():
+    shapes = {k: v.shape for k, v in OBS.items()}
+    messages.read_observation_features(build("observation"), shapes)
+
+
+@pytest.mark.parametrize("reader, name, change, field", [
+    (messages.read_start, "start", {"run_id": ""}, "start.run_id"),
+    (messages.read_start, "start", {"scenario": None}, "start.scenario"),
+    (messages.read_start, "ack", {}, "start query"),
+    (messages.read_start_reply, "start_reply", {"accepted": "yes"}, "start_reply.accepted"),
+    (messages.read_scene, "scene", {"reference": np.zeros(10)}, "scene.reference has shape"),
+    (messages.read_scene, "scene", {"road_left": None}, "scene.road_left"),
+    (messages.read_scene, "scene", {"planner_seed": -1}, "scene.planner_seed"),
+    (messages.read_observation, "observation", {"cycle": "0"}, "observation.cycle"),
+    (messages.read_observation, "observation", {"ego_frenet": np.zeros(5)},
+     "observation.ego_frenet has shape"),
+    (messages.read_observation, "observation", {"predictions": {"poses": np.zeros((0, 31, 3))}},
+     "observation.predictions.dims"),
+    (messages.read_observation, "observation", {"desired_speed": True},
+     "observation.desired_speed"),
+    (messages.read_goal, "goal", {"goal": np.zeros(2)}, "goal.goal has shape"),
+    (messages.read_goal, "goal", {"planner": None}, "goal.planner"),
+    (messages.read_plan, "plan", {"ok": 1}, "plan.ok"),
+    (messages.read_plan, "plan", {"trajectory": {"x": "a"}}, "plan.trajectory.x"),
+    (messages.read_plan, "plan", {"stats": None}, "plan.stats"),
+    (messages.read_result, "result", {"run_id": 5}, "result.run_id"),
+    (messages.read_results, "results", {"results": [1]}, "results.results"),
+    (messages.read_results, "results", {"held": "r1"}, "results.held"),
+    (messages.read_ack, "ack", {"run_ids": "r1"}, "ack.run_ids"),
+])
+def test_readers_name_the_field_they_refuse(reader, name, change, field):
+    msg = build(name)
+    for key, value in change.items():
+        if value is None:
+            del msg[key]
+        else:
+            msg[key] = value
+    with pytest.raises(wire.WireError, match=field):
+        reader(msg)
+
+
+def test_the_world_models_reader_refuses_a_misshapen_feature():
+    shapes = {k: v.shape for k, v in OBS.items()}
+    msg = build("observation")
+    msg["obs"]["lanelets"] = np.zeros((3, 4))
+    with pytest.raises(wire.WireError, match=r"observation.obs.lanelets has shape \(3, 4\)"):
+        messages.read_observation_features(msg, shapes)
+    del msg["obs"]["ego"]
+    with pytest.raises(wire.WireError, match="observation.obs.ego is missing"):
+        messages.read_observation_features(msg, shapes)
+
+
+@pytest.mark.parametrize("spec, field", [
+    ({"kind": "generated", "suite": "test", "seed": "0", "index": 1}, "scenario.seed"),
+    ({"kind": "generated", "suite": "test", "seed": 0}, "scenario.index is missing"),
+    ({"kind": "commonroad", "xml": 5}, "scenario.xml"),
+    ({"kind": "commonroad", "xml": b"<a/>", "name": 3}, "scenario.name"),
+    ({"kind": "osm"}, "scenario.kind must be generated or commonroad, got 'osm'"),
+    ([1, 2], "scenario must be a map"),
+])
+def test_a_bad_scenario_spec_is_refused_naming_the_field(spec, field):
+    with pytest.raises(wire.WireError, match=field):
+        messages.read_scenario(spec)
