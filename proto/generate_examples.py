@@ -23,7 +23,8 @@ from services.simulator.service import Run, observation_message, result_body, sc
 OUT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "examples")
 RUN = "0123456789abcdef0123456789abcdef"
 T0 = 1_800_000_000.0
-TRAJ_KEYS = ("t", "s", "s_dot", "s_ddot", "d", "d_dot", "d_ddot", "x", "y", "psi", "v", "a", "kappa")
+TRAJ_KEYS = ("t", "s", "s_dot", "s_ddot", "d", "d_dot", "d_ddot", "x", "y", "psi", "v", "a",
+             "kappa")
 
 
 def fixed_stats(stats) -> dict:
@@ -38,9 +39,9 @@ def main() -> None:
     ep = Episode(generate_scenario("test", 0, 1), EpisodeConfig("B125"))
     run = Run(RUN, ep, "B125", planner="plan0", started_at=T0)
     planner = Planner()
+    spec = messages.generated_scenario(suite="test", seed=0, index=1)
     msgs = {
-        "start": messages.start(run_id=RUN, setting="B125", replan_steps=1,
-                                scenario=messages.generated_scenario(suite="test", seed=0, index=1)),
+        "start": messages.start(run_id=RUN, setting="B125", replan_steps=1, scenario=spec),
         "start_reply": messages.start_reply(run_id=RUN, accepted=True, busy=False, error=None),
         "scene": scene_message(run, "sim0"),
         "observation": observation_message(run, "sim0", sent_at=T0),

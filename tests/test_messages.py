@@ -8,8 +8,8 @@ from l2s.net import messages, wire
 
 RUN = "0123456789abcdef0123456789abcdef"
 TRAJ = {k: np.linspace(0.0, 3.0, 31) for k in ("t", "s", "s_dot", "d", "x", "y", "psi", "v")}
-STATS = {"setting": "B125", "candidates": 125, "counts": {"feasible": 3}, "chosen_goal": [0.0, 8.0, 2.0],
-         "fallback": "none", "min_obstacle_distance": None, "runtime_ms": {"total": 0.4}}
+STATS = {"setting": "B125", "candidates": 125, "counts": {"feasible": 3},
+         "chosen_goal": [0.0, 8.0, 2.0], "fallback": "none", "min_obstacle_distance": None, "runtime_ms": {"total": 0.4}}
 BODY = dict(run_id=RUN, simulator="sim0", planner="plan0", setting="B125", scenario="test-0-0001",
             outcome="success", reason="", summary={"outcome": "success"}, cycles=[STATS],
             trajectory={"t": np.arange(3.0), "x": np.zeros(3)}, started_at=1.0, finished_at=2.0)

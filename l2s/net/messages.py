@@ -202,11 +202,11 @@ def ack_reply(*, acked: int) -> bytes:
 
 # ------------------------------------------------------------------------- readers
 def _is_int(v) -> bool:
-    return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
+    return isinstance(v, (int, np.integer)) and not _is_bool(v)
 
 
 def _is_number(v) -> bool:
-    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
+    return isinstance(v, (int, float, np.integer, np.floating)) and not _is_bool(v)
 
 
 def _is_bool(v) -> bool:
