@@ -14,6 +14,7 @@ from fastapi import APIRouter, Depends, FastAPI, HTTPException, Query, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, Response
 
+from l2s.net import messages
 from services.gateway import schemas as S
 from services.gateway.metrics import Metrics
 from services.gateway.settings import Settings
@@ -104,20 +105,22 @@ def create_app(settings: Settings, storage: Storage, metrics: Metrics, alive=Non
     @writes.post("/scenarios", status_code=202, response_model=S.Accepted,
                  summary="Submit one run")
     def post_scenario(req: S.RunRequest) -> S.Accepted:
-        scenario = req.scenario.model_dump()
-        name = None
         if isinstance(req.scenario, S.CommonRoadScenario):
-            label = req.scenario.name or "upload.xml"
+            label = req.scenario.name or messages.UPLOAD_NAME
+            xml = req.scenario.commonroad_xml.encode()
             try:
-                sc = load_commonroad_bytes(req.scenario.commonroad_xml.encode(), label)
+                sc = load_commonroad_bytes(xml, label)
             except ScenarioError as exc:
                 raise HTTPException(422, f"scenario.commonroad_xml: {exc}") from None
             except Exception as exc:   # never a 500 for a document we cannot use
                 raise HTTPException(422, f"scenario.commonroad_xml: {label}: cannot use it "
                                          f"({type(exc).__name__})") from None
             name = sc.name
+            scenario = messages.commonroad_scenario(xml=xml, name=label)
         else:
             name = scenario_name(req.scenario.suite, req.scenario.seed, req.scenario.index)
+            scenario = messages.generated_scenario(suite=req.scenario.suite, seed=req.scenario.seed,
+                                                   index=req.scenario.index)
         run_id = uuid.uuid4().hex
         storage.add_runs([{"id": run_id, "setting": req.setting, "scenario": scenario,
                            "replan_steps": req.replan_steps, "scenario_name": name}])
@@ -129,7 +132,7 @@ def create_app(settings: Settings, storage: Storage, metrics: Metrics, alive=Non
     def post_suite(req: S.SuiteRequest) -> S.SuiteAccepted:
         suite_id = uuid.uuid4().hex
         runs = [{"id": uuid.uuid4().hex, "suite_id": suite_id, "setting": s,
-                 "scenario": {"suite": req.suite, "seed": req.seed, "index": i},
+                 "scenario": messages.generated_scenario(suite=req.suite, seed=req.seed, index=i),
                  "scenario_name": scenario_name(req.suite, req.seed, i)}
                 for s in req.settings for i in range(req.n)]
         storage.add_runs(runs, {"id": suite_id, "settings": req.settings, "suite": req.suite,
@@ -182,11 +185,8 @@ def create_app(settings: Settings, storage: Storage, metrics: Metrics, alive=Non
         row = storage.run(run_id)
         if row is None:
             raise HTTPException(404, f"no run {run_id!r}")
-        scen = json.loads(row["scenario"])
-        if "commonroad_xml" in scen:
-            scen = {"name": scen.get("name"), "commonroad_xml_chars": len(scen["commonroad_xml"])}
         out = {k: row[k] for k in S.RunBrief.model_fields}
-        out.update(scenario=scen, summary=json.loads(row["summary"]) if row["summary"] else None,
+        out.update(scenario=_scenario_view(row["scenario"]), summary=json.loads(row["summary"]) if row["summary"] else None,
                    trajectory=_arrays(json.loads(row["trajectory"])) if row["trajectory"] else None,
                    deliveries=storage.deliveries(run_id))
         return out
@@ -220,6 +220,13 @@ def create_app(settings: Settings, storage: Storage, metrics: Metrics, alive=Non
     if settings.max_body_bytes:
         app.add_middleware(BodyLimit, limit=settings.max_body_bytes)
     return app
+
+
+def _scenario_view(spec: dict) -> dict:
+    """The stored wire form, with the size of an uploaded document instead of the document."""
+    if spec["kind"] == "commonroad":
+        return {"kind": "commonroad", "name": spec["name"], "xml_bytes": len(spec["xml"])}
+    return spec
 
 
 def _arrays(traj: dict) -> dict:

@@ -9,11 +9,10 @@ acknowledged only after the result is stored, so nothing is lost across gateway 
 """
 from __future__ import annotations
 
-import json
 import threading
 import time
 
-from l2s.net import wire
+from l2s.net import messages, wire
 from l2s.net.bus import Bus, sim_keys
 from services.gateway.metrics import Metrics
 from services.gateway.storage import Storage
@@ -73,20 +72,14 @@ class Dispatcher:
                 if load[prior] >= self.capacity:
                     continue
                 sim = prior
-            body = {"run_id": run["id"], "setting": run["setting"],
-                    "scenario": json.loads(run["scenario"]), "replan_steps": run["replan_steps"]}
-            scen = body["scenario"]
-            if "commonroad_xml" in scen:
-                body["scenario"] = {"kind": "commonroad", "xml": scen["commonroad_xml"].encode(),
-                                    "name": scen.get("name") or "upload.xml"}
-            else:
-                body["scenario"] = {"kind": "generated", **scen}
+            start = messages.start(run_id=run["id"], setting=run["setting"],
+                                   scenario=run["scenario"], replan_steps=run["replan_steps"])
             self.sticky[run["id"]] = sim
-            replies = self.bus.query(sim_keys(sim)["start"], wire.encode("start", body), timeout=5.0)
+            replies = self.bus.query(sim_keys(sim)["start"], start, timeout=5.0)
             if not replies:
                 load[sim] = self.capacity          # unresponsive: try it again next tick
                 continue
-            reply = wire.decode(replies[0], "start_reply")
+            reply = messages.read_start_reply(wire.decode(replies[0], "start_reply"))
             if reply["accepted"]:
                 self.storage.mark_running(run["id"], sim)
                 self.sticky.pop(run["id"], None)
@@ -102,7 +95,7 @@ class Dispatcher:
     def collect(self) -> None:
         for payload in self.bus.query(sim_keys("*")["results"], timeout=2.0):
             try:
-                msg = wire.decode(payload, "results")
+                msg = messages.read_results(wire.decode(payload, "results"))
             except wire.WireError as exc:
                 self.bus.log("dropped_results", level="warning", reason=str(exc))
                 continue
@@ -118,7 +111,7 @@ class Dispatcher:
                 stored.append(str(body.get("run_id")))
             if stored:
                 self.bus.query(sim_keys(str(msg["simulator"]))["ack"],
-                               wire.encode("ack", {"run_ids": stored}), timeout=2.0)
+                               messages.ack(run_ids=stored), timeout=2.0)
 
     def requeue_stale(self) -> None:
         now = time.time()

@@ -2,7 +2,8 @@
 
 Everything the gateway accepted is written here before the HTTP reply, so a gateway
 restart loses nothing: queued runs are dispatched after the restart, dispatched runs'
-results are pulled from the simulators' outboxes.
+results are pulled from the simulators' outboxes. A run's scenario is kept as the `start`
+message carries it (MessagePack, the CommonRoad XML binary), so dispatch forwards it as is.
 """
 from __future__ import annotations
 
@@ -11,6 +12,9 @@ import sqlite3
 import threading
 import time
 
+import msgpack
+
+from l2s.net import messages
 from l2s.net.wire import to_jsonable
 
 SCHEMA = """
@@ -42,6 +46,23 @@ RUN_COLUMNS = ("id", "suite_id", "setting", "scenario", "replan_steps", "status"
 
 def _json(obj) -> str:
     return json.dumps(to_jsonable(obj), default=float)
+
+
+def pack_scenario(spec: dict) -> bytes:
+    """A `start` message's scenario (messages.generated_/commonroad_scenario) as stored."""
+    return msgpack.packb(messages.read_scenario(spec), use_bin_type=True)
+
+
+def unpack_scenario(stored: bytes | str) -> dict:
+    """The stored scenario in its wire form; rows written before it was stored so (JSON of
+    the HTTP request's scenario) are converted."""
+    if isinstance(stored, str):
+        old = json.loads(stored)
+        if "commonroad_xml" in old:
+            return messages.commonroad_scenario(xml=old["commonroad_xml"], name=old.get("name"))
+        return messages.generated_scenario(suite=old["suite"], seed=old["seed"],
+                                           index=old["index"])
+    return messages.read_scenario(msgpack.unpackb(stored, raw=False))
 
 
 class Storage:
@@ -77,7 +98,7 @@ class Storage:
                 self.db.executemany(
                     "INSERT INTO runs (id, suite_id, setting, scenario, replan_steps, status,"
                     " scenario_name, created_at) VALUES (?, ?, ?, ?, ?, 'queued', ?, ?)",
-                    [(r["id"], r.get("suite_id"), r["setting"], json.dumps(r["scenario"]),
+                    [(r["id"], r.get("suite_id"), r["setting"], pack_scenario(r["scenario"]),
                       r.get("replan_steps", 1), r.get("scenario_name"), now) for r in runs])
                 self.db.execute("COMMIT")
             except Exception:
@@ -141,7 +162,7 @@ class Storage:
     # ----------------------------------------------------------------- reads
     def run(self, run_id: str) -> dict | None:
         rows = self._rows("SELECT * FROM runs WHERE id=?", (run_id,))
-        return rows[0] if rows else None
+        return _with_scenario(rows)[0] if rows else None
 
     def runs(self, status: str | None = None, suite_id: str | None = None, limit: int = 100,
              offset: int = 0) -> list[dict]:
@@ -157,8 +178,9 @@ class Storage:
         return self._rows(sql, (*args, limit, offset))
 
     def queued(self, limit: int) -> list[dict]:
-        return self._rows("SELECT id, setting, scenario, replan_steps FROM runs WHERE"
-                          " status='queued' ORDER BY created_at, id LIMIT ?", (limit,))
+        return _with_scenario(self._rows("SELECT id, setting, scenario, replan_steps FROM runs"
+                                         " WHERE status='queued' ORDER BY created_at, id LIMIT ?",
+                                         (limit,)))
 
     def running(self) -> list[dict]:
         return self._rows("SELECT id, simulator, dispatched_at FROM runs WHERE status='running'")
@@ -182,3 +204,9 @@ class Storage:
 
     def deliveries(self, run_id: str) -> int:
         return self._rows("SELECT COUNT(*) AS n FROM deliveries WHERE run_id=?", (run_id,))[0]["n"]
+
+
+def _with_scenario(rows: list[dict]) -> list[dict]:
+    for row in rows:
+        row["scenario"] = unpack_scenario(row["scenario"])
+    return rows
