@@ -99,3 +99,21 @@ def test_rows_stored_before_the_wire_form_are_still_dispatched_and_shown(gateway
                                         "name": messages.UPLOAD_NAME}
     assert client.get("/runs/cr").json()["scenario"] == {
         "kind": "commonroad", "name": messages.UPLOAD_NAME, "xml_bytes": 13}
+
+
+def test_every_write_is_guarded_and_documents_its_errors(tmp_path):
+    """The routes are declared per resource: none may lose the token check or its errors."""
+    settings = Settings(db_path=str(tmp_path / "gw.db"), api_token="tok")
+    storage = Storage(settings.db_path)
+    try:
+        client = TestClient(create_app(settings, storage, Metrics()))
+        paths = client.get("/openapi.json").json()["paths"]
+        posts = [p for p, ops in paths.items() if "post" in ops]
+        assert sorted(posts) == ["/scenarios", "/suites"]
+        for path in posts:
+            assert {"202", "401", "413", "422"} <= set(paths[path]["post"]["responses"]), path
+            assert client.post(path, json={}).status_code == 401, path
+        for path in (p for p in paths if "{" in p):
+            assert "404" in paths[path]["get"]["responses"], path
+    finally:
+        storage.close()
