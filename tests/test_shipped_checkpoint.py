@@ -1,0 +1,46 @@
+"""The shipped agent: its goals are pinned (taken before the observation spec replaced the
+simulator's feature tables in the model), and it is found from any working directory."""
+import numpy as np
+import pytest
+
+from l2s.world_model.inference import BatchProposer
+
+# goals (d, s_dot, tau) for three runs over five cycles of `synthetic_observations(7)`
+PINNED_GOALS = [
+    [(4.184460, 14.658339, 1.493653), (0.183482, 14.836838, 1.493334),
+     (4.006403, 14.813468, 1.408521)],
+    [(0.805777, 13.262611, 1.499578), (-0.086237, 13.949399, 1.499119),
+     (-1.613377, 14.439780, 1.499605)],
+    [(-0.986613, 7.194963, 0.744746), (-0.744866, 8.869258, 1.433365),
+     (-0.692265, 11.500904, 1.498043)],
+    [(-1.185947, 6.550191, 1.475982), (-0.406573, 5.850668, 1.462126),
+     (-0.526121, 12.307076, 1.487820)],
+    [(-0.403810, 7.246017, 1.033595), (-0.577536, 7.381625, 1.179613),
+     (-0.373436, 10.989206, 1.490486)],
+]
+
+
+def synthetic_observations(seed: int, runs: int = 3, cycles: int = 5) -> list[list[dict]]:
+    """Observations of the simulator's shapes and dtypes, drawn from a fixed generator."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(cycles):
+        step = []
+        for _ in range(runs):
+            obs = {"ego": np.clip(rng.normal(0, 0.5, 14), -10, 10).astype(np.float32)}
+            for key, n, features in (("obstacles", 8, 9), ("lanelets", 8, 7)):
+                obs[key] = rng.normal(0, 0.5, (n, features)).astype(np.float32)
+                mask = np.zeros(n, np.int8)
+                mask[: rng.integers(0, n + 1)] = 1
+                obs[f"{key}_mask"] = mask
+            step.append(obs)
+        out.append(step)
+    return out
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_the_shipped_checkpoint_gives_the_pinned_goals(compiled):
+    proposer = BatchProposer("checkpoints/default", "cpu", compiled=compiled)
+    for cycle, observations in enumerate(synthetic_observations(7)):
+        goals = proposer.propose(["a", "b", "c"], observations, [cycle == 0] * 3)
+        assert goals == pytest.approx(np.array(PINNED_GOALS[cycle]), abs=1e-5)
