@@ -6,6 +6,7 @@ import json
 import sys
 
 from l2s.net.stack import StackError
+from l2s.world_model.checkpoints import DEFAULT_CHECKPOINT
 
 
 class CliError(Exception):
@@ -196,33 +197,9 @@ def cmd_scenarios(args) -> int:
     return 0
 
 
-UNIT_INTERVAL = {"gamma", "lam", "slow_critic_decay", "return_ema", "unimix"}
-
-
-def _config_value(key: str, value, default):
-    """A --set value of the field's type and range: sizes and counts >= 1 (prefill >= 0),
-    rates finite and >= 0, discounts and decays in [0, 1]."""
-    import math
-
-    if isinstance(default, bool) or isinstance(value, bool):
-        if not (isinstance(default, bool) and isinstance(value, bool)):
-            raise CliError(f"--set {key}: expected {type(default).__name__}, got {value!r}")
-        return value
-    if isinstance(default, int):
-        if not isinstance(value, int):
-            raise CliError(f"--set {key}: expected an integer, got {value!r}")
-        if value < (0 if key == "prefill" else 1):
-            raise CliError(f"--set {key}: must be >= {0 if key == 'prefill' else 1}, got {value}")
-        return value
-    if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
-        raise CliError(f"--set {key}: expected a finite number >= 0, got {value!r}")
-    if key in UNIT_INTERVAL and value > 1:
-        raise CliError(f"--set {key}: must be in [0, 1], got {value}")
-    return float(value)
-
-
 def cmd_train(args) -> int:
     from l2s.world_model import train
+    from l2s.world_model.config import ConfigError, WMConfig
 
     overrides = {}
     for item in args.set or []:
@@ -233,17 +210,13 @@ def cmd_train(args) -> int:
             overrides[key] = json.loads(value)
         except json.JSONDecodeError:
             raise CliError(f"--set {key}: value must be a JSON number/bool, got {value!r}") from None
-    from l2s.world_model.config import WMConfig
-
-    defaults = WMConfig().to_dict()
-    unknown = set(overrides) - set(defaults)
-    if unknown:
-        raise CliError(f"--set: unknown setting(s) {sorted(unknown)}")
-    for key, value in overrides.items():
-        overrides[key] = _config_value(key, value, defaults[key])
+    try:
+        config = WMConfig().with_overrides(overrides)       # the config checks the values
+    except ConfigError as exc:
+        raise CliError(f"--set {exc}" if exc.field else f"--set: {exc}") from None
     if args.minutes <= 0:
         raise CliError(f"--minutes must be positive, got {args.minutes}")
-    train.main(args.minutes, args.out, args.device, args.seed, args.resume, overrides)
+    train.main(args.minutes, args.out, args.device, args.seed, args.resume, config)
     return 0
 
 
@@ -325,7 +298,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--setting", default="RL", help="env: the planner setting")
     b.add_argument("--steps", type=int, default=5000, help="env: timed steps")
     b.add_argument("--n", type=int, default=300, help="stack: suite size")
-    b.add_argument("--checkpoint", default="checkpoints/default")
+    b.add_argument("--checkpoint", default=DEFAULT_CHECKPOINT)
     b.add_argument("--device", default=None, help="world-model: cpu or cuda")
     b.set_defaults(func=cmd_bench)
 
@@ -336,7 +309,7 @@ def build_parser() -> argparse.ArgumentParser:
             q.add_argument("--suite", default="test")
             q.add_argument("--n", type=int, default=300)
             q.add_argument("--seed", type=int, default=0)
-        q.add_argument("--checkpoint", default="checkpoints/default",
+        q.add_argument("--checkpoint", default=DEFAULT_CHECKPOINT,
                        help="world-model checkpoint for RL settings")
         q.add_argument("--device", default=None, help="cpu or cuda (default: cuda if present)")
         q.add_argument("--tracking", default="perfect", choices=["perfect", "single_track"])
@@ -385,7 +358,7 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--logs", default="artifacts/logs", help="per-service log files")
     up.add_argument("--simulators", type=int, default=1)
     up.add_argument("--planners", type=int, default=1)
-    up.add_argument("--checkpoint", default="checkpoints/default")
+    up.add_argument("--checkpoint", default=DEFAULT_CHECKPOINT)
     up.set_defaults(func=cmd_up)
 
     dm = sub.add_parser("demo", help="run a short suite through the HTTP API and print the table")

@@ -62,6 +62,8 @@ def test_eval_errors_are_clear():
     (["train", "--minutes", "1", "--out", "x", "--set", "envs=0"], "--set envs: must be >= 1"),
     (["train", "--minutes", "1", "--out", "x", "--set", 'hidden="x"'], "expected an integer"),
     (["train", "--minutes", "1", "--out", "x", "--set", "gamma=1.5"], "must be in [0, 1]"),
+    (["train", "--minutes", "1", "--out", "x", "--set", "nope=1"],
+     "--set: unknown setting(s) ['nope']"),
     (["scenarios", "export", "--n", "-1", "--out", "x"], "--n must be in [1, 100000]"),
     (["eval", "--setting", "B125", "--seed", "-1", "--n", "2"], "--seed must be >= 0"),
     (["eval", "--setting", "B125", "--scenario", "test:-1:0"], "must be >= 0"),

@@ -1,9 +1,18 @@
 """The shipped agent: its goals are pinned (taken before the observation spec replaced the
 simulator's feature tables in the model), and it is found from any working directory."""
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
+from l2s.world_model.checkpoints import DEFAULT_CHECKPOINT
 from l2s.world_model.inference import BatchProposer
+
+REPO = Path(__file__).resolve().parents[1]
 
 # goals (d, s_dot, tau) for three runs over five cycles of `synthetic_observations(7)`
 PINNED_GOALS = [
@@ -40,7 +49,26 @@ def synthetic_observations(seed: int, runs: int = 3, cycles: int = 5) -> list[li
 
 @pytest.mark.parametrize("compiled", [True, False])
 def test_the_shipped_checkpoint_gives_the_pinned_goals(compiled):
-    proposer = BatchProposer("checkpoints/default", "cpu", compiled=compiled)
+    proposer = BatchProposer(DEFAULT_CHECKPOINT, "cpu", compiled=compiled)
     for cycle, observations in enumerate(synthetic_observations(7)):
         goals = proposer.propose(["a", "b", "c"], observations, [cycle == 0] * 3)
         assert goals == pytest.approx(np.array(PINNED_GOALS[cycle]), abs=1e-5)
+
+
+def test_the_default_checkpoint_is_found_from_the_package():
+    assert os.path.isabs(DEFAULT_CHECKPOINT)
+    assert Path(DEFAULT_CHECKPOINT) == REPO / "checkpoints" / "default"
+    assert (Path(DEFAULT_CHECKPOINT) / "model.pt").is_file()
+
+
+def test_an_rl_setting_runs_from_any_working_directory(tmp_path):
+    """`l2s render --setting RL2` outside the repository finds the shipped agent."""
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    env.pop("L2S_CHECKPOINT", None)
+    proc = subprocess.run([sys.executable, "-m", "l2s.cli", "render", "--setting", "RL2",
+                           "--scenario", "test:0:1", "--out", "run.png", "--device", "cpu"],
+                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert (tmp_path / "run.png").read_bytes()[:4] == b"\x89PNG"
+    summary = json.loads(proc.stdout.splitlines()[0])
+    assert summary["setting"] == "RL2"

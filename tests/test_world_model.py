@@ -3,11 +3,12 @@ import pytest
 import torch
 
 from l2s.sim import observation as om
+from l2s.world_model.build import build
 from l2s.world_model.config import WMConfig
+from l2s.world_model.device import select_device, to_torch
 from l2s.world_model.nets import TwoHot, symexp, symlog
 from l2s.world_model.replay import FIELDS, Replay
 from l2s.world_model.sets import (SORT_KEYS, SetDecoder, SetEncoder, canonical_order)
-from l2s.world_model.train import build, select_device, to_torch
 
 TINY = WMConfig(hidden=32, deter=32, stoch=4, classes=4, set_embed=16, batch=4, seq=8,
                 horizon=5, imag_starts=16, envs=2)
@@ -189,6 +190,7 @@ def test_world_model_service_refuses_a_misshapen_observation_alone():
     """A wrongly shaped observation is dropped on arrival; it never reaches (and fails) the
     batch the other runs' observations share."""
     from l2s.net import wire
+    from l2s.world_model.checkpoints import DEFAULT_CHECKPOINT
     from l2s.world_model.inference import OBS_KEYS
     from l2s.world_model.replay import FIELDS
     from services.world_model.service import WorldModelService
@@ -199,7 +201,7 @@ def test_world_model_service_refuses_a_misshapen_observation_alone():
         def __getattr__(self, _name):
             return lambda *a, **k: None
 
-    svc = WorldModelService(QuietBus(), "checkpoints/default", "cpu")
+    svc = WorldModelService(QuietBus(), DEFAULT_CHECKPOINT, "cpu")
     good = {k: np.zeros(*FIELDS[k]) for k in OBS_KEYS}
     msg = lambda obs: {"run_id": "r", "cycle": 0, "setting": "RL2", "planner": "p",  # noqa: E731
                        "is_first": True, "obs": obs}

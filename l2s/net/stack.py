@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from l2s.net.bus import open_router
+from l2s.world_model.checkpoints import DEFAULT_CHECKPOINT
 
 SERVICES = ("simulator", "planner", "world_model", "gateway")
 
@@ -55,7 +56,7 @@ class Stack:
     simulators: int = 1
     planners: int = 1
     world_model: bool = True
-    checkpoint: str = "checkpoints/default"
+    checkpoint: str = DEFAULT_CHECKPOINT
     api_token: str | None = None
     zenoh_mode: str = "peer"     # peers find each other through the router and connect directly
     extra_env: dict = field(default_factory=dict)

@@ -13,6 +13,7 @@ import numpy as np
 from gymnasium import spaces
 
 from l2s.core.action import ACTION_HIGH, ACTION_LOW
+from l2s.core.observation_spec import CLIP, MASK_DTYPE, ObservationSpec
 from l2s.planner.planner import Planner
 from l2s.sim import observation as om
 from l2s.sim.episode import Episode, EpisodeConfig
@@ -20,15 +21,12 @@ from l2s.sim.generator import generate_scenario
 from l2s.sim.scenario import Scenario
 
 
-def observation_space() -> spaces.Dict:
-    box = lambda shape: spaces.Box(-om.CLIP, om.CLIP, shape=shape, dtype=np.float32)  # noqa: E731
+def observation_space(spec: ObservationSpec = om.SPEC) -> spaces.Dict:
+    """Features as Boxes in [-CLIP, CLIP], masks as MultiBinary, shapes from the spec."""
     return spaces.Dict({
-        "ego": box((len(om.EGO_FEATURES),)),
-        "obstacles": box((om.MAX_OBSTACLES, len(om.OBSTACLE_FEATURES))),
-        "obstacles_mask": spaces.MultiBinary(om.MAX_OBSTACLES),
-        "lanelets": box((om.MAX_LANELETS, len(om.LANELET_FEATURES))),
-        "lanelets_mask": spaces.MultiBinary(om.MAX_LANELETS),
-    })
+        key: spaces.MultiBinary(shape[0]) if dtype == MASK_DTYPE
+        else spaces.Box(-CLIP, CLIP, shape=shape, dtype=dtype)
+        for key, (shape, dtype) in spec.fields().items()})
 
 
 def training_config(setting: str = "RL") -> EpisodeConfig:

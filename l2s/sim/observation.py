@@ -1,57 +1,24 @@
 """The structured observation O_t = [ego vector, obstacle set, lanelet set] (paper eq. 1).
 
 Everything is in curvilinear coordinates around Gamma and scaled to roughly [-1, 1] by the
-constants in the tables below (docs/simulator.md repeats them). Sets have a variable number
-of elements, padded to a fixed maximum with a mask; elements are ordered by distance to the
-ego (nearest first), which matters only for padding, not for the permutation-invariant
+feature tables of `l2s.core.observation_spec` (docs/simulator.md repeats them), the spec that
+also fixes the keys, shapes and dtypes the arrays here are allocated with. Sets have a variable
+number of elements, padded to a fixed maximum with a mask; elements are ordered by distance to
+the ego (nearest first), which matters only for padding, not for the permutation-invariant
 encoders. The reward r_t travels beside the observation (env step return, wire message).
 """
 from __future__ import annotations
 
 import numpy as np
 
-EGO_FEATURES = (  # (name, scale): feature = raw / scale
-    ("progress", 1.0),          # s / s_goal_lo
-    ("d", 5.0),                 # lateral offset from Gamma [m]
-    ("s_dot", 15.0),            # [m/s]
-    ("d_dot", 5.0),             # [m/s]
-    ("s_ddot", 10.0),           # [m/s^2]
-    ("d_ddot", 10.0),           # [m/s^2]
-    ("heading_rel", 0.5),       # psi - theta_Gamma [rad]
-    ("kappa_here", 0.05),       # curvature of Gamma at s [1/m]
-    ("kappa_ahead", 0.05),      # curvature of Gamma at s + 20 m [1/m]
-    ("room_left", 5.0),         # d_left(s) - d [m]
-    ("room_right", 5.0),        # d - d_right(s) [m]
-    ("to_goal", 100.0),         # s_goal_lo - s [m]
-    ("time_left", 30.0),        # time limit - t [s]
-    ("desired_speed", 15.0),    # [m/s]
-)
-OBSTACLE_FEATURES = (
-    ("ds", 50.0),               # s_obs - s_ego [m]
-    ("d", 5.0),                 # lateral offset of the obstacle centre [m]
-    ("ds_dot", 15.0),           # s_dot_obs - s_dot_ego [m/s]
-    ("d_dot", 5.0),             # [m/s]
-    ("heading_rel", 0.5),       # obstacle heading - theta_Gamma [rad]
-    ("length", 5.0),            # [m]
-    ("width", 2.0),             # [m]
-    ("ds_1s5", 50.0),           # predicted s_obs(t + 1.5 s) - s_ego [m]
-    ("d_1s5", 5.0),             # predicted d_obs(t + 1.5 s) [m]
-)
-LANELET_FEATURES = (
-    ("ds_start", 50.0),         # lanelet piece start - s_ego along Gamma [m]
-    ("ds_end", 50.0),           # lanelet piece end - s_ego [m]
-    ("d_start", 5.0),           # centre offset at the start [m]
-    ("d_end", 5.0),             # centre offset at the end [m]
-    ("width", 5.0),             # mean width [m]
-    ("direction", 1.0),         # +1 same direction as Gamma, -1 opposite
-    ("on_route", 1.0),          # 1 if Gamma runs inside this lanelet piece
-)
-MAX_OBSTACLES = 8
-MAX_LANELETS = 8
+from l2s.core.observation_spec import (CLIP, EGO_FEATURES, FEATURE_DTYPE,  # noqa: F401
+                                       LANELET_FEATURES, MAX_LANELETS, MAX_OBSTACLES,
+                                       OBSERVATION, OBSTACLE_FEATURES)
+
+SPEC = OBSERVATION              # the spec the builders below fill
 OBS_WINDOW = (-30.0, 80.0)      # s range (relative to the ego) an obstacle must be in
 LANE_WINDOW = (-20.0, 60.0)
 LANE_PIECE = 25.0               # lanelets are cut into pieces of at most this length
-CLIP = 10.0
 
 EGO_SCALE = np.array([s for _, s in EGO_FEATURES])
 OBSTACLE_SCALE = np.array([s for _, s in OBSTACLE_FEATURES])
@@ -95,20 +62,19 @@ def ego_vector(ego_state, path, road, goal, t, time_limit, desired_speed,
     raw = np.array([s / max(goal.s_lo, 1.0), d, s_dot, d_dot, s_ddot, d_ddot, heading_rel,
                     k_here, k_ahead, left[0] - d, d - right[0], goal.s_lo - s,
                     time_limit - t, desired_speed])
-    return np.clip(raw / EGO_SCALE, -CLIP, CLIP).astype(np.float32)
+    return np.clip(raw / EGO_SCALE, -CLIP, CLIP).astype(FEATURE_DTYPE)
 
 
 def obstacle_set(ego_s, ego_s_dot, obs_sd, obs_sd_dot, obs_rel_heading, obs_sd_future,
                  dims, present) -> tuple[np.ndarray, np.ndarray]:
-    """Obstacle elements (MAX_OBSTACLES, 9) and mask from precomputed per-step arrays."""
+    """Obstacle elements (max_obstacles, 9) and mask from precomputed per-step arrays."""
     ds = obs_sd[:, 0] - ego_s
     keep = present & (ds >= OBS_WINDOW[0]) & (ds <= OBS_WINDOW[1])
     idx = np.flatnonzero(keep)
-    feats = np.zeros((MAX_OBSTACLES, len(OBSTACLE_FEATURES)), dtype=np.float32)
-    mask = np.zeros(MAX_OBSTACLES, dtype=np.int8)
+    feats, mask = SPEC.zeros("obstacles"), SPEC.zeros("obstacles_mask")
     if idx.size:
         dist = np.hypot(ds[idx], obs_sd[idx, 1])
-        idx = idx[np.argsort(dist, kind="stable")][:MAX_OBSTACLES]
+        idx = idx[np.argsort(dist, kind="stable")][:SPEC.max_obstacles]
         raw = np.column_stack([
             ds[idx], obs_sd[idx, 1], obs_sd_dot[idx, 0] - ego_s_dot, obs_sd_dot[idx, 1],
             obs_rel_heading[idx], dims[idx, 0], dims[idx, 1],
@@ -119,15 +85,14 @@ def obstacle_set(ego_s, ego_s_dot, obs_sd, obs_sd_dot, obs_rel_heading, obs_sd_f
 
 
 def lanelet_set(ego_s, pieces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    feats = np.zeros((MAX_LANELETS, len(LANELET_FEATURES)), dtype=np.float32)
-    mask = np.zeros(MAX_LANELETS, dtype=np.int8)
+    feats, mask = SPEC.zeros("lanelets"), SPEC.zeros("lanelets_mask")
     if pieces.shape[0]:
         a = pieces[:, 0] - ego_s
         b = pieces[:, 1] - ego_s
         keep = np.flatnonzero((b >= LANE_WINDOW[0]) & (a <= LANE_WINDOW[1]))
         if keep.size:
             centre = np.abs(0.5 * (a[keep] + b[keep]))
-            keep = keep[np.lexsort((np.abs(pieces[keep, 2]), centre))][:MAX_LANELETS]
+            keep = keep[np.lexsort((np.abs(pieces[keep, 2]), centre))][:SPEC.max_lanelets]
             raw = pieces[keep].copy()
             raw[:, 0] -= ego_s
             raw[:, 1] -= ego_s

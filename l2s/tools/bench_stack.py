@@ -24,6 +24,7 @@ import numpy as np
 
 from l2s.net.stack import Stack
 from l2s.core.results import write_json
+from l2s.world_model.checkpoints import DEFAULT_CHECKPOINT
 
 
 def _port() -> int:
@@ -67,7 +68,7 @@ def _wait(http: httpx.Client, url: str, suite_id: str, progress) -> dict:
 
 
 def run(setting: str = "RL2", n: int = 300, seed: int = 0, latency_runs: int = 20,
-        checkpoint: str = "checkpoints/default", progress=print) -> dict:
+        checkpoint: str = DEFAULT_CHECKPOINT, progress=print) -> dict:
     tmp = Path(tempfile.mkdtemp(prefix="l2s-bench-"))
     stack = Stack(zenoh_port=_port(), http_port=_port(), db_path=str(tmp / "bench.db"),
                   log_dir=str(tmp / "logs"), checkpoint=checkpoint,

@@ -14,17 +14,25 @@ import numpy as np
 import torch
 
 from l2s.core.action import from_unit
+from l2s.core.observation_spec import OBS_KEYS, OBSERVATION, ObservationSpec
+from l2s.world_model.build import build
+from l2s.world_model.checkpoints import DEFAULT_CHECKPOINT  # noqa: F401 - re-exported
 from l2s.world_model.config import WMConfig
-from l2s.world_model.replay import FIELDS
+from l2s.world_model.device import select_device
 from l2s.world_model.rssm import RSSM
-from l2s.world_model.train import build, select_device
 
-OBS_KEYS = ("ego", "obstacles", "obstacles_mask", "lanelets", "lanelets_mask")
 _WARM_UP = "\0warm-up"          # a run id no caller uses
 
 
 class CheckpointError(ValueError):
     """A checkpoint directory that is missing or unreadable."""
+
+
+def checkpoint_spec(blob: dict) -> ObservationSpec:
+    """The observation spec a checkpoint was trained with (older ones record none: they were
+    all trained on the simulator's observation)."""
+    return ObservationSpec.from_dict(blob["observation"]) if "observation" in blob \
+        else OBSERVATION
 
 
 def load_checkpoint(path: str, device=None):
@@ -36,7 +44,7 @@ def load_checkpoint(path: str, device=None):
     try:
         blob = torch.load(file, map_location=dev, weights_only=False)
         cfg = WMConfig(**blob["config"])
-        wm, ac = build(cfg, dev)
+        wm, ac = build(cfg, dev, checkpoint_spec(blob))
         wm.load_state_dict(blob["wm"])
         ac.load_state_dict(blob["ac"])
     except Exception as exc:    # noqa: BLE001 - whatever torch.load meets in a bad file
@@ -80,6 +88,7 @@ class BatchProposer:
     def __init__(self, path: str, device=None, compiled: bool = True):
         self.wm, self.ac, self.cfg, self.device, self.checkpoint_id, self.counters = \
             load_checkpoint(path, device)
+        self.spec = self.wm.spec          # what arriving observations must match
         self.step = _FilterStep(self.wm, self.ac).eval()
         self.compiled = compiled
         self._traced: dict[tuple, torch.jit.ScriptModule] = {}
@@ -94,7 +103,7 @@ class BatchProposer:
         """Trace and optimise the step on an empty observation before serving: the first
         call traces (~0.2 s) and the second optimises (~15 ms), which a live run's first
         cycles would otherwise wait for."""
-        obs = {k: np.zeros(*FIELDS[k]) for k in OBS_KEYS}
+        obs = {k: self.spec.zeros(k) for k in OBS_KEYS}
         for first in (True, False, False):
             self.propose([_WARM_UP], [obs], [first])
         self.drop(_WARM_UP)

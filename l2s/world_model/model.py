@@ -1,6 +1,7 @@
 """The world model: encoders (ego MLP + two set autoencoders), RSSM, decoders and heads.
 
-Observations follow services/simulator/observation.py. Decoders reconstruct the ego vector
+Input sizes come from the observation spec the model is given (`l2s.core.observation_spec`;
+the simulator builds its observations to the same spec). Decoders reconstruct the ego vector
 and both sets (cardinality and elements) from the model state s = [h, z]; the reward head
 is a two-hot symlog regression, the continue head a Bernoulli. The loss is
 L = beta_pred L_pred + beta_dyn L_dyn + beta_rep L_rep (DreamerV3, free bits on the KLs).
@@ -11,30 +12,28 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from l2s.sim import observation as om
+from l2s.core.observation_spec import ObservationSpec
 from l2s.world_model.config import WMConfig
 from l2s.world_model.nets import MLP, TwoHot, symlog
 from l2s.world_model.rssm import RSSM
 from l2s.world_model.sets import SORT_KEYS, SetDecoder, SetEncoder
 
-EGO = len(om.EGO_FEATURES)
-OBS_F, LANE_F = len(om.OBSTACLE_FEATURES), len(om.LANELET_FEATURES)
-SETS = {"obstacles": (OBS_F, om.MAX_OBSTACLES), "lanelets": (LANE_F, om.MAX_LANELETS)}
-
 
 class WorldModel(nn.Module):
-    def __init__(self, cfg: WMConfig):
+    def __init__(self, cfg: WMConfig, spec: ObservationSpec):
         super().__init__()
-        self.cfg = cfg
-        h = cfg.hidden
-        self.ego_enc = MLP(EGO, h, h, layers=2)
+        self.cfg, self.spec = cfg, spec
+        self.sets = spec.sets()                 # key -> (features, max elements)
+        h, ego = cfg.hidden, spec.ego_features
+        self.ego_enc = MLP(ego, h, h, layers=2)
         self.set_enc = nn.ModuleDict({k: SetEncoder(f, n, SORT_KEYS[k], 64, cfg.set_embed)
-                                      for k, (f, n) in SETS.items()})
-        embed = h + 2 * cfg.set_embed
+                                      for k, (f, n) in self.sets.items()})
+        embed = h + len(self.sets) * cfg.set_embed
         self.rssm = RSSM(cfg, embed)
         feat = self.rssm.feat_size
-        self.ego_dec = MLP(feat, EGO, h, layers=2)
-        self.set_dec = nn.ModuleDict({k: SetDecoder(feat, f, n, 64) for k, (f, n) in SETS.items()})
+        self.ego_dec = MLP(feat, ego, h, layers=2)
+        self.set_dec = nn.ModuleDict({k: SetDecoder(feat, f, n, 64)
+                                      for k, (f, n) in self.sets.items()})
         self.reward = MLP(feat, 63, h, layers=2, zero_out=True)
         self.cont = MLP(feat, 1, h, layers=2)
         self.twohot = TwoHot(63)
@@ -46,7 +45,7 @@ class WorldModel(nn.Module):
 
     def encode(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         parts = [self.ego_enc(symlog(obs["ego"]))]
-        for k in SETS:
+        for k in self.sets:
             x, m = obs[k], obs[f"{k}_mask"]
             flat_x = x.reshape(-1, *x.shape[-2:])
             flat_m = m.reshape(-1, m.shape[-1])
@@ -73,7 +72,7 @@ class WorldModel(nn.Module):
         feat = RSSM.feat(post)
         terms = {}
         terms["ego"] = ((self.ego_dec(feat) - symlog(batch["ego"])) ** 2).sum(-1)
-        for k in SETS:
+        for k in self.sets:
             card, elems = self.set_dec[k](feat)
             ce, se = SetDecoder.loss(card, elems, batch[k], batch[f"{k}_mask"], SORT_KEYS[k])
             terms[f"{k}_card"] = ce
@@ -94,7 +93,7 @@ class WorldModel(nn.Module):
         from l2s.world_model.nets import symexp
 
         out = {"ego": symexp(self.ego_dec(feat))}
-        for k in SETS:
+        for k in self.sets:
             card, elems = self.set_dec[k](feat)
             out[k], out[f"{k}_mask"] = SetDecoder.decode(card, elems)
             out[f"{k}_card_logits"] = card

@@ -8,14 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from l2s.sim import observation as om
+from l2s.core.observation_spec import OBSERVATION, ObservationSpec
 
-FIELDS = {
-    "ego": ((len(om.EGO_FEATURES),), np.float32),
-    "obstacles": ((om.MAX_OBSTACLES, len(om.OBSTACLE_FEATURES)), np.float32),
-    "obstacles_mask": ((om.MAX_OBSTACLES,), np.float32),
-    "lanelets": ((om.MAX_LANELETS, len(om.LANELET_FEATURES)), np.float32),
-    "lanelets_mask": ((om.MAX_LANELETS,), np.float32),
+STEP_FIELDS = {          # stored beside the observation
     "action": ((3,), np.float32),
     "reward": ((), np.float32),
     "cont": ((), np.float32),
@@ -23,12 +18,23 @@ FIELDS = {
 }
 
 
+def replay_fields(spec: ObservationSpec) -> dict[str, tuple[tuple[int, ...], type]]:
+    """(shape, dtype) of everything a record holds: the spec's observation keys (masks too,
+    as float32: the model reads floats) and the step fields."""
+    return {**{k: (shape, np.float32) for k, shape in spec.shapes().items()}, **STEP_FIELDS}
+
+
+FIELDS = replay_fields(OBSERVATION)
+
+
 class Replay:
-    def __init__(self, streams: int, capacity: int, seed: int = 0):
+    def __init__(self, streams: int, capacity: int, seed: int = 0,
+                 spec: ObservationSpec = OBSERVATION):
         self.streams = streams
         self.cap = max(capacity // streams, 64)
+        self.fields = replay_fields(spec)
         self.data = {k: np.zeros((streams, self.cap, *shape), dtype)
-                     for k, (shape, dtype) in FIELDS.items()}
+                     for k, (shape, dtype) in self.fields.items()}
         self.pos = np.zeros(streams, np.int64)
         self.count = np.zeros(streams, np.int64)
         self.rng = np.random.default_rng(seed)
@@ -38,7 +44,7 @@ class Replay:
 
     def add(self, stream: int, record: dict) -> None:
         p = self.pos[stream]
-        for k in FIELDS:
+        for k in self.fields:
             self.data[k][stream, p] = record[k]
         self.pos[stream] = (p + 1) % self.cap
         self.count[stream] = min(self.count[stream] + 1, self.cap)
@@ -48,13 +54,14 @@ class Replay:
         if ok.size == 0:
             raise ValueError("not enough data in replay for one window")
         streams = self.rng.choice(ok, batch)
-        out = {k: np.empty((batch, length, *shape), dtype) for k, (shape, dtype) in FIELDS.items()}
+        out = {k: np.empty((batch, length, *shape), dtype)
+               for k, (shape, dtype) in self.fields.items()}
         for b, s in enumerate(streams):
             n = self.count[s]
             oldest = (self.pos[s] - n) % self.cap
             start = (oldest + self.rng.integers(0, n - length + 1)) % self.cap
             idx = (start + np.arange(length)) % self.cap
-            for k in FIELDS:
+            for k in self.fields:
                 out[k][b] = self.data[k][s, idx]
         out["is_first"][:, 0] = 1.0     # every window starts from the initial state
         return out
@@ -67,5 +74,5 @@ class Replay:
             if z["pos"].shape[0] != self.streams or z["ego"].shape[1] != self.cap:
                 raise ValueError(f"{path}: replay shape does not match this configuration")
             self.pos, self.count = z["pos"], z["count"]
-            for k in FIELDS:
+            for k in self.fields:
                 self.data[k] = z[k]

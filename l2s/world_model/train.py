@@ -16,46 +16,71 @@ import shlex
 import sys
 import time
 from collections import deque
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass
 
 import numpy as np
 import torch
 
 from l2s.core.action import from_unit
+from l2s.core.observation_spec import OBS_KEYS
 from l2s.planner.buffers import set_planner_threads
+from l2s.sim import observation as om
 from l2s.sim.env import BatchedEnv, training_config
 from l2s.sim.generator import generate_scenario
-from l2s.world_model.agent import INIT_MEAN, ActorCritic
+from l2s.world_model.agent import INIT_MEAN
+from l2s.world_model.build import build
 from l2s.world_model.config import WMConfig
-from l2s.world_model.model import WorldModel
+from l2s.world_model.device import select_device, to_torch
 from l2s.world_model.replay import Replay
 from l2s.world_model.rssm import RSSM
 
 CHECKPOINT_EVERY_S = 300.0
 FINAL_SAVE_RESERVE_S = 15.0      # stop this early so the final checkpoint fits the budget
 LOG_EVERY_S = 30.0
-OBS_KEYS = ("ego", "obstacles", "obstacles_mask", "lanelets", "lanelets_mask")
 
 
-def select_device(name: str | None) -> torch.device:
-    """cuda when asked for or available (never hard-coded); a clear error if absent."""
-    if name in (None, "", "auto"):
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name == "cuda" and not torch.cuda.is_available():
-        raise ValueError("device: cuda requested but torch sees no CUDA device")
-    if name not in ("cpu", "cuda") and not name.startswith("cuda:"):
-        raise ValueError(f"device must be cpu or cuda, got {name!r}")
-    return torch.device(name)
+@dataclass
+class Rollout:
+    """What the batched environments carry from one step to the next: the observation, the
+    posterior state that filtered it, the previous action (zero after a reset), is_first."""
+    obs: dict[str, np.ndarray]
+    state: dict[str, torch.Tensor]
+    prev: torch.Tensor
+    is_first: np.ndarray
 
 
-def to_torch(batch: dict[str, np.ndarray], device) -> dict[str, torch.Tensor]:
-    return {k: torch.as_tensor(v, device=device) for k, v in batch.items()}
+class TrainLog:
+    """train_log.csv, appended to on resume; the header is written with the first row."""
+
+    def __init__(self, path: str, append: bool):
+        self.fh = open(path, "a" if append else "w", newline="")
+        self.header = not append
+        self.writer: csv.DictWriter | None = None
+
+    def write(self, row: dict) -> None:
+        if self.writer is None:
+            self.writer = csv.DictWriter(self.fh, fieldnames=list(row))
+            if self.header:
+                self.writer.writeheader()
+        self.writer.writerow(row)
+        self.fh.flush()
+
+    def close(self) -> None:
+        self.fh.close()
 
 
-def build(cfg: WMConfig, device) -> tuple[WorldModel, ActorCritic]:
-    wm = WorldModel(cfg).to(device)
-    ac = ActorCritic(cfg, wm.rssm.feat_size).to(device)
-    return wm, ac
+class Every:
+    """Due once per period of wall-clock time (log rows, checkpoints), or when forced; the
+    period restarts whenever it was due."""
+
+    def __init__(self, period_s: float):
+        self.period_s, self.last = period_s, time.time()
+
+    def due(self, now: float, force: bool = False) -> bool:
+        if force or now - self.last >= self.period_s:
+            self.last = now
+            return True
+        return False
 
 
 class Trainer:
@@ -64,15 +89,16 @@ class Trainer:
         self.cfg, self.out, self.seed, self.minutes = cfg, out, seed, minutes
         self.t_start = time.time()        # the budget covers set-up (scenario pool) too
         self.device = select_device(device)
+        self.spec = om.SPEC                 # the observation the environments build
         torch.manual_seed(seed)
         np.random.seed(seed)
         torch.set_num_threads(max(1, os.cpu_count() or 1))
         set_planner_threads(1)
-        self.wm, self.ac = build(cfg, self.device)
+        self.wm, self.ac = build(cfg, self.device, self.spec)
         self.opt_wm = torch.optim.Adam(self.wm.parameters(), cfg.lr_model, eps=1e-8)
         self.opt_actor = torch.optim.Adam(self.ac.actor.parameters(), cfg.lr_actor, eps=1e-5)
         self.opt_critic = torch.optim.Adam(self.ac.critic.parameters(), cfg.lr_critic, eps=1e-5)
-        self.replay = Replay(cfg.envs, cfg.replay_capacity, seed)
+        self.replay = Replay(cfg.envs, cfg.replay_capacity, seed, self.spec)
         t0 = time.time()
         pool = [generate_scenario("train", seed, i).prepare() for i in range(cfg.scenario_pool)]
         print(f"generated {len(pool)} train scenarios in {time.time() - t0:.1f} s",
@@ -92,7 +118,7 @@ class Trainer:
     # ---------------------------------------------------------------- state
     def save(self) -> None:
         torch.save({"wm": self.wm.state_dict(), "ac": self.ac.state_dict(),
-                    "config": self.cfg.to_dict(),
+                    "config": self.cfg.to_dict(), "observation": self.spec.to_dict(),
                     "counters": {"env_steps": self.env_steps, "updates": self.updates,
                                  "episodes": self.episodes, "elapsed_s": self.elapsed()},
                     "seed": self.seed}, os.path.join(self.out, "model.pt"))
@@ -175,7 +201,8 @@ class Trainer:
         return post, action
 
     def run(self, resume: bool = False) -> None:
-        cfg = self.cfg
+        """Collect a step in every environment, do the updates the train ratio owes, log and
+        checkpoint when due; until the budget is spent, then a final checkpoint."""
         if resume:
             self.load()
             print(f"resumed at {self.env_steps} env steps, {self.updates} updates, "
@@ -183,73 +210,88 @@ class Trainer:
         with open(os.path.join(self.out, "command.txt"), "w") as fh:
             fh.write(self.command + "\n")
         log_path = os.path.join(self.out, "train_log.csv")
-        new_log = not (resume and os.path.exists(log_path))
-        log_fh = open(log_path, "w" if new_log else "a", newline="")
-        writer = None
-        obs = self.envs.reset()
-        n = cfg.envs
-        state = self.wm.rssm.initial(n, self.device)
-        prev = torch.zeros(n, 3, device=self.device)
-        is_first = np.ones(n)
-        for i in range(n):
-            self._record(i, {k: obs[k][i] for k in OBS_KEYS}, np.zeros(3), 0.0, 1.0, 1.0)
-        last_log = last_ckpt = time.time()
+        log = TrainLog(log_path, append=resume and os.path.exists(log_path))
+        rollout = self.start_rollout()
+        log_every, checkpoint_every = Every(LOG_EVERY_S), Every(CHECKPOINT_EVERY_S)
         metrics: dict = {}
         budget = max(self.minutes * 60.0 - FINAL_SAVE_RESERVE_S, 1.0)
         try:
             while self.elapsed() < budget:
-                if len(self.replay) < cfg.prefill:
-                    action = torch.as_tensor(self.rng.normal(0, 0.15, (n, 3))
-                                             + INIT_MEAN, dtype=torch.float32)
-                    state, _ = self.policy(obs, state, prev, is_first)
-                else:
-                    state, action = self.policy(obs, state, prev, is_first)
-                a_np = action.cpu().numpy().clip(-1, 1)
-                obs_next, rew, term, trunc, infos = self.envs.step(from_unit(a_np))
-                self.env_steps += n
-                is_first = np.zeros(n)
-                for i, info in enumerate(infos):
-                    self.ep_return[i] += rew[i]
-                    self.ep_len[i] += 1
-                    self.ep_feasible[i] += info["stats"]["counts"]["feasible"]
-                    this = {k: obs_next[k][i] for k in OBS_KEYS}
-                    if term[i] or trunc[i]:
-                        self._record(i, info["final_observation"], a_np[i], rew[i],
-                                     0.0 if term[i] else 1.0, 0.0)
-                        self._record(i, this, np.zeros(3), 0.0, 1.0, 1.0)
-                        self.recent.append((info["outcome"], self.ep_return[i], self.ep_len[i],
-                                            self.ep_feasible[i] / max(self.ep_len[i], 1)))
-                        self.episodes += 1
-                        self.ep_return[i] = self.ep_len[i] = self.ep_feasible[i] = 0
-                        is_first[i] = 1.0
-                    else:
-                        self._record(i, this, a_np[i], rew[i], 1.0, 0.0)
-                obs = obs_next
-                prev = torch.as_tensor(a_np, device=self.device) * torch.as_tensor(
-                    1.0 - is_first, device=self.device, dtype=torch.float32).unsqueeze(-1)
-                if len(self.replay) >= cfg.prefill:
-                    owed = self.env_steps * cfg.train_ratio / (cfg.batch * cfg.seq)
-                    while self.updates < owed:
-                        metrics = self.update()
+                rollout = self.collect(rollout)
+                metrics = self.update_as_owed() or metrics
                 now = time.time()
-                if now - last_log >= LOG_EVERY_S or self.elapsed() >= budget:
-                    row = self.log_row(metrics)
-                    if writer is None:
-                        writer = csv.DictWriter(log_fh, fieldnames=list(row))
-                        if new_log:
-                            writer.writeheader()
-                    writer.writerow(row)
-                    log_fh.flush()
-                    print(" ".join(f"{k}={v}" for k, v in row.items() if k in (
-                        "minutes", "env_steps", "updates", "episodes", "success_rate",
-                        "feasible_share", "return", "wm_loss")), file=sys.stderr, flush=True)
-                    last_log = now
-                if now - last_ckpt >= CHECKPOINT_EVERY_S:
+                if log_every.due(now, force=self.elapsed() >= budget):
+                    self.log(log, metrics)
+                if checkpoint_every.due(now):
                     self.save()
-                    last_ckpt = now
         finally:
-            log_fh.close()
+            log.close()
             self.save()
+
+    def start_rollout(self) -> Rollout:
+        """Reset every environment and store the first observations."""
+        n = self.cfg.envs
+        obs = self.envs.reset()
+        for i in range(n):
+            self._record(i, {k: obs[k][i] for k in OBS_KEYS}, np.zeros(3), 0.0, 1.0, 1.0)
+        return Rollout(obs, self.wm.rssm.initial(n, self.device),
+                       torch.zeros(n, 3, device=self.device), np.ones(n))
+
+    def collect(self, r: Rollout) -> Rollout:
+        """One step in every environment: random actions around the initial mean until the
+        replay holds `prefill` steps (the posterior is filtered all the same), then the
+        actor's samples."""
+        n = self.cfg.envs
+        if len(self.replay) < self.cfg.prefill:
+            action = torch.as_tensor(self.rng.normal(0, 0.15, (n, 3)) + INIT_MEAN,
+                                     dtype=torch.float32)
+            state, _ = self.policy(r.obs, r.state, r.prev, r.is_first)
+        else:
+            state, action = self.policy(r.obs, r.state, r.prev, r.is_first)
+        a_np = action.cpu().numpy().clip(-1, 1)
+        obs_next, rew, term, trunc, infos = self.envs.step(from_unit(a_np))
+        self.env_steps += n
+        is_first = np.zeros(n)
+        for i, info in enumerate(infos):
+            this = {k: obs_next[k][i] for k in OBS_KEYS}
+            is_first[i] = self._store(i, info, this, a_np[i], rew[i], term[i], trunc[i])
+        prev = torch.as_tensor(a_np, device=self.device) * torch.as_tensor(
+            1.0 - is_first, device=self.device, dtype=torch.float32).unsqueeze(-1)
+        return Rollout(obs_next, state, prev, is_first)
+
+    def _store(self, i: int, info: dict, obs: dict, action, reward, term, trunc) -> float:
+        """Record environment i's step and keep its episode statistics; at an episode's end
+        the final observation, then the next episode's first. Returns is_first."""
+        self.ep_return[i] += reward
+        self.ep_len[i] += 1
+        self.ep_feasible[i] += info["stats"]["counts"]["feasible"]
+        if not (term or trunc):
+            self._record(i, obs, action, reward, 1.0, 0.0)
+            return 0.0
+        self._record(i, info["final_observation"], action, reward, 0.0 if term else 1.0, 0.0)
+        self._record(i, obs, np.zeros(3), 0.0, 1.0, 1.0)
+        self.recent.append((info["outcome"], self.ep_return[i], self.ep_len[i],
+                            self.ep_feasible[i] / max(self.ep_len[i], 1)))
+        self.episodes += 1
+        self.ep_return[i] = self.ep_len[i] = self.ep_feasible[i] = 0
+        return 1.0
+
+    def update_as_owed(self) -> dict | None:
+        """The updates the train ratio owes for the steps collected so far (none before the
+        prefill); the last update's metrics, None if there was none."""
+        cfg, metrics = self.cfg, None
+        if len(self.replay) >= cfg.prefill:
+            owed = self.env_steps * cfg.train_ratio / (cfg.batch * cfg.seq)
+            while self.updates < owed:
+                metrics = self.update()
+        return metrics
+
+    def log(self, log: TrainLog, metrics: dict) -> None:
+        row = self.log_row(metrics)
+        log.write(row)
+        print(" ".join(f"{k}={v}" for k, v in row.items() if k in (
+            "minutes", "env_steps", "updates", "episodes", "success_rate",
+            "feasible_share", "return", "wm_loss")), file=sys.stderr, flush=True)
 
     def log_row(self, metrics: dict) -> dict:
         rec = list(self.recent)
@@ -303,8 +345,10 @@ class Trainer:
 
 
 def main(minutes: float, out: str, device: str | None, seed: int, resume: bool,
-         overrides: dict | None = None) -> None:
-    cfg = replace(WMConfig(), **(overrides or {}))
+         config: WMConfig | None = None) -> None:
+    """Train with `config` (default WMConfig()); a resumed run keeps the config it started
+    with."""
+    cfg = config or WMConfig()
     command = "l2s train " + " ".join(shlex.quote(a) for a in sys.argv[2:])
     if resume and os.path.exists(os.path.join(out, "config.json")):
         with open(os.path.join(out, "config.json")) as fh:

@@ -3,7 +3,8 @@
 Observations queue up while a forward pass runs; the next pass takes everything queued (up
 to MAX_BATCH) in one call, so latency at low load stays that of batch 1 and throughput grows
 with load. The recurrent state of each run lives here (BatchProposer) and is dropped when the
-run's result is published. Device: $L2S_DEVICE (cpu | cuda; default cuda when present).
+run's result is published. Device: $L2S_DEVICE (cpu | cuda; default cuda when present);
+checkpoint: $L2S_CHECKPOINT (default: the shipped one, found from the package).
 """
 from __future__ import annotations
 
@@ -15,10 +16,11 @@ import time
 import numpy as np
 import torch
 
+from l2s.core.observation_spec import OBS_KEYS, ObservationError
 from l2s.net import wire
 from l2s.net.bus import Bus, env_number, run_keys, run_service
-from l2s.world_model.inference import OBS_KEYS, BatchProposer
-from l2s.world_model.replay import FIELDS
+from l2s.world_model.checkpoints import DEFAULT_CHECKPOINT
+from l2s.world_model.inference import BatchProposer
 
 MAX_BATCH = 64
 
@@ -55,14 +57,10 @@ class WorldModelService:
     def on_observation(self, _key, msg: dict) -> None:
         wire.require(msg, "run_id", "cycle", "setting", "obs", "planner", "is_first")
         if str(msg["setting"]).startswith("RL") and str(msg["run_id"]) not in self.finished:
-            obs = msg["obs"]
-            for k in OBS_KEYS:       # one malformed observation must not fail a whole batch
-                if k not in obs:
-                    raise wire.WireError(f"observation.obs lacks {k}")
-                shape = np.shape(obs[k])
-                if shape != FIELDS[k][0]:
-                    raise wire.WireError(f"observation.obs.{k} has shape {shape}, "
-                                         f"expected {FIELDS[k][0]}")
+            try:                     # one malformed observation must not fail a whole batch
+                self.proposer.spec.check(msg["obs"], "observation.obs")
+            except ObservationError as exc:
+                raise wire.WireError(str(exc)) from None
             msg["_received"] = time.time()
             self.queue.put(("obs", msg))
 
@@ -109,7 +107,7 @@ class WorldModelService:
 def main() -> None:
     run_service("world_model",
                 lambda bus: WorldModelService(bus, os.environ.get("L2S_CHECKPOINT",
-                                                                  "checkpoints/default"),
+                                                                  DEFAULT_CHECKPOINT),
                                               os.environ.get("L2S_DEVICE") or None),
                 lambda: torch.set_num_threads(env_number("L2S_TORCH_THREADS", 1, int,
                                                          minimum=1)))

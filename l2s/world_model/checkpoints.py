@@ -1,0 +1,13 @@
+"""Where the shipped agent lies: found from the package, not from the working directory.
+
+A module without imports beyond `os`, so that the command line can name the default without
+loading torch. The path holds in a checkout and in an editable install; a plain
+`pip install .` copies the package alone, so there (the Docker images) the checkpoint is
+named by `--checkpoint` or $L2S_CHECKPOINT.
+"""
+from __future__ import annotations
+
+import os
+
+REPOSITORY = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+DEFAULT_CHECKPOINT = os.path.join(REPOSITORY, "checkpoints", "default")
