@@ -371,9 +371,16 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+PLANS_IN_PROCESS = ("plan", "eval", "render", "bench")   # `train` and some benches set 1
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        if args.command in PLANS_IN_PROCESS:       # all cores unless $L2S_PLANNER_THREADS
+            from l2s.planner.buffers import set_planner_threads
+
+            set_planner_threads()
         return args.func(args)
     except (CliError, ValueError, FileNotFoundError, StackError) as exc:
         print(f"l2s {args.command}: error: {exc}", file=sys.stderr)

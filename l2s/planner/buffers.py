@@ -26,13 +26,12 @@ def pick(serial, parallel, n: int):
 
 def set_planner_threads(n: int | None = None) -> int:
     """Threads for the parallel kernels: `n`, else $L2S_PLANNER_THREADS, else all cores.
-    Several busy processes on one small machine should each use 1 (numba's pool spins)."""
+    Several busy processes on one small machine should each use 1 (numba's pool spins).
+    Called by each entry point at start-up (services, the command line, training), never on
+    import; numba's setting is per thread, so call it from the thread that plans."""
     if n is None:
         raw = os.environ.get("L2S_PLANNER_THREADS", "").strip()   # services check it properly
         n = (int(raw) if raw.isdigit() else 0) or numba.config.NUMBA_NUM_THREADS
     n = max(1, min(int(n), numba.config.NUMBA_NUM_THREADS))
     numba.set_num_threads(n)
     return n
-
-
-set_planner_threads()
