@@ -9,7 +9,7 @@ Decoder: from a feature vector (the world model state), a categorical over the c
 same canonical order, so reconstruction targets are well defined.
 
 Sort keys (documented in docs/world_model.md): obstacles by metric distance to the ego
-(sqrt((50 ds)^2 + (5 d)^2), the scales of observation.py), ties by d; lanelet pieces by the
+(sqrt((50 ds)^2 + (5 d)^2), the scales of observation_spec.py), ties by d; lanelet pieces by the
 distance of their middle along Gamma, ties by their lateral offset. Padding sorts last.
 All operations are on padded (batch, max_n, features) tensors with masks; no Python loops
 over elements.
