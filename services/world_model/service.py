@@ -3,7 +3,8 @@
 Observations queue up while a forward pass runs; the next pass takes everything queued (up
 to MAX_BATCH) in one call, so latency at low load stays that of batch 1 and throughput grows
 with load. The recurrent state of each run lives here (BatchProposer) and is dropped when the
-run's result is published. Device: $L2S_DEVICE (cpu | cuda; default cuda when present).
+run's result is published. Device: $L2S_DEVICE (cpu | cuda; default cuda when present);
+checkpoint: $L2S_CHECKPOINT (default: the shipped one, found from the package).
 """
 from __future__ import annotations
 
@@ -15,11 +16,12 @@ import time
 import numpy as np
 import torch
 
+from l2s.core.observation_spec import OBS_KEYS
 from l2s.core.setting import needs_goal
 from l2s.net import messages
 from l2s.net.bus import Bus, env_number, run_keys, run_service
-from l2s.world_model.inference import OBS_KEYS, BatchProposer
-from l2s.world_model.replay import FIELDS
+from l2s.world_model.checkpoints import DEFAULT_CHECKPOINT
+from l2s.world_model.inference import BatchProposer
 
 MAX_BATCH = 64
 
@@ -48,7 +50,7 @@ class WorldModelService:
         self.proposer.warm_up()
         self.queue: queue.Queue = queue.Queue()
         self.finished = _RecentSet(4096)
-        self.obs_shapes = {k: FIELDS[k][0] for k in OBS_KEYS}
+        self.obs_shapes = self.proposer.spec.shapes()
         bus.subscribe(run_keys()["observation"], self.on_observation, "observation")
         bus.subscribe(run_keys()["result"],
                       lambda _k, m: self.queue.put(("done", messages.read_result(m))), "result")
@@ -103,7 +105,7 @@ class WorldModelService:
 def main() -> None:
     run_service("world_model",
                 lambda bus: WorldModelService(bus, os.environ.get("L2S_CHECKPOINT",
-                                                                  "checkpoints/default"),
+                                                                  DEFAULT_CHECKPOINT),
                                               os.environ.get("L2S_DEVICE") or None),
                 lambda: torch.set_num_threads(env_number("L2S_TORCH_THREADS", 1, int,
                                                          minimum=1)))
