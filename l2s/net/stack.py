@@ -18,7 +18,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from l2s.net.bus import open_router
-from l2s.world_model.checkpoints import DEFAULT_CHECKPOINT
 
 SERVICES = ("simulator", "planner", "world_model", "gateway")
 
@@ -56,7 +55,7 @@ class Stack:
     simulators: int = 1
     planners: int = 1
     world_model: bool = True
-    checkpoint: str = DEFAULT_CHECKPOINT
+    checkpoint: str | None = None      # None: the world model's own default (the shipped one)
     api_token: str | None = None
     zenoh_mode: str = "peer"     # peers find each other through the router and connect directly
     extra_env: dict = field(default_factory=dict)
@@ -78,9 +77,11 @@ class Stack:
             "L2S_ZENOH_LISTEN": "tcp/127.0.0.1:0" if self.zenoh_mode == "peer" else "",
             "L2S_REPLICA": replica, "L2S_DB": self.db_path,
             "L2S_HOST": "127.0.0.1", "L2S_PORT": str(self.http_port),
-            "L2S_CHECKPOINT": self.checkpoint, "L2S_PLANNER_THREADS": "1",
+            "L2S_PLANNER_THREADS": "1",
             "L2S_TORCH_THREADS": "1", "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1",
         })
+        if self.checkpoint is not None:
+            env["L2S_CHECKPOINT"] = self.checkpoint
         if self.api_token:
             env["L2S_API_TOKEN"] = self.api_token
         else:
