@@ -93,7 +93,7 @@ def test_the_world_model_service_checks_arrivals_against_the_models_spec(tmp_pat
                        "is_first": True, "obs": obs}
     with pytest.raises(wire.WireError, match=r"observation.obs.ego has shape \(14,\)"):
         svc.on_observation("k", msg({k: OBSERVATION.zeros(k) for k in OBS_KEYS}))
-    with pytest.raises(wire.WireError, match="observation.obs lacks obstacles_mask"):
+    with pytest.raises(wire.WireError, match="observation.obs.obstacles_mask is missing"):
         svc.on_observation("k", msg({k: OTHER.zeros(k) for k in ("ego", "obstacles")}))
     assert svc.queue.empty()
     svc.on_observation("k", msg({k: OTHER.zeros(k) for k in OBS_KEYS}))
