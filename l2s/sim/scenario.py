@@ -99,6 +99,23 @@ class EgoStart:
 
 
 @dataclass
+class CommonRoadSource:
+    """The commonroad-io objects a scenario was imported from, kept so that CommonRoad's own
+    code judges the run (goal test, collision checker, road boundary, solution checker).
+
+    Episode step k is CommonRoad time step `initial_time_step + k`."""
+
+    scenario: object                 # commonroad.scenario.scenario.Scenario
+    problems: object                 # commonroad.planning.planning_problem.PlanningProblemSet
+    problem_id: int
+    initial_time_step: int = 0
+
+    @property
+    def problem(self):
+        return self.problems.planning_problem_dict[self.problem_id]
+
+
+@dataclass
 class Scenario:
     name: str
     lanes: list[Lane]
@@ -110,6 +127,8 @@ class Scenario:
     dt: float = 0.1
     desired_speed: float = 12.0
     meta: dict = field(default_factory=dict)
+    commonroad: CommonRoadSource | None = field(default=None, compare=False, repr=False)
+    # ^ set for CommonRoad imports only
     # derived (filled by `prepare`; a builder that already has Gamma may pass `path`)
     path: ReferencePath | None = None
     road: RoadBounds | None = None

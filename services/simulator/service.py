@@ -16,14 +16,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from l2s.core.outcomes import ERROR
+from l2s.core.setting import needs_goal, parse_setting
 from l2s.net import messages
 from l2s.net.bus import Bus, env_number, run_keys, run_service, sim_keys
 from l2s.planner.config import PlannerConfig
-from l2s.core.setting import needs_goal, parse_setting
 from l2s.sim.commonroad_io import load_commonroad_bytes
 from l2s.sim.episode import Episode, EpisodeConfig
-from l2s.sim.metrics import error_summary
 from l2s.sim.generator import generate_scenario, scenario_name
+from l2s.sim.metrics import error_summary
 
 PLAN_TIMEOUT = 3.0          # s; L2S_PLAN_TIMEOUT overrides
 CONCURRENCY = 8             # runs at a time; L2S_SIM_CONCURRENCY overrides
@@ -123,7 +124,7 @@ def result_body(run: Run, simulator: str, reason: str = "",
         summary = failed_summary(run, reason)
         return messages.result_body(
             run_id=run.run_id, simulator=simulator, planner=run.planner, setting=run.setting,
-            scenario=summary["scenario"], outcome="error", reason=reason, summary=summary,
+            scenario=summary["scenario"], outcome=ERROR, reason=reason, summary=summary,
             cycles=[], trajectory={}, started_at=run.started_at, finished_at=finished_at)
     log = ep.ego_log
     traj = {k: np.array([r[k] for r in log], float) for k in ("t", "x", "y", "psi", "v", "a", "s", "d")}
