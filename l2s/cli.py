@@ -30,6 +30,16 @@ def _at_least(name: str, value, minimum) -> None:
         raise CliError(f"{name} must be >= {minimum}, got {value}")
 
 
+def planner_threads() -> None:
+    """In-process planning uses all cores unless $L2S_PLANNER_THREADS says otherwise (`train`
+    and the env/stack benches set 1 themselves). Called once a command has imported what it
+    runs: numba's pool, started before torch is loaded, competed with torch's threads (the
+    world-model bench's batch-64 latency tripled)."""
+    from l2s.planner.buffers import set_planner_threads
+
+    set_planner_threads()
+
+
 def cmd_bench(args) -> int:
     for name, value, minimum in (("--reps", args.reps, 1), ("--warmup", args.warmup, 0),
                                  ("--steps", args.steps, 1), ("--n", args.n, 1)):
@@ -37,6 +47,7 @@ def cmd_bench(args) -> int:
     if args.what == "world-model":
         from l2s.tools import bench_world_model as report
 
+        planner_threads()
         report.main(args.json, args.checkpoint, args.n if args.n != 300 else 40, args.device)
         return 0
     if args.what == "stack":
@@ -52,6 +63,7 @@ def cmd_bench(args) -> int:
     if args.what == "planner":
         from l2s.tools import bench_planner as bench
 
+        planner_threads()
         res = bench.main(args.json, args.reps, args.warmup)
         print(json.dumps(res["scenes"]["straight4"] if "straight4" in res["scenes"] else res,
                          indent=1))
@@ -66,6 +78,7 @@ def cmd_plan(args) -> int:
     from l2s.tools.plot import plot_cycle
     from l2s.planner.scenes import BENCH_GOAL, scene
 
+    planner_threads()
     problem = scene(args.scene)
     goal = _goal(args.goal)
     if goal is None and needs_goal(args.setting):
@@ -139,6 +152,7 @@ def cmd_eval(args) -> int:
     factories, source, total = scenario_factories(args)
     config = episode_config(args)
     proposer, pid = proposer_for(args)
+    planner_threads()
     res = evaluate(factories, config, source, args.json, proposer, pid,
                    progress=not args.quiet, total=total)
     brief = {k: v for k, v in res.items() if k not in ("episodes_detail", "run")}
@@ -164,6 +178,7 @@ def cmd_render(args) -> int:
     factories, _, _ = scenario_factories(args)
     config = episode_config(args)
     proposer, _ = proposer_for(args)
+    planner_threads()
     ep = run_episode(factories[0](), config, Planner(config.planner), proposer)
     if args.out.endswith(".gif"):
         render_gif(ep, args.out)
@@ -374,16 +389,9 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-PLANS_IN_PROCESS = ("plan", "eval", "render", "bench")   # `train` and some benches set 1
-
-
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        if args.command in PLANS_IN_PROCESS:       # all cores unless $L2S_PLANNER_THREADS
-            from l2s.planner.buffers import set_planner_threads
-
-            set_planner_threads()
         return args.func(args)
     except (CliError, ValueError, FileNotFoundError, StackError) as exc:
         print(f"l2s {args.command}: error: {exc}", file=sys.stderr)
