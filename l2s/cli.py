@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 
 from l2s.net.stack import StackError
@@ -91,13 +92,36 @@ def cmd_plan(args) -> int:
     return 0
 
 
+def _digest(paths: list[str]) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    for path in paths:
+        try:
+            with open(path, "rb") as fh:
+                h.update(os.path.basename(path).encode() + b"\0" + fh.read())
+        except OSError as exc:
+            raise CliError(f"--scenario: cannot read {path}: {exc.strerror}") from None
+    return h.hexdigest()[:12]
+
+
 def scenario_factories(args):
-    """(factories, source, total) from --scenario FILE.xml|suite:seed:index or --suite/--n/--seed."""
+    """(factories, source, total, keys) from --scenario FILE.xml|DIR|suite:seed:index or
+    --suite/--n/--seed. A folder is a suite of its CommonRoad files (sorted by name; each
+    row is keyed by the file name, so a resumed run skips the files it has)."""
     from l2s.sim.commonroad_io import load_commonroad
     from l2s.sim.generator import SUITE_ID, generate_scenario
 
+    problem = getattr(args, "planning_problem", None)
     if getattr(args, "scenario", None):
         spec = args.scenario
+        if os.path.isdir(spec):
+            files = sorted(os.path.join(spec, f) for f in os.listdir(spec) if f.endswith(".xml"))
+            if not files:
+                raise CliError(f"--scenario: no CommonRoad .xml file in {spec}")
+            facs = [(lambda f=f: load_commonroad(f, planning_problem=problem)) for f in files]
+            source = f"dir:{os.path.abspath(spec)}:{_digest(files)}:pp={problem}"
+            return facs, source, len(files), [os.path.basename(f) for f in files]
         if spec.endswith(".xml"):
             import hashlib
 
@@ -105,7 +129,8 @@ def scenario_factories(args):
                 digest = hashlib.sha256(open(spec, "rb").read()).hexdigest()[:12]
             except OSError as exc:
                 raise CliError(f"--scenario: cannot read {spec}: {exc.strerror}") from None
-            return [lambda: load_commonroad(spec)], f"file:{spec}:{digest}", 1
+            return ([lambda: load_commonroad(spec, planning_problem=problem)],
+                    f"file:{spec}:{digest}:pp={problem}", 1, None)
         parts = spec.split(":")
         if len(parts) != 3 or parts[0] not in SUITE_ID:
             raise CliError(f"--scenario: expected FILE.xml or suite:seed:index, got {spec!r}")
@@ -115,14 +140,14 @@ def scenario_factories(args):
             raise CliError(f"--scenario: seed and index must be integers, got {spec!r}") from None
         if seed < 0 or index < 0:
             raise CliError(f"--scenario: seed and index must be >= 0, got {spec!r}")
-        return [lambda: generate_scenario(parts[0], seed, index)], f"gen:{spec}", 1
+        return [lambda: generate_scenario(parts[0], seed, index)], f"gen:{spec}", 1, None
     if args.suite not in SUITE_ID:
         raise CliError(f"--suite: unknown suite {args.suite!r}; choose one of {', '.join(SUITE_ID)}")
     if not 1 <= args.n <= 100000:
         raise CliError(f"--n must be in [1, 100000], got {args.n}")
     _at_least("--seed", args.seed, 0)
     facs = [(lambda i=i: generate_scenario(args.suite, args.seed, i)) for i in range(args.n)]
-    return facs, f"suite:{args.suite}:{args.n}:{args.seed}", args.n
+    return facs, f"suite:{args.suite}:{args.n}:{args.seed}", args.n, None
 
 
 def episode_config(args):
@@ -149,12 +174,15 @@ def proposer_for(args):
 def cmd_eval(args) -> int:
     from l2s.sim.evaluate import evaluate
 
-    factories, source, total = scenario_factories(args)
+    factories, source, total, keys = scenario_factories(args)
     config = episode_config(args)
+    if args.solutions and os.path.exists(args.solutions) and not os.path.isdir(args.solutions):
+        raise CliError(f"--solutions: {args.solutions} exists and is not a directory")
     proposer, pid = proposer_for(args)
     planner_threads()
     res = evaluate(factories, config, source, args.json, proposer, pid,
-                   progress=not args.quiet, total=total)
+                   progress=not args.quiet, total=total, keys=keys,
+                   solutions_dir=args.solutions)
     brief = {k: v for k, v in res.items() if k not in ("episodes_detail", "run")}
     print(json.dumps(brief, indent=1))
     return 0
@@ -165,17 +193,17 @@ def cmd_render(args) -> int:
     from l2s.sim.evaluate import run_episode
     from l2s.tools.render import render_gif, render_png
 
-    import os
-
     if not args.scenario:
         raise CliError("--scenario is required: FILE.xml or suite:seed:index")
+    if os.path.isdir(args.scenario):
+        raise CliError("--scenario: render draws one scenario; give a FILE.xml, not a folder")
     if not args.out.endswith((".gif", ".png")):
         raise CliError(f"--out must end in .png or .gif, got {args.out!r}")
     for flag, path in (("--out", args.out), ("--solution", args.solution)):
         folder = os.path.dirname(os.path.abspath(path)) if path else None
         if folder and not os.path.isdir(folder):      # before driving, not after
             raise CliError(f"{flag}: no directory {folder}")
-    factories, _, _ = scenario_factories(args)
+    factories, _, _, _ = scenario_factories(args)
     config = episode_config(args)
     proposer, _ = proposer_for(args)
     planner_threads()
@@ -322,7 +350,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     def scenario_args(q, with_suite=True):
         q.add_argument("--setting", default="B800")
-        q.add_argument("--scenario", help="FILE.xml (CommonRoad) or suite:seed:index")
+        q.add_argument("--scenario", help="FILE.xml (CommonRoad), a folder of them, or "
+                                          "suite:seed:index")
+        q.add_argument("--planning-problem", type=int, default=None, dest="planning_problem",
+                       help="CommonRoad planning problem id (default: the file's first)")
         if with_suite:
             q.add_argument("--suite", default="test")
             q.add_argument("--n", type=int, default=300)
@@ -336,6 +367,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev = sub.add_parser("eval", help="closed-loop evaluation with the paper's metrics")
     scenario_args(ev)
     ev.add_argument("--json", help="write the result here (resumable)")
+    ev.add_argument("--solutions", default=None,
+                    help="folder for one CommonRoad solution file per successful run")
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     ev.set_defaults(func=cmd_eval)
 

@@ -34,6 +34,7 @@ from l2s.planner.config import PlannerConfig
 from l2s.planner.planner import Planner, PlanResult
 from l2s.planner.problem import FrenetState, Obstacles, PlanningProblem
 from l2s.sim import observation as obsmod
+from l2s.sim.commonroad_verdict import CommonRoadJudge
 from l2s.sim.scenario import Scenario
 from l2s.sim.tracking import TRACKING_MODES, track_single_track
 
@@ -75,6 +76,9 @@ class Episode:
         sc = self.scenario
         self.path, self.road, self.goal = sc.path, sc.road, sc.goal
         self.vehicle = pc.vehicle
+        # CommonRoad imports are judged by CommonRoad's own code at every step
+        self.judge = (CommonRoadJudge(sc.commonroad, self.vehicle.length, self.vehicle.width)
+                      if sc.commonroad is not None else None)
         self._precompute_obstacles()
         self.pieces = obsmod.lanelet_pieces(self.path, sc.lanes)
         e = sc.ego
@@ -203,6 +207,7 @@ class Episode:
         c = self.cart
         poses, speed, present = self.scenario.obstacle_state(self.step_index)
         idx = np.flatnonzero(present)
+        collides = False
         if idx.size:
             dims = self.scenario.obstacle_dims[idx]
             # clearance of the executed footprint (what the car drove, not what was planned)
@@ -211,23 +216,52 @@ class Episode:
                                 poses[idx, 0], poses[idx, 1], np.cos(poses[idx, 2]),
                                 np.sin(poses[idx, 2]), 0.5 * dims[:, 0], 0.5 * dims[:, 1])
             self.min_obstacle_distance = min(self.min_obstacle_distance, float(dist.min()))
-            if footprint_collides(c["x"], c["y"], c["psi"], self.vehicle.length,
-                                  self.vehicle.width, poses[idx], dims):
-                return "collision"
+            if self.judge is None:
+                collides = footprint_collides(c["x"], c["y"], c["psi"], self.vehicle.length,
+                                              self.vehicle.width, poses[idx], dims)
+        if self.judge is not None:
+            return self._judged_step(c)
+        if collides:
+            return "collision"
         if self._off_road():
             return "boundary"
         s, d = self.frenet[0], self.frenet[3]
         if self.goal.reached(s, d, self.t):
             return "success"
-        if self.t >= self.scenario.time_limit - 1e-9:
-            return "timelimit"
-        return None
+        return self._time_up()
 
-    def _off_road(self) -> bool:
+    def _judged_step(self, c: dict) -> str | None:
+        """A CommonRoad import: collision, road boundary and goal as CommonRoad decides them
+        (its collision checker with the file's exact shapes, the triangulated road boundary
+        its solution checker uses, `GoalRegion.is_reached`). Leaving Gamma's domain also ends
+        the run as `boundary` (l2s cannot plan there); `reason` says which it was."""
+        k = self.step_index
+        if self.judge.collides(k, c):
+            return "collision"
+        if self.judge.off_road(k, c):
+            return "boundary"
+        if self._left_domain():
+            self.reason = "left the reference path's curvilinear domain"
+            return "boundary"
+        if self.judge.goal_reached(k, c):
+            return "success"
+        return self._time_up()
+
+    def _time_up(self) -> str | None:
+        return "timelimit" if self.t >= self.scenario.time_limit - 1e-9 else None
+
+    def _corners_curvilinear(self):
         c = self.cart
         corners = box_corners(c["x"], c["y"], np.cos(c["psi"]), np.sin(c["psi"]),
                               self.vehicle.half_length, self.vehicle.half_width)
-        s_c, d_c = self.path.to_curvilinear(corners[:, 0], corners[:, 1], s_hint=self.frenet[0])
+        return self.path.to_curvilinear(corners[:, 0], corners[:, 1], s_hint=self.frenet[0])
+
+    def _left_domain(self) -> bool:
+        s_c, d_c = self._corners_curvilinear()
+        return not bool(np.all(self.path.in_domain(s_c, d_c)))
+
+    def _off_road(self) -> bool:
+        s_c, d_c = self._corners_curvilinear()
         if not np.all(self.path.in_domain(s_c, d_c)):
             return True
         left, right = self.road.at(self.path, s_c)

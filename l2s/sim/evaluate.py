@@ -21,8 +21,8 @@ from tqdm import tqdm
 from l2s.core.setting import needs_goal
 from l2s.planner.planner import Planner
 from l2s.sim.episode import Episode, EpisodeConfig
-from l2s.sim.metrics import aggregate
-from l2s.sim.scenario import Scenario
+from l2s.sim.metrics import REFUSED, aggregate
+from l2s.sim.scenario import Scenario, ScenarioError
 from l2s.core.results import write_json
 
 class GoalProposer(Protocol):
@@ -64,10 +64,44 @@ def config_key(setting: str, source: str, config: EpisodeConfig, extra: str = ""
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
+def refused_row(name: str, setting: str, exc: ScenarioError) -> dict:
+    """The row of a CommonRoad file l2s did not drive: the file and CommonRoad's feature."""
+    reason = str(exc)
+    refusal = reason.split(": ", 1)[1] if reason.startswith(f"{name}: ") else reason
+    return {"scenario": name, "file": name, "setting": setting, "outcome": REFUSED,
+            "reason": reason, "refusal": refusal.split(" (")[0][:120]}
+
+
+def commonroad_fields(ep: Episode, solutions_dir: str | None = None) -> dict:
+    """CommonRoad's verdict on a driven CommonRoad file (`cr_*` fields), its planning problem,
+    and, for a CommonRoad success, the solution checker's word on the exported solution
+    (written to `solutions_dir` when given)."""
+    from l2s.sim import commonroad_solution as crs
+    from l2s.sim.metrics import cr_success
+
+    src = ep.scenario.commonroad
+    out = {"file": ep.scenario.meta.get("file"), "planning_problem": int(src.problem_id)}
+    verdict = ep.judge.verdict(ep.ego_log)
+    if cr_success(verdict):
+        verdict.update(ep.judge.check_solution(crs.solution_object(ep)))
+        if solutions_dir:
+            os.makedirs(solutions_dir, exist_ok=True)
+            out["solution_file"] = crs.export_solution(
+                ep, os.path.join(solutions_dir, crs.solution_file_name(ep)))
+    ep.judge.close()
+    out.update(verdict)
+    return out
+
+
 def evaluate(scenarios: Iterable[Callable[[], Scenario]] | list[Scenario], config: EpisodeConfig,
              source: str, json_path: str | None = None, proposer: GoalProposer | None = None,
-             proposer_id: str = "", progress: bool = True, total: int | None = None) -> dict:
-    """Run every scenario (objects or zero-argument factories) and aggregate."""
+             proposer_id: str = "", progress: bool = True, total: int | None = None,
+             keys: list[str] | None = None, solutions_dir: str | None = None) -> dict:
+    """Run every scenario (objects or zero-argument factories) and aggregate.
+
+    `keys` name the scenarios for resuming (default: their index); a factory that raises
+    ScenarioError (a CommonRoad file l2s refuses) gives a `refused` row with the reason.
+    CommonRoad files get CommonRoad's verdict in their row (`commonroad_fields`)."""
     planner = Planner(config.planner)
     key = config_key(config.setting, source, config, proposer_id)
     done: dict[str, dict] = {}
@@ -89,20 +123,28 @@ def evaluate(scenarios: Iterable[Callable[[], Scenario]] | list[Scenario], confi
     out = open(jsonl, "a") if jsonl else None
     try:
         for k, item in enumerate(items):
-            skey = str(k)
+            skey = keys[k] if keys else str(k)
             if skey in done:
                 details.append(done[skey])
                 bar.update(1)
                 continue
-            scenario = item() if callable(item) else item
-            ep = run_episode(scenario, config, planner, proposer, suite_rng(config, k))
-            summary = ep.summary()
+            try:
+                scenario = item() if callable(item) else item
+            except ScenarioError as exc:
+                scenario = None
+                summary = refused_row(skey, config.setting, exc)
+            if scenario is not None:
+                ep = run_episode(scenario, config, planner, proposer, suite_rng(config, k))
+                summary = ep.summary()
+                if ep.judge is not None:
+                    summary.update(commonroad_fields(ep, solutions_dir))
             details.append(summary)
             if out:
                 out.write(json.dumps({"key": key, "scenario_key": skey, "summary": summary}) + "\n")
                 out.flush()
             bar.update(1)
-            bar.set_postfix(success=f"{np.mean([d['outcome'] == 'success' for d in details]):.3f}")
+            bar.set_postfix(success=f"{np.mean([d['outcome'] == 'success' for d in details]):.3f}",
+                            file=skey[-24:])
     finally:
         bar.close()
         if out:

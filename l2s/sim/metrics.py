@@ -28,9 +28,17 @@ def error_summary(scenario: str, setting: str, reason: str) -> dict:
             "counts": {k: 0 for k in CANDIDATE_CLASSES}, "fallback_cycles": 0, "runtime_ms": []}
 
 
+REFUSED = "refused"     # a CommonRoad file l2s did not drive (the reason names the feature)
+
+
 def aggregate(setting: str, details: list[dict]) -> dict:
-    """One row of the table: a rate per outcome (`<outcome>_rate`), candidate shares per
-    class, fallback rates, clearance and runtime statistics, and the episodes themselves."""
+    """One row of the table: a rate per outcome (`<outcome>_rate`), the paper's strict
+    success (`success_rate_no_fallback`: success with no uniform-fallback cycle), candidate
+    shares per class, fallback rates, clearance and runtime statistics, CommonRoad's verdict
+    where the episodes were CommonRoad files, and the episodes themselves. Refused files are
+    listed and counted apart; they are no episodes."""
+    refused = [d for d in details if d["outcome"] == REFUSED]
+    details = [d for d in details if d["outcome"] != REFUSED]
     n = len(details)
     outcomes = EPISODE_OUTCOMES + (ERROR,)
     rate = {o: (sum(d["outcome"] == o for d in details) / n if n else 0.0) for o in outcomes}
@@ -41,6 +49,8 @@ def aggregate(setting: str, details: list[dict]) -> dict:
     return {
         "setting": setting, "episodes": n,
         **{f"{o}_rate": rate[o] for o in outcomes},
+        "success_rate_no_fallback": (sum(d["outcome"] == "success" and d["fallback_cycles"] == 0
+                                         for d in details) / n if n else 0.0),
         "samples_per_cycle": round(cand / cycles, 3) if cycles else 0.0,
         "feasible_share": round(counts["feasible"] / cand, 4) if cand else 0.0,
         "outcome_shares": {c: round(counts[c] / cand, 4) if cand else 0.0
@@ -53,5 +63,41 @@ def aggregate(setting: str, details: list[dict]) -> dict:
                                           ("mean", "median", "p5")),
         "runtime_ms": _stats(runtimes),
         "cycles": cycles,
-        "episodes_detail": [{k: v for k, v in d.items() if k != "runtime_ms"} for d in details],
+        **({"commonroad": commonroad_table(details, refused)}
+           if refused or any("cr_goal_reached" in d for d in details) else {}),
+        "episodes_detail": [{k: v for k, v in d.items() if k != "runtime_ms"}
+                            for d in details + refused],
+    }
+
+
+def cr_success(d: dict) -> bool:
+    """CommonRoad's success: its goal test reached, no collision, no road-boundary collision."""
+    return bool(d.get("cr_goal_reached")) and not d.get("cr_collision") and not d.get("cr_offroad")
+
+
+def commonroad_table(details: list[dict], refused: list[dict]) -> dict:
+    """A folder of CommonRoad files: what imported, CommonRoad's verdict on what drove, and
+    whether l2s's own outcome agrees with it."""
+    judged = [d for d in details if "cr_goal_reached" in d]
+    n = len(judged)
+    reasons: dict[str, int] = {}
+    for d in refused:
+        key = d.get("refusal", d.get("reason", ""))
+        reasons[key] = reasons.get(key, 0) + 1
+    ok = [d for d in judged if cr_success(d)]
+    solutions = [d for d in ok if d.get("cr_solution_valid") is not None]
+    return {
+        "files": n + len(refused), "imported": n, "refused": len(refused),
+        "import_rate": round(n / (n + len(refused)), 4) if n + len(refused) else 0.0,
+        "refused_by_reason": dict(sorted(reasons.items(), key=lambda kv: -kv[1])),
+        "cr_success_rate": round(len(ok) / n, 4) if n else 0.0,
+        "cr_success_rate_no_fallback": (round(sum(d["fallback_cycles"] == 0 for d in ok) / n, 4)
+                                        if n else 0.0),
+        "cr_collisions": sum(bool(d.get("cr_collision")) for d in judged),
+        "cr_offroad": sum(bool(d.get("cr_offroad")) for d in judged),
+        "timelimits": sum(d["outcome"] == "timelimit" for d in judged),
+        "planner_failures": sum(d["outcome"] == "planner_failure" for d in judged),
+        "solutions_checked": len(solutions),
+        "solutions_valid": sum(bool(d["cr_solution_valid"]) for d in solutions),
+        "verdict_agrees": sum((d["outcome"] == "success") == cr_success(d) for d in judged),
     }

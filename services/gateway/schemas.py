@@ -117,6 +117,9 @@ class SettingRow(BaseModel):
     setting: str
     episodes: int
     success_rate: float
+    success_rate_no_fallback: float = Field(
+        description="the paper's strict success: a run that needed the uniform fallback in any "
+                    "cycle counts as a failure")
     collision_rate: float
     boundary_rate: float
     timelimit_rate: float

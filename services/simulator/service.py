@@ -23,6 +23,7 @@ from l2s.net.bus import Bus, env_number, run_keys, run_service, sim_keys
 from l2s.planner.config import PlannerConfig
 from l2s.sim.commonroad_io import load_commonroad_bytes
 from l2s.sim.episode import Episode, EpisodeConfig
+from l2s.sim.evaluate import commonroad_fields
 from l2s.sim.generator import generate_scenario, scenario_name
 from l2s.sim.metrics import error_summary
 
@@ -128,9 +129,13 @@ def result_body(run: Run, simulator: str, reason: str = "",
             cycles=[], trajectory={}, started_at=run.started_at, finished_at=finished_at)
     log = ep.ego_log
     traj = {k: np.array([r[k] for r in log], float) for k in ("t", "x", "y", "psi", "v", "a", "s", "d")}
+    summary = ep.summary()
+    if ep.judge is not None and ep.done and ep.outcome != ERROR:
+        # a CommonRoad upload: CommonRoad's own verdict, as `l2s eval` reports it
+        summary.update(commonroad_fields(ep))
     return messages.result_body(
         run_id=run.run_id, simulator=simulator, planner=run.planner, setting=run.setting,
-        scenario=ep.scenario.name, outcome=ep.outcome, reason=ep.reason, summary=ep.summary(),
+        scenario=ep.scenario.name, outcome=ep.outcome, reason=ep.reason, summary=summary,
         cycles=ep.cycles, trajectory=traj, started_at=run.started_at, finished_at=finished_at)
 
 
