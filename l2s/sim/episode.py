@@ -132,7 +132,10 @@ class Episode:
     def desired_speed(self) -> float:
         """The scenario's desired speed; for a goal with a time window opening later
         (CommonRoad benchmarks) the speed that reaches the goal region's middle at the
-        window's middle, capped by the desired speed."""
+        window's middle, capped by the desired speed. A CommonRoad import's speed rule
+        (speed_rule.py) decides its desired speed itself."""
+        if self.scenario.speed_rule is not None:
+            return self.scenario.speed_rule.desired(self.frenet[0], self.t, self.goal)
         v = self.scenario.desired_speed
         g = self.goal
         if g.t_lo > 0.0:

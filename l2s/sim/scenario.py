@@ -19,6 +19,7 @@ from shapely.geometry import LineString, Polygon
 from shapely.ops import unary_union
 
 from l2s.core.geometry import ReferencePath, RoadBounds, reference_path
+from l2s.sim.speed_rule import SpeedRule
 
 
 DEFAULT_HORIZON = 3.0      # s, PlannerConfig's default (this module imports no planner)
@@ -127,6 +128,7 @@ class Scenario:
     dt: float = 0.1
     desired_speed: float = 12.0
     meta: dict = field(default_factory=dict)
+    speed_rule: SpeedRule | None = None   # CommonRoad imports: desired speed from the goal
     commonroad: CommonRoadSource | None = field(default=None, compare=False, repr=False)
     # ^ set for CommonRoad imports only
     # derived (filled by `prepare`; a builder that already has Gamma may pass `path`)

@@ -1,0 +1,205 @@
+"""The l2s Scenario of one CommonRoad planning problem.
+
+Lanelets become lanes; obstacles are CommonRoad's own occupancies (commonroad_obstacles.py);
+Gamma follows commonroad-route-planner's lanelet route (commonroad_route.py) to a goal state
+(commonroad_goal.py); the desired speed follows the goal (speed_rule.py). Time: episode step
+k is CommonRoad time step t0 + k, t0 = the planning problem's initial time step; the time
+limit is the latest goal window's end minus t0. Route choice: the routes to the positioned
+goal states' lanelets, fewest lane changes first, then shortest; the first whose Gamma runs
+through a goal state ahead of the ego gives the target (the goal state Gamma enters first).
+Without such a route, a time-only goal state is planned on the survival route. A planning
+problem is refused (ScenarioError naming the CommonRoad feature) only where no goal state
+can be reached driving forward on the lanelets, or where l2s lacks what the file needs.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from l2s.sim import commonroad_goal as crgoal
+from l2s.sim import commonroad_route as crroute
+from l2s.sim.commonroad_obstacles import obstacles_of
+from l2s.sim.scenario import (CommonRoadSource, EgoStart, Lane, Scenario, ScenarioError,
+                              gamma_path)
+from l2s.sim.speed_rule import DEFAULT_CRUISE, SpeedRule
+
+MAX_TIME_LIMIT_S = 300.0   # per-step tables are sized by the goal window: bound the memory
+MAX_ROUTES = 8             # candidate routes tried per planning problem
+
+
+def lanes_of(net) -> list[Lane]:
+    return [Lane(id=ll.lanelet_id, center=np.asarray(ll.center_vertices, float),
+                 left=np.asarray(ll.left_vertices, float),
+                 right=np.asarray(ll.right_vertices, float),
+                 successors=tuple(ll.successor),
+                 left_neighbour=ll.adj_left if ll.adj_left_same_direction else None,
+                 right_neighbour=ll.adj_right if ll.adj_right_same_direction else None)
+            for ll in net.lanelets]
+
+
+def speed_limits(net) -> dict[int, float]:
+    """Each lanelet's lowest MAX_SPEED sign (m/s), for lanelets that reference one."""
+    signs = {}
+    for ts in net.traffic_signs:
+        for el in ts.traffic_sign_elements:
+            if getattr(el.traffic_sign_element_id, "name", "") == "MAX_SPEED":
+                try:
+                    v = float(el.additional_values[0])
+                except (IndexError, TypeError, ValueError):
+                    continue
+                if np.isfinite(v) and v > 0:
+                    signs[ts.traffic_sign_id] = min(v, signs.get(ts.traffic_sign_id, np.inf))
+    out = {}
+    for ll in net.lanelets:
+        vals = [signs[t] for t in (ll.traffic_signs or ()) if t in signs]
+        if vals:
+            out[int(ll.lanelet_id)] = float(min(vals))
+    return out
+
+
+def _limit_rows(path, net, ids: list[int], limits: dict[int, float]):
+    """(s_from, s_to, v_max) along Gamma for the route lanelets that are signed."""
+    rows = []
+    for lid in dict.fromkeys(ids):
+        if lid not in limits:
+            continue
+        c = np.asarray(net.find_lanelet_by_id(lid).center_vertices, float)
+        s, d = path.to_curvilinear(c[[0, -1], 0], c[[0, -1], 1])
+        if np.all(np.abs(d) < 5.0):
+            rows.append((float(min(s)), float(max(s)), limits[lid]))
+    return tuple(rows)
+
+
+def _time_step(cr, name: str) -> float:
+    dt = float(cr.dt)
+    if not np.isfinite(dt) or abs(dt - Scenario.dt) > 1e-9:
+        raise ScenarioError(f"{name}: timeStepSize is {dt}; l2s plans and simulates in "
+                            f"{Scenario.dt} s steps (resample the scenario to {Scenario.dt} s)")
+    return dt
+
+
+def _ego_start(init, name: str) -> EgoStart:
+    v0 = float(getattr(init, "velocity", 0.0) or 0.0)
+    if not np.isfinite(v0) or v0 < 0.0:
+        raise ScenarioError(f"{name}: initial state velocity is {v0}; it must be >= 0 "
+                            "(l2s does not reverse)")
+    pos = np.asarray(init.position, float)
+    return EgoStart(x=float(pos[0]), y=float(pos[1]), psi=float(init.orientation), v=v0,
+                    a=float(getattr(init, "acceleration", 0.0) or 0.0))
+
+
+def _candidate_routes(net, pp, live: list[crgoal.GoalState], name: str, pid: int):
+    """[(lanelet ids, survival?)]: routes to positioned goal states, then survival."""
+    goal_ids = set().union(*[g.lanelets for g in live if g.positioned]) if live else set()
+    routes, why = [], []
+    if goal_ids:
+        try:
+            found = crroute.plan_lanelet_routes(net, pp, goal_ids)
+            found.sort(key=lambda ids: (crroute.lane_changes(net, ids),
+                                        crroute.route_length(net, ids)))
+            routes += [(ids, False) for ids in found]
+        except crroute.RouteError as exc:
+            why.append(str(exc))
+    if any(not g.positioned for g in live):
+        try:
+            routes += [(ids, True) for ids in crroute.plan_lanelet_routes(net, pp, set())]
+        except crroute.RouteError as exc:
+            why.append(str(exc))
+    if not routes:
+        unplaced = [g for g in live if g.positioned and not g.lanelets]
+        if unplaced and len(unplaced) == len(live):
+            raise ScenarioError(f"{name}: planning problem {pid}: the position of "
+                                f"{crgoal.describe(unplaced[0])} lies on no lanelet")
+        raise ScenarioError(f"{name}: planning problem {pid}: no route "
+                            f"({'; '.join(dict.fromkeys(why))})")
+    return routes[:MAX_ROUTES]
+
+
+def _gamma(net, ids: list[int], ego: EgoStart, live, survival: bool, name: str):
+    """(ids, path, route end s, extension ids, polyline) for one lanelet route."""
+    ids = crroute.drop_opposite_start(net, ids, ego.psi, (ego.x, ego.y))
+    ends_here = [g for g in live if g.positioned and ids[-1] in g.lanelets]
+    geometry = None
+    if ends_here:
+        from shapely.ops import unary_union
+        geometry = unary_union([g.geometry for g in ends_here])
+    poly = crroute.route_polyline(net, ids, (ego.x, ego.y), geometry)
+    ext = [] if survival else crroute.extension(net, ids[-1])
+    full = np.vstack([poly, crroute.centrelines(net, ext)]) if ext else poly
+    path = gamma_path(name, full)
+    s_end = float(path.to_curvilinear(poly[-1:, 0], poly[-1:, 1])[0][0])
+    return ids, path, s_end, ext, full
+
+
+def build_scenario(cr, pps, pid: int, name: str) -> Scenario:
+    """The Scenario of planning problem `pid` of the CommonRoad scenario `cr`."""
+    pp = pps.planning_problem_dict[pid]
+    net = cr.lanelet_network
+    dt = _time_step(cr, name)
+    lanes = lanes_of(net)
+    if not lanes:
+        raise ScenarioError(f"{name}: no lanelets")
+    t0 = int(pp.initial_state.time_step)
+    ego = _ego_start(pp.initial_state, name)
+    states = crgoal.goal_states(pp, net)
+    live = [g for g in states if g.steps[1] > t0]
+    if not live:
+        raise ScenarioError(f"{name}: planning problem {pid}: every goal state's time window "
+                            f"ends at or before the initial time step {t0}")
+    time_limit = max(g.steps[1] - t0 for g in live) * dt
+    if time_limit > MAX_TIME_LIMIT_S:
+        raise ScenarioError(f"{name}: goal time window ends at {time_limit:g} s after the "
+                            f"initial state; l2s runs scenarios of at most "
+                            f"{MAX_TIME_LIMIT_S:g} s")
+    problems: list[str] = []
+    chosen = None
+    for ids, survival in _candidate_routes(net, pp, live, name, pid):
+        ids, path, s_end, ext, poly = _gamma(net, ids, ego, live, survival, name)
+        s_ego = float(path.to_curvilinear(np.array([ego.x]), np.array([ego.y]))[0][0])
+        found = []
+        for g in live:
+            if g.positioned == survival:
+                continue
+            verdict, goal = crgoal.target_goal(path, g, s_ego, t0, dt, s_end)
+            if goal is not None:
+                found.append((goal.s_lo, goal.t_lo, g.index, g, goal))
+            else:
+                problems.append(f"{crgoal.describe(g)} lies "
+                                + ("behind the initial state on its lanelet (l2s drives "
+                                   "forward only)" if verdict == "behind" else
+                                   f"off the route {ids} l2s drives"))
+        if found:
+            chosen = (ids, path, ext, poly, min(found, key=lambda f: f[:3]))
+            break
+    if chosen is None:
+        raise ScenarioError(f"{name}: planning problem {pid}: "
+                            + "; ".join(dict.fromkeys(problems or ["no goal state on a route"])))
+    ids, path, ext, poly, (_, _, _, target, goal) = chosen
+    rule = _speed_rule(net, path, ids + ext, ego, target)
+    s_ego = float(path.to_curvilinear(np.array([ego.x]), np.array([ego.y]))[0][0])
+    sc = Scenario(
+        name=str(cr.scenario_id), lanes=lanes, reference=poly,
+        obstacles=obstacles_of(cr, t0), ego=ego, goal=goal, time_limit=time_limit, dt=dt,
+        desired_speed=rule.cruise_at(s_ego), speed_rule=rule,
+        meta={"source": "commonroad", "file": name, "route": ids,
+              "goal_lanelets": sorted(target.lanelets), "goal_state": target.index,
+              "goal_kind": target.kind, "planning_problem_id": int(pid),
+              "planning_problems": sorted(int(k) for k in pps.planning_problem_dict),
+              "initial_time_step": t0, "lane_changes": crroute.lane_changes(net, ids)},
+        commonroad=CommonRoadSource(cr, pps, int(pid), t0), path=path)
+    try:
+        return sc.prepare()        # the drivable bounds and the tables: fail here, not later
+    except ValueError as exc:
+        raise ScenarioError(f"{name}: {exc}") from None
+
+
+def _speed_rule(net, path, ids: list[int], ego: EgoStart, target: crgoal.GoalState
+                ) -> SpeedRule:
+    cruise = max(ego.v, DEFAULT_CRUISE)
+    velocity = target.velocity
+    if velocity is not None and not target.positioned:
+        # time (and velocity) only: hold a speed inside the interval the whole way
+        lo, hi = velocity
+        margin = min(0.5, 0.25 * (hi - lo))
+        cruise, velocity = float(np.clip(cruise, lo + margin, hi - margin)), None
+    return SpeedRule(cruise=cruise, limits=_limit_rows(path, net, ids, speed_limits(net)),
+                     goal_velocity=velocity)

@@ -1,0 +1,67 @@
+"""The desired speed of a CommonRoad import, derived from its goal (one rule, one place).
+
+A CommonRoad goal states where and when to be, and sometimes how fast: its velocity interval
+is a condition *at the goal*, not a cruise speed. So the planner's desired speed each cycle is
+the lowest of
+- the cruise speed: the speed limit of the file's MAX_SPEED signs on the stretch of Gamma
+  just ahead (LIMIT_LOOKAHEAD_M), else the larger of the ego's start speed (the recorded
+  traffic around it drove that fast and does not react) and DEFAULT_CRUISE;
+- the arrival speed (goal windows that open later): the speed that reaches the goal region's
+  middle at the window's middle;
+- with a goal velocity interval [lo, hi]: the speed of a gentle braking (GOAL_DECEL) that
+  enters the goal region at the target speed (the cruise speed clipped into the interval,
+  a margin inside its bounds); inside the region the desired speed is clipped into the
+  interval itself.
+Generated scenarios have no rule (None) and keep their constant desired speed.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+DEFAULT_CRUISE = 14.0      # m/s, the generated suites' highest desired speed
+GOAL_DECEL = 1.0           # m/s^2, braking towards the goal velocity (the planner lags)
+LIMIT_LOOKAHEAD_M = 30.0   # a lower limit this far ahead already applies
+ENTRY_MARGIN_M = 1.0       # reach the target speed this far inside the goal region
+
+
+@dataclass(frozen=True)
+class SpeedRule:
+    """cruise: m/s without a sign; limits: (s_from, s_to, v_max) rows along Gamma;
+    goal_velocity: the target goal state's velocity interval, if it has one."""
+
+    cruise: float
+    limits: tuple[tuple[float, float, float], ...] = ()
+    goal_velocity: tuple[float, float] | None = None
+
+    def cruise_at(self, s: float) -> float:
+        """The speed limit on [s, s + LIMIT_LOOKAHEAD_M] where one is signed, else cruise."""
+        signed = [v for lo, hi, v in self.limits
+                  if lo <= s + LIMIT_LOOKAHEAD_M and hi >= s]
+        return float(min(signed)) if signed else float(self.cruise)
+
+    def target_speed(self, s: float) -> float | None:
+        """The speed to enter the goal region with (None without a velocity interval)."""
+        if self.goal_velocity is None:
+            return None
+        lo, hi = self.goal_velocity
+        margin = min(0.5, 0.25 * (hi - lo))
+        return float(np.clip(self.cruise_at(s), lo + margin, hi - margin))
+
+    def desired(self, s: float, t: float, goal) -> float:
+        """Desired speed at arc length s and time t for the target `goal` (l2s Goal)."""
+        v = self.cruise_at(s)
+        if goal.t_lo > t:
+            dt_left = max(0.5 * (goal.t_lo + goal.t_hi) - t, 0.5)
+            v = min(v, max((0.5 * (goal.s_lo + goal.s_hi) - s) / dt_left, 0.0))
+        v_goal = self.target_speed(s)
+        if v_goal is not None:
+            lo, hi = self.goal_velocity
+            margin = min(0.5, 0.25 * (hi - lo))
+            if s < goal.s_lo + ENTRY_MARGIN_M:
+                to_go = goal.s_lo + ENTRY_MARGIN_M - s
+                v = min(v, float(np.sqrt(v_goal ** 2 + 2.0 * GOAL_DECEL * to_go)))
+            if s >= goal.s_lo:
+                v = float(np.clip(v, lo + margin, hi - margin))
+        return float(max(v, 0.0))
