@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import shapely
-from shapely.geometry import LineString
+from shapely.geometry import LineString, Point
 from shapely.ops import unary_union
 
 from l2s.sim.scenario import Goal
@@ -59,8 +59,12 @@ def _interval(gs, name: str) -> tuple[float, float] | None:
 
 
 def _geometry(shape):
+    """The region `contains_point` tests. A Circle's own `shapely_object` has half its
+    radius (commonroad-io 2024.3), while its `contains_point` uses the radius: build it."""
     parts = list(shape.shapes) if hasattr(shape, "shapes") else [shape]
-    return unary_union([p.shapely_object for p in parts]).buffer(0)
+    return unary_union([Point(*np.asarray(p.center, float)).buffer(float(p.radius), 64)
+                        if type(p).__name__ == "Circle" else p.shapely_object
+                        for p in parts]).buffer(0)
 
 
 def _angle_in(psi: float, iv: tuple[float, float], tol: float) -> bool:
