@@ -11,7 +11,8 @@ box on Gamma with a time window), derived here:
   centreline runs inside it for GOAL_CENTRELINE_M (agreeing with its orientation interval,
   if any), else the lanelets it overlaps;
 - the target of a goal state: the first stretch of Gamma whose points lie in the goal shape
-  and that ends ahead of the ego, from the ego on (the s-interval), with the shape's lateral extent across Gamma there
+  (and, with an orientation interval, where Gamma's heading lies in it, if it does anywhere
+  ahead) and that ends ahead of the ego, from the ego on (the s-interval), with the shape's lateral extent across Gamma there
   (the d-interval), and the goal state's time window relative to the initial time step;
 - a goal state without a position (time only: be safe until the window) targets the last
   TIME_ONLY_REGION_M of the route the ego is on (its survival route).
@@ -124,15 +125,23 @@ def describe(g: GoalState) -> str:
     return f"goal state {g.index} ({what}, time steps {g.steps[0]}..{g.steps[1]})"
 
 
-def stretch_on_gamma(path, geometry, s_from: float) -> tuple[str, tuple[float, float] | None]:
+def stretch_on_gamma(path, geometry, s_from: float, orientation=None
+                     ) -> tuple[str, tuple[float, float] | None]:
     """('ahead', (s_lo, s_hi)): the first stretch of Gamma inside `geometry` that ends past
     s_from; ('behind', (s_lo, s_hi)) if Gamma passes through it only before s_from;
-    ('off', None) if Gamma never does."""
+    ('off', None) if Gamma never does. With an orientation interval, only where Gamma's
+    heading lies in it, if it ever does there (else where the position alone is met)."""
     s = np.arange(path.s_min, path.s_max, SAMPLE_M)
     x, y = path.to_cartesian(s, np.zeros_like(s))
     inside = shapely.contains_xy(geometry, x, y)
     if not inside.any():
         return "off", None
+    if orientation is not None:
+        psi = path.heading_at(s)
+        mid, half = 0.5 * (orientation[0] + orientation[1]), 0.5 * (orientation[1] - orientation[0])
+        heading_ok = np.abs(np.arctan2(np.sin(psi - mid), np.cos(psi - mid))) <= half
+        if (inside & heading_ok & (s > s_from)).any():
+            inside = inside & heading_ok
     edges = np.flatnonzero(np.diff(np.concatenate([[0], inside.astype(int), [0]])))
     runs = [(float(s[a]), float(s[b - 1])) for a, b in zip(edges[::2], edges[1::2])]
     ahead = [r for r in runs if r[1] > s_from + 1e-6]
@@ -174,7 +183,7 @@ def target_goal(path, g: GoalState, s_ego: float, t0: int, dt: float, s_route_en
         s_hi = max(s_route_end, s_ego + 1.0)
         s_lo = max(s_hi - TIME_ONLY_REGION_M, s_ego)
         return "ok", Goal(float(s_lo), float(s_hi), -2.0, 2.0, float(t_lo), float(t_hi))
-    where, run = stretch_on_gamma(path, g.geometry, s_ego)
+    where, run = stretch_on_gamma(path, g.geometry, s_ego, g.orientation)
     if where != "ahead":
         return where, None
     d_lo, d_hi = lateral_extent(path, g.geometry, *run)

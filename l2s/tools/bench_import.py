@@ -3,7 +3,8 @@
 `python -m l2s.tools.bench_import --json OUT.json DIR_OR_FILE...` imports every planning
 problem of every .xml file and writes per-problem rows (file, planning problem, ok, reason,
 build milliseconds, goal kind, target goal state, route, lane changes, target s-interval and the
-ego's s on Gamma, Gamma's largest curvature) and the totals: imported / refused per reason,
+ego's s on Gamma, Gamma's largest curvature, the share of the target CommonRoad's goal test accepts) and the
+totals: imported / refused per reason,
 median and largest time to read a file (commonroad-io), to build a problem (l2s) and both.
 """
 from __future__ import annotations
@@ -38,6 +39,25 @@ def reason_key(message: str) -> str:
     return text[:120]
 
 
+def target_in_goal(sc, n: int = 21) -> float:
+    """Share of points of the target stretch on Gamma (d = 0, Gamma's heading, the goal
+    velocity's middle, the window's middle) that CommonRoad's GoalRegion.is_reached
+    accepts: where it is low, driving along Gamma cannot meet the goal (e.g. orientation)."""
+    from commonroad.scenario.state import KSState
+
+    g, src = sc.goal, sc.commonroad
+    gs = src.problem.goal.state_list[sc.meta["goal_state"]]
+    v = (0.5 * (gs.velocity.start + gs.velocity.end) if gs.has_value("velocity") else 0.0)
+    t = src.initial_time_step + int(round(0.5 * (g.t_lo + g.t_hi) / sc.dt))
+    s = np.linspace(g.s_lo, g.s_hi, n)
+    x, y = sc.path.to_cartesian(s, np.zeros_like(s))
+    psi = sc.path.heading_at(s)
+    ok = [src.problem.goal.is_reached(KSState(time_step=t, position=np.array([x[i], y[i]]),
+                                              velocity=float(v), orientation=float(psi[i]),
+                                              steering_angle=0.0)) for i in range(n)]
+    return round(float(np.mean(ok)), 3)
+
+
 def row_of(cr, pps, name: str, pid: int) -> dict:
     t = time.perf_counter()
     row = {"file": name, "planning_problem": pid}
@@ -52,7 +72,8 @@ def row_of(cr, pps, name: str, pid: int) -> dict:
                    lane_changes=sc.meta["lane_changes"],
                    goal_s=[round(sc.goal.s_lo, 2), round(sc.goal.s_hi, 2)],
                    ego_s=round(s_ego, 2), time_limit=sc.time_limit,
-                   max_kappa=round(float(np.abs(sc.path.kappa).max()), 4))
+                   max_kappa=round(float(np.abs(sc.path.kappa).max()), 4),
+                   target_in_goal=target_in_goal(sc))
     row["build_ms"] = round((time.perf_counter() - t) * 1e3, 1)
     return row
 
@@ -99,6 +120,10 @@ def run(paths: list[str]) -> dict:
             "ms_per_file": stats(file_ms),
             "lane_change_routes": sum(1 for r in rows if r.get("lane_changes")),
             "goal_kinds": dict(Counter(r.get("goal_kind") for r in rows if r["ok"])),
+            "target_in_goal_zero": sum(1 for r in rows if r["ok"] and r["target_in_goal"] == 0),
+            "target_in_goal_median": (round(float(np.median([r["target_in_goal"] for r in rows
+                                                             if r["ok"]])), 3)
+                                      if ok else None),
             "rows": rows}
 
 
