@@ -170,7 +170,7 @@ def cmd_render(args) -> int:
     else:
         render_png(ep, args.out)
     if args.solution:
-        from l2s.sim.commonroad_io import export_solution
+        from l2s.sim.commonroad_solution import export_solution
 
         export_solution(ep, args.solution)
         print(f"wrote {args.solution}")
@@ -315,7 +315,10 @@ def build_parser() -> argparse.ArgumentParser:
         q.add_argument("--checkpoint", default=DEFAULT_CHECKPOINT,
                        help="world-model checkpoint for RL settings")
         q.add_argument("--device", default=None, help="cpu or cuda (default: cuda if present)")
-        q.add_argument("--tracking", default="perfect", choices=["perfect", "single_track"])
+        q.add_argument("--tracking", default="auto",
+                       choices=["auto", "perfect", "single_track", "ks"],
+                       help="auto: ks (CommonRoad's KS model) for CommonRoad files, "
+                            "perfect for generated scenarios")
         q.add_argument("--replan-steps", type=int, default=1, dest="replan_steps")
 
     ev = sub.add_parser("eval", help="closed-loop evaluation with the paper's metrics")

@@ -402,31 +402,7 @@ def _export_lanelets(lanes: list[Lane], Lanelet) -> list:
 
 
 def export_solution(episode, path: str) -> str:
-    """Write the driven ego trajectory as a CommonRoad solution (KS model, BMW 320i)."""
-    from commonroad.common.solution import (CommonRoadSolutionWriter, CostFunction,
-                                            PlanningProblemSolution, Solution, VehicleModel,
-                                            VehicleType)
-    from commonroad.scenario.scenario import ScenarioID
-    from commonroad.scenario.state import KSState
-    from commonroad.scenario.trajectory import Trajectory
+    """Moved to `l2s.sim.commonroad_solution` (the executed KS states); kept for old callers."""
+    from l2s.sim.commonroad_solution import export_solution as export
 
-    wb = episode.vehicle.wheelbase
-    states = []
-    for k, row in enumerate(episode.ego_log):
-        states.append(KSState(time_step=k, position=np.array([row["x"], row["y"]]),
-                              steering_angle=float(np.arctan(wb * row["kappa"])),
-                              velocity=row["v"], orientation=row["psi"]))
-    name = episode.scenario.name
-    try:
-        sid = ScenarioID.from_benchmark_id(name, "2020a")
-    except Exception:
-        sid = ScenarioID(country_id="ZAM", map_name="L2s", map_id=1)
-    pps = PlanningProblemSolution(planning_problem_id=int(episode.scenario.meta.get(
-                                      "planning_problem_id", 1)), vehicle_type=VehicleType.BMW_320i,
-                                  vehicle_model=VehicleModel.KS, cost_function=CostFunction.JB1,
-                                  trajectory=Trajectory(0, states))
-    sol = Solution(sid, [pps])
-    out_dir, fname = os.path.split(os.path.abspath(path))
-    CommonRoadSolutionWriter(sol).write_to_file(output_path=out_dir, filename=fname,
-                                                overwrite=True)
-    return path
+    return export(episode, path)

@@ -23,7 +23,7 @@ a cycle that needed the uniform fallback also costs p (an "error" that does not 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -35,7 +35,8 @@ from l2s.planner.planner import Planner, PlanResult
 from l2s.planner.problem import FrenetState, Obstacles, PlanningProblem
 from l2s.sim import observation as obsmod
 from l2s.sim.scenario import Scenario
-from l2s.sim.tracking import TRACKING_MODES, track_single_track
+from l2s.sim import ks_model
+from l2s.sim.tracking import AUTO, TRACKING_MODES, resolve_tracking, track_single_track
 
 D_NORM = 5.0
 OBSTACLE_RADIUS = 100.0      # obstacles farther than this (centre distance) are not planned for
@@ -45,7 +46,7 @@ OBSTACLE_RADIUS = 100.0      # obstacles farther than this (centre distance) are
 class EpisodeConfig:
     setting: str = "B800"
     replan_steps: int = 1
-    tracking: str = "perfect"
+    tracking: str = AUTO          # ks for CommonRoad scenarios, perfect for generated ones
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     # reward for a cycle whose own candidates were all infeasible (the planner had to fall
     # back to uniform sampling): the paper's "error" penalty without ending the episode.
@@ -53,8 +54,9 @@ class EpisodeConfig:
     fallback_penalty: float = 0.0
 
     def validate(self) -> "EpisodeConfig":
-        if self.tracking not in TRACKING_MODES:
-            raise ValueError(f"tracking must be one of {TRACKING_MODES}, got {self.tracking!r}")
+        if self.tracking not in (AUTO, *TRACKING_MODES):
+            raise ValueError(f"tracking must be one of {(AUTO, *TRACKING_MODES)}, "
+                             f"got {self.tracking!r}")
         if not 1 <= self.replan_steps <= 10:
             raise ValueError(f"replan_steps must be in [1, 10], got {self.replan_steps}")
         return self
@@ -67,7 +69,11 @@ class Episode:
     def __init__(self, scenario: Scenario, config: EpisodeConfig | None = None,
                  planner: Planner | None = None, rng: np.random.Generator | None = None):
         self.config = (config or EpisodeConfig()).validate()
+        self.tracking = resolve_tracking(self.config.tracking, scenario)
         self.planner = planner or Planner(self.config.planner)
+        if self.tracking == "ks" and self.planner.config.vehicle != ks_model.ks_vehicle():
+            # plan only what the KS vehicle can follow (its steering-rate limit)
+            self.planner = Planner(replace(self.planner.config, vehicle=ks_model.ks_vehicle()))
         pc = self.planner.config
         self.rng = rng if rng is not None else np.random.default_rng(pc.seed)
         self.scenario = scenario.prepare(pc.horizon)
@@ -77,11 +83,15 @@ class Episode:
         self.vehicle = pc.vehicle
         self._precompute_obstacles()
         self.pieces = obsmod.lanelet_pieces(self.path, sc.lanes)
+        self._corner_speeds = (ks_model.corner_speeds(self.path, float(__import__("os").environ.get("KSC", 0.155)))
+                               if self.tracking == "ks" and float(__import__("os").environ.get("KSC", 0.155)) > 0 else None)
         e = sc.ego
         s, sd, sdd, d, dd, ddd = (float(v) for v in cartesian_to_frenet_state(
             self.path, e.x, e.y, e.psi, e.v, e.a, 0.0))
         self.frenet = (s, max(sd, 0.0), sdd, d, dd, ddd)
         self.cart = {"x": e.x, "y": e.y, "psi": e.psi, "v": e.v, "a": e.a, "kappa": 0.0}
+        if self.tracking == "ks":
+            self.cart = ks_model.initial_state(e.x, e.y, e.psi, e.v, e.a)
         self.s_start = s
         self.step_index = 0
         self.done = False
@@ -138,6 +148,8 @@ class Episode:
         if g.t_lo > 0.0:
             dt_left = max(0.5 * (g.t_lo + g.t_hi) - self.t, 0.5)
             v = float(np.clip((0.5 * (g.s_lo + g.s_hi) - self.frenet[0]) / dt_left, 0.0, v))
+        if self._corner_speeds is not None:
+            v = min(v, float(np.interp(self.frenet[0], self.path.s, self._corner_speeds)))
         return v
 
     def observation(self) -> dict[str, np.ndarray]:
@@ -176,8 +188,11 @@ class Episode:
         if stats["fallback"] == "brake":
             return self._finish("planner_failure", s_before, stats)
         k_max = self.config.replan_steps
-        tracked = (track_single_track(self.cart, traj, k_max, self.scenario.dt, self.vehicle)
-                   if self.config.tracking == "single_track" else None)
+        tracked = None
+        if self.tracking == "single_track":
+            tracked = track_single_track(self.cart, traj, k_max, self.scenario.dt, self.vehicle)
+        elif self.tracking == "ks":
+            tracked = ks_model.track_ks(self.cart, traj, k_max, self.scenario.dt)
         for k in range(1, k_max + 1):
             self.step_index += 1
             if tracked is None:
@@ -189,7 +204,10 @@ class Episode:
             else:
                 self.cart = tracked[k - 1]
                 c = self.cart
-                fs = cartesian_to_frenet_state(self.path, c["x"], c["y"], c["psi"], c["v"],
+                # the planner's point model starts from the centre's own course and speed
+                course, speed = (ks_model.centre_motion(c) if "delta" in c
+                                 else (c["psi"], c["v"]))
+                fs = cartesian_to_frenet_state(self.path, c["x"], c["y"], course, speed,
                                                c["a"], c["kappa"])
                 self.frenet = tuple(float(v) for v in fs)
             self.ego_log.append(self._log_row())
@@ -264,8 +282,11 @@ class Episode:
 
     def _log_row(self) -> dict:
         c = self.cart
-        return {"t": round(self.t, 6), "x": c["x"], "y": c["y"], "psi": c["psi"], "v": c["v"],
-                "a": c["a"], "kappa": c["kappa"], "s": self.frenet[0], "d": self.frenet[3]}
+        row = {"t": round(self.t, 6), "x": c["x"], "y": c["y"], "psi": c["psi"], "v": c["v"],
+               "a": c["a"], "kappa": c["kappa"], "s": self.frenet[0], "d": self.frenet[3]}
+        if "delta" in c:            # the KS steering angle (what a CommonRoad solution exports)
+            row["delta"] = c["delta"]
+        return row
 
     # --------------------------------------------------------------- summary
     def summary(self) -> dict:

@@ -5,6 +5,11 @@
   driven by a feed-forward-plus-feedback tracking controller (curvature + lateral and
   heading error for steering, acceleration + speed error for the pedal), integrated with
   10 sub-steps per 0.1 s; steering and acceleration are clipped to the vehicle's limits.
+- `ks`: CommonRoad's kinematic single-track model of the BMW 320i (rear axle = no-slip
+  point, steering rate and acceleration held per 0.1 s step, as its solution checker
+  rebuilds them): `l2s.sim.ks_model`.
+- `auto` (EpisodeConfig's default) picks `ks` for CommonRoad scenarios, whose solutions
+  CommonRoad judges with that model, and `perfect` for generated ones.
 """
 from __future__ import annotations
 
@@ -12,9 +17,17 @@ import numpy as np
 
 from l2s.core.vehicle import Vehicle
 
-TRACKING_MODES = ("perfect", "single_track")
+TRACKING_MODES = ("perfect", "single_track", "ks")
+AUTO = "auto"
 K_LAT, K_HEAD, K_SPEED = 0.15, 0.8, 1.0
 SUBSTEPS = 10
+
+
+def resolve_tracking(mode: str, scenario) -> str:
+    """The tracking mode an episode of `scenario` uses for the configured `mode`."""
+    if mode != AUTO:
+        return mode
+    return "ks" if getattr(scenario, "commonroad", None) is not None else "perfect"
 
 
 def track_single_track(state: dict, traj: dict, steps: int, dt: float, vehicle: Vehicle
