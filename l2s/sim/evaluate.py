@@ -72,6 +72,13 @@ def refused_row(name: str, setting: str, exc: ScenarioError) -> dict:
             "reason": reason, "refusal": refusal.split(" (")[0][:120]}
 
 
+def solution_file_name(ep: Episode) -> str:
+    """`<file>_pp<planning problem id>_solution.xml`: one per file and planning problem."""
+    stem = os.path.splitext(os.path.basename(str(ep.scenario.meta.get("file")
+                                                 or ep.scenario.name)))[0]
+    return f"{stem}_pp{int(ep.scenario.commonroad.problem_id)}_solution.xml"
+
+
 def commonroad_fields(ep: Episode, solutions_dir: str | None = None) -> dict:
     """CommonRoad's verdict on a driven CommonRoad file (`cr_*` fields), its planning problem,
     and, for a CommonRoad success, the solution checker's word on the exported solution
@@ -87,7 +94,7 @@ def commonroad_fields(ep: Episode, solutions_dir: str | None = None) -> dict:
         if solutions_dir:
             os.makedirs(solutions_dir, exist_ok=True)
             out["solution_file"] = crs.export_solution(
-                ep, os.path.join(solutions_dir, crs.solution_file_name(ep)))
+                ep, os.path.join(solutions_dir, solution_file_name(ep)))
     ep.judge.close()
     out.update(verdict)
     return out
