@@ -19,11 +19,12 @@ from l2s.sim import commonroad_goal as crgoal
 from l2s.sim import commonroad_route as crroute
 from l2s.sim.commonroad_obstacles import obstacles_of
 from l2s.sim.scenario import (CommonRoadSource, EgoStart, Lane, Scenario, ScenarioError,
-                              gamma_path)
+                              drivable_bounds, gamma_path)
 from l2s.sim.speed_rule import DEFAULT_CRUISE, SpeedRule
 
 MAX_TIME_LIMIT_S = 300.0   # per-step tables are sized by the goal window: bound the memory
 MAX_ROUTES = 8             # candidate routes tried per planning problem
+SLIVER_M = 0.05            # hairline gaps between neighbouring lanelets closed up to 2x this
 
 
 def lanes_of(net) -> list[Lane]:
@@ -34,6 +35,17 @@ def lanes_of(net) -> list[Lane]:
                  left_neighbour=ll.adj_left if ll.adj_left_same_direction else None,
                  right_neighbour=ll.adj_right if ll.adj_right_same_direction else None)
             for ll in net.lanelets]
+
+
+def road_area(lanes: list[Lane]):
+    """The union of the lanelet polygons with hairline gaps closed: neighbouring lanelets of
+    real maps share an edge only up to rounding, and a gap of a millimetre would cut the
+    drivable bounds across Gamma at the lane boundary (a lane change would leave the road).
+    A morphological closing by SLIVER_M (mitred) keeps the outer edges where they are."""
+    from shapely.ops import unary_union
+
+    area = unary_union([ln.polygon() for ln in lanes])
+    return area.buffer(SLIVER_M, join_style="mitre").buffer(-SLIVER_M, join_style="mitre")
 
 
 def speed_limits(net) -> dict[int, float]:
@@ -122,7 +134,7 @@ def _gamma(net, ids: list[int], ego: EgoStart, live, survival: bool, name: str):
     if ends_here:
         from shapely.ops import unary_union
         geometry = unary_union([g.geometry for g in ends_here])
-    poly = crroute.route_polyline(net, ids, (ego.x, ego.y), geometry)
+    poly = crroute.route_polyline(net, ids, (ego.x, ego.y), geometry, ego.v)
     ext = [] if survival else crroute.extension(net, ids[-1])
     full = np.vstack([poly, crroute.centrelines(net, ext)]) if ext else poly
     path = gamma_path(name, full)
@@ -185,7 +197,8 @@ def build_scenario(cr, pps, pid: int, name: str) -> Scenario:
               "goal_kind": target.kind, "planning_problem_id": int(pid),
               "planning_problems": sorted(int(k) for k in pps.planning_problem_dict),
               "initial_time_step": t0, "lane_changes": crroute.lane_changes(net, ids)},
-        commonroad=CommonRoadSource(cr, pps, int(pid), t0), path=path)
+        commonroad=CommonRoadSource(cr, pps, int(pid), t0), path=path,
+        road=drivable_bounds(path, [road_area(lanes)]))
     try:
         return sc.prepare()        # the drivable bounds and the tables: fail here, not later
     except ValueError as exc:

@@ -27,8 +27,10 @@ import logging
 import numpy as np
 from shapely.geometry import LineString, Point
 
-LANE_CHANGE_M = 50.0       # the longest lane-change blend
-MIN_CHANGE_M = 15.0        # a shorter window is stretched to this where the lanes allow
+LANE_CHANGE_M = 50.0       # a lane-change blend reaches back this far over parallel lanelets,
+LANE_CHANGE_S = 4.0        # or this many seconds at the ego's start speed if longer
+MIN_CHANGE_M = 15.0        # a shorter blend is stretched to this where the lanes allow,
+MIN_CHANGE_S = 2.5         # or to this many seconds at the start speed if longer
 EXTEND_PAST_GOAL = 60.0
 
 
@@ -170,14 +172,19 @@ def _entry_fraction(poly: np.ndarray, geometry) -> float | None:
     return float(np.argmax(inside) / (len(pts) - 1))
 
 
-def route_polyline(net, ids: list[int], ego_xy, goal_geometry=None) -> np.ndarray:
+def route_polyline(net, ids: list[int], ego_xy, goal_geometry=None, speed: float = 0.0
+                   ) -> np.ndarray:
     """Gamma's polyline along the lanelet route `ids`, starting at the ego's projection.
 
     A lane change (one or more lateral steps within a section) is blended from the source
     lane's centreline to the target lane's over the section, stretched backwards over up to
-    LANE_CHANGE_M of route lanelets that have the same lateral counterpart leading into the
-    target lanelet, starting no earlier than the ego and ending where the target centreline
-    enters `goal_geometry` (the goal, when it lies in the target lane)."""
+    max(LANE_CHANGE_M, LANE_CHANGE_S * speed) of route lanelets that have the same lateral
+    counterpart leading into the target lanelet, starting no earlier than the ego and ending
+    where the target centreline enters `goal_geometry` (the goal, when it lies in the target
+    lane), but never shorter than max(MIN_CHANGE_M, MIN_CHANGE_S * speed) where the lanes
+    are that long (`speed`: the ego's start speed)."""
+    reach = max(LANE_CHANGE_M, LANE_CHANGE_S * speed)
+    shortest = max(MIN_CHANGE_M, MIN_CHANGE_S * speed)
     rel = relations(net, ids)
     groups: list[list[int]] = []
     for lid, r in zip(ids, rel):
@@ -198,7 +205,7 @@ def route_polyline(net, ids: list[int], ego_xy, goal_geometry=None) -> np.ndarra
         src, dst = [group[0]], [group[-1]]
         k = gi - 1
         while k >= 0 and len(groups[k]) == 1 and k not in consumed and \
-                _length(_chain(net, src)) < LANE_CHANGE_M:
+                _length(_chain(net, src)) < reach:
             twin = _counterpart(net, groups[k][0], steps)
             if twin is None or dst[0] not in net.find_lanelet_by_id(twin).successor:
                 break
@@ -215,7 +222,7 @@ def route_polyline(net, ids: list[int], ego_xy, goal_geometry=None) -> np.ndarra
         if enter is not None:
             tail = _length(_chain(net, [group[-1]]))
             u1 = 1.0 - (1.0 - enter) * tail / length
-        u1 = min(max(u1, u0 + MIN_CHANGE_M / length), 1.0)
+        u1 = min(max(u1, u0 + shortest / length), 1.0)
         windows[gi] = (k + 1, _blend(source, target, u0, u1))
     starts = {lo: gi for gi, (lo, _) in windows.items()}
     gi = 0
