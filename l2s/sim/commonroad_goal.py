@@ -8,8 +8,8 @@ Success is CommonRoad's own `GoalRegion.is_reached`; l2s only needs a *target* f
 planner's desired speed, the reward's progress and the observation (`Scenario.goal`, an s/d
 box on Gamma with a time window), derived here:
 - goal lanelets of a goal state: the ones the file names; for a shape, the lanelets whose
-  centreline runs inside it for GOAL_CENTRELINE_M (agreeing with its orientation interval,
-  if any), else the lanelets it overlaps;
+  centreline runs inside it for GOAL_CENTRELINE_M and at least half as far as any lanelet's
+  does (agreeing with its orientation interval, if any), else the lanelets it overlaps;
 - the target of a goal state: the first stretch of Gamma whose points lie in the goal shape
   (and, with an orientation interval, where Gamma's heading lies in it, if it does anywhere
   ahead) and that ends ahead of the ego, from the ego on (the s-interval), with the shape's lateral extent across Gamma there
@@ -29,6 +29,7 @@ from shapely.ops import unary_union
 from l2s.sim.scenario import Goal
 
 GOAL_CENTRELINE_M = 1.0
+GOAL_SHARE = 0.5
 TIME_ONLY_REGION_M = 20.0
 SAMPLE_M = 0.25            # Gamma is sampled this finely to find where it enters the goal
 
@@ -74,9 +75,11 @@ def _angle_in(psi: float, iv: tuple[float, float], tol: float) -> bool:
 
 
 def shape_lanelets(net, geometry, orientation=None) -> set[int]:
-    """Lanelets whose centreline runs inside `geometry` (>= GOAL_CENTRELINE_M, heading
-    within the orientation interval + 0.3 rad there), else the ones it overlaps."""
-    hits, overlaps = set(), set()
+    """Lanelets whose centreline runs inside `geometry` for >= GOAL_CENTRELINE_M and at least
+    GOAL_SHARE of the farthest any lanelet does (a turn that clips a corner of a goal lying
+    along the straight lane is not a goal lanelet), with a heading within the orientation
+    interval + 0.3 rad there; else the lanelets it overlaps."""
+    inside_m, overlaps = {}, set()
     shapely.prepare(geometry)
     for ll in net.lanelets:
         c = np.asarray(ll.center_vertices, float)
@@ -94,8 +97,11 @@ def shape_lanelets(net, geometry, orientation=None) -> set[int]:
                 seg[:, 1], seg[:, 0])
             if not any(_angle_in(float(p), orientation, 0.3) for p in psi):
                 continue
-        hits.add(int(ll.lanelet_id))
-    return hits or overlaps
+        inside_m[int(ll.lanelet_id)] = float(inside.length)
+    if not inside_m:
+        return overlaps
+    best = max(inside_m.values())
+    return {lid for lid, m in inside_m.items() if m >= GOAL_SHARE * best}
 
 
 def goal_states(pp, net) -> list[GoalState]:

@@ -135,7 +135,8 @@ class Episode:
         window's middle, capped by the desired speed. A CommonRoad import's speed rule
         (speed_rule.py) decides its desired speed itself."""
         if self.scenario.speed_rule is not None:
-            return self.scenario.speed_rule.desired(self.frenet[0], self.t, self.goal)
+            return self.scenario.speed_rule.desired(self.frenet[0], self.t, self.goal,
+                                                    self.frenet[1])
         v = self.scenario.desired_speed
         g = self.goal
         if g.t_lo > 0.0:

@@ -7,7 +7,8 @@ the lowest of
   just ahead (LIMIT_LOOKAHEAD_M), else the larger of the ego's start speed (the recorded
   traffic around it drove that fast and does not react) and DEFAULT_CRUISE;
 - the arrival speed (goal windows that open later): the speed that reaches the goal region's
-  middle at the window's middle;
+  middle at the window's middle; once in the region before the window opens, the current
+  speed (no reason to overtake), capped so as not to leave the region before it closes;
 - with a goal velocity interval [lo, hi]: the speed of a gentle braking (GOAL_DECEL) that
   enters the goal region at the target speed (the cruise speed clipped into the interval,
   a margin inside its bounds); inside the region the desired speed is clipped into the
@@ -49,10 +50,13 @@ class SpeedRule:
         margin = min(0.5, 0.25 * (hi - lo))
         return float(np.clip(self.cruise_at(s), lo + margin, hi - margin))
 
-    def desired(self, s: float, t: float, goal) -> float:
-        """Desired speed at arc length s and time t for the target `goal` (l2s Goal)."""
+    def desired(self, s: float, t: float, goal, v_now: float | None = None) -> float:
+        """Desired speed at arc length s, time t and speed v_now for the target `goal`."""
         v = self.cruise_at(s)
-        if goal.t_lo > t:
+        if goal.t_lo > t and s >= goal.s_lo and v_now is not None:
+            # in the region before its window: keep the speed, but do not leave it early
+            v = min(v, v_now, max((goal.s_hi - 1.0 - s) / max(goal.t_hi - t, 0.5), 0.0))
+        elif goal.t_lo > t:
             dt_left = max(0.5 * (goal.t_lo + goal.t_hi) - t, 0.5)
             v = min(v, max((0.5 * (goal.s_lo + goal.s_hi) - s) / dt_left, 0.0))
         v_goal = self.target_speed(s)
