@@ -8,8 +8,9 @@ Success is CommonRoad's own `GoalRegion.is_reached`; l2s only needs a *target* f
 planner's desired speed, the reward's progress and the observation (`Scenario.goal`, an s/d
 box on Gamma with a time window), derived here:
 - goal lanelets of a goal state: the ones the file names; for a shape, the lanelets whose
-  centreline runs inside it for GOAL_CENTRELINE_M and at least half as far as any lanelet's
-  does (agreeing with its orientation interval, if any), else the lanelets it overlaps;
+  centreline runs inside it for GOAL_CENTRELINE_M (agreeing with its orientation interval,
+  if any), else the lanelets it overlaps; routes prefer to end on those that run inside at
+  least half as far as the farthest does;
 - the target of a goal state: the first stretch of Gamma whose points lie in the goal shape
   (and, with an orientation interval, where Gamma's heading lies in it, if it does anywhere
   ahead) and that ends ahead of the ego, from the ego on (the s-interval), with the shape's lateral extent across Gamma there
@@ -42,6 +43,7 @@ class GoalState:
     kind: str                                  # "lanelets", a shape class name, or "time"
     geometry: object | None                    # shapely geometry of the position, or None
     lanelets: frozenset[int]                   # goal lanelets (empty for a time-only goal)
+    preferred: frozenset[int]                  # the goal lanelets routes should end on
     steps: tuple[int, int]                     # time-step interval (absolute)
     velocity: tuple[float, float] | None
     orientation: tuple[float, float] | None
@@ -74,11 +76,12 @@ def _angle_in(psi: float, iv: tuple[float, float], tol: float) -> bool:
     return abs(np.arctan2(np.sin(psi - mid), np.cos(psi - mid))) <= half + tol
 
 
-def shape_lanelets(net, geometry, orientation=None) -> set[int]:
-    """Lanelets whose centreline runs inside `geometry` for >= GOAL_CENTRELINE_M and at least
-    GOAL_SHARE of the farthest any lanelet does (a turn that clips a corner of a goal lying
-    along the straight lane is not a goal lanelet), with a heading within the orientation
-    interval + 0.3 rad there; else the lanelets it overlaps."""
+def shape_lanelets(net, geometry, orientation=None) -> tuple[set[int], set[int]]:
+    """(goal lanelets, preferred ones) of a goal shape: the lanelets whose centreline runs
+    inside `geometry` for >= GOAL_CENTRELINE_M with a heading within the orientation interval
+    + 0.3 rad there, else the lanelets it overlaps; preferred are those that run inside at
+    least GOAL_SHARE of the farthest any does (a turn that clips a corner of a goal lying
+    along the straight lane is a goal lanelet, but not a preferred one)."""
     inside_m, overlaps = {}, set()
     shapely.prepare(geometry)
     for ll in net.lanelets:
@@ -99,9 +102,9 @@ def shape_lanelets(net, geometry, orientation=None) -> set[int]:
                 continue
         inside_m[int(ll.lanelet_id)] = float(inside.length)
     if not inside_m:
-        return overlaps
+        return overlaps, overlaps
     best = max(inside_m.values())
-    return {lid for lid, m in inside_m.items() if m >= GOAL_SHARE * best}
+    return set(inside_m), {lid for lid, m in inside_m.items() if m >= GOAL_SHARE * best}
 
 
 def goal_states(pp, net) -> list[GoalState]:
@@ -113,16 +116,18 @@ def goal_states(pp, net) -> list[GoalState]:
         steps = (int(steps[0]), int(steps[1]))
         velocity, orientation = _interval(gs, "velocity"), _interval(gs, "orientation")
         if not gs.has_value("position"):
-            out.append(GoalState(i, "time", None, frozenset(), steps, velocity, orientation))
+            out.append(GoalState(i, "time", None, frozenset(), frozenset(), steps, velocity,
+                                 orientation))
             continue
         geometry = _geometry(gs.position)
         if i in given:
             kind, lanelets = "lanelets", {int(x) for x in given[i]}
+            preferred = lanelets
         else:
             kind = type(gs.position).__name__
-            lanelets = shape_lanelets(net, geometry, orientation)
-        out.append(GoalState(i, kind, geometry, frozenset(lanelets), steps, velocity,
-                             orientation))
+            lanelets, preferred = shape_lanelets(net, geometry, orientation)
+        out.append(GoalState(i, kind, geometry, frozenset(lanelets), frozenset(preferred),
+                             steps, velocity, orientation))
     return out
 
 

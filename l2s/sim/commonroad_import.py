@@ -5,7 +5,8 @@ Gamma follows commonroad-route-planner's lanelet route (commonroad_route.py) to 
 (commonroad_goal.py); the desired speed follows the goal (speed_rule.py). Time: episode step
 k is CommonRoad time step t0 + k, t0 = the planning problem's initial time step; the time
 limit is the latest goal window's end minus t0. Route choice: the routes to the positioned
-goal states' lanelets, fewest lane changes first, then shortest; the first whose Gamma runs
+goal states' lanelets, fewest lane changes first, then those ending on a preferred goal
+lanelet (commonroad_goal.py), then shortest; the first whose Gamma runs
 through a goal state ahead of the ego gives the target (the goal state Gamma enters first).
 Without such a route, a time-only goal state is planned on the survival route. A planning
 problem is refused (ScenarioError naming the CommonRoad feature) only where no goal state
@@ -106,7 +107,9 @@ def _candidate_routes(net, pp, live: list[crgoal.GoalState], name: str, pid: int
     if goal_ids:
         try:
             found = crroute.plan_lanelet_routes(net, pp, goal_ids)
+            preferred = set().union(*[g.preferred for g in live if g.positioned])
             found.sort(key=lambda ids: (crroute.lane_changes(net, ids),
+                                        ids[-1] not in preferred,
                                         crroute.route_length(net, ids)))
             routes += [(ids, False) for ids in found]
         except crroute.RouteError as exc:

@@ -3,9 +3,10 @@
 A CommonRoad goal states where and when to be, and sometimes how fast: its velocity interval
 is a condition *at the goal*, not a cruise speed. So the planner's desired speed each cycle is
 the lowest of
-- the cruise speed: the speed limit of the file's MAX_SPEED signs on the stretch of Gamma
-  just ahead (LIMIT_LOOKAHEAD_M), else the larger of the ego's start speed (the recorded
-  traffic around it drove that fast and does not react) and DEFAULT_CRUISE;
+- the cruise speed: the speed limit of the file's MAX_SPEED signs where Gamma runs on a
+  signed lanelet, else the larger of the ego's start speed (the recorded traffic around it
+  drove that fast and does not react) and DEFAULT_CRUISE; a lower limit ahead is met by a
+  gentle braking (LIMIT_DECEL) that reaches it where its lanelet begins;
 - the arrival speed (goal windows that open later): the speed that reaches the goal region's
   middle at the window's middle; once in the region before the window opens, the current
   speed (no reason to overtake), capped so as not to leave the region before it closes;
@@ -23,7 +24,7 @@ import numpy as np
 
 DEFAULT_CRUISE = 14.0      # m/s, the generated suites' highest desired speed
 GOAL_DECEL = 1.0           # m/s^2, braking towards the goal velocity (the planner lags)
-LIMIT_LOOKAHEAD_M = 30.0   # a lower limit this far ahead already applies
+LIMIT_DECEL = 1.0          # m/s^2, braking towards a lower speed limit ahead
 ENTRY_MARGIN_M = 1.0       # reach the target speed this far inside the goal region
 
 
@@ -37,10 +38,14 @@ class SpeedRule:
     goal_velocity: tuple[float, float] | None = None
 
     def cruise_at(self, s: float) -> float:
-        """The speed limit on [s, s + LIMIT_LOOKAHEAD_M] where one is signed, else cruise."""
-        signed = [v for lo, hi, v in self.limits
-                  if lo <= s + LIMIT_LOOKAHEAD_M and hi >= s]
-        return float(min(signed)) if signed else float(self.cruise)
+        """The signed limit at s (else the cruise speed), and no faster than a braking at
+        LIMIT_DECEL that meets each lower limit ahead where its stretch begins."""
+        here = [v for lo, hi, v in self.limits if lo <= s <= hi]
+        v = float(min(here)) if here else float(self.cruise)
+        for lo, _, v_lim in self.limits:
+            if lo > s:
+                v = min(v, float(np.sqrt(v_lim ** 2 + 2.0 * LIMIT_DECEL * (lo - s))))
+        return v
 
     def target_speed(self, s: float) -> float | None:
         """The speed to enter the goal region with (None without a velocity interval)."""
