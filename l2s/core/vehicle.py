@@ -10,10 +10,6 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
-import numpy as np
-
-MAX_SLIP_SINE = 0.95     # no_slip_offset * kappa is clipped here (tighter is no steady turn)
-
 
 @dataclass(frozen=True)
 class Vehicle:
@@ -25,19 +21,13 @@ class Vehicle:
     v_switch: float = 7.319              # m/s, above it a_lon <= a_max * v_switch / v
     kappa_dot_max: float = 1.0           # 1/(m s), evasive-manoeuvre limit, docs/planner.md
     yaw_rate_max: float = 1.5            # rad/s, evasive-manoeuvre limit
-    # distance from the footprint centre back to the point that never slips: 0 for l2s's point
-    # model (the body heads where the centre moves); CommonRoad's KS model: the rear axle, b
+    # where the planned point sits: this far behind the footprint centre, on its axis. 0 for
+    # l2s's point model (the centre is planned and does not slip); CommonRoad's kinematic
+    # single-track model: the rear axle (b), the point of the car that truly never slips
     no_slip_offset: float = 0.0          # m
     # how fast the reference path's curvature may change under the vehicle (v |dkappa_ref/ds|,
     # a corner-speed rule for a rate-limited steering); 0: not checked (l2s's point model)
     kappa_ref_dot_max: float = 0.0       # 1/(m s)
-
-    def body_slip(self, kappa):
-        """Angle from the body's heading to the centre's course on a path of curvature kappa
-        (steady turn: sin(slip) = no_slip_offset * kappa); 0 for the point model."""
-        if self.no_slip_offset == 0.0:
-            return 0.0 * kappa
-        return np.arcsin(np.clip(self.no_slip_offset * kappa, -MAX_SLIP_SINE, MAX_SLIP_SINE))
 
     @property
     def kappa_max(self) -> float:

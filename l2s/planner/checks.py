@@ -13,8 +13,10 @@ failing check in that order, so each candidate gets exactly one class.
   first step uses the second step's value), and where the vehicle sets kappa_ref_dot_max
   (a rate-limited steering, CommonRoad's KS model) |rate of Gamma's curvature under the
   candidate| > kappa_ref_dot_max (so corners are entered slowly enough to steer in);
-- boundary: a footprint corner leaves [d_right(s), d_left(s)]. A corner at body offset
-  (along, lat) lies at d + lat - kappa along^2 / (2 (1 - kappa (d + lat))) (exact to second
+- boundary: a footprint corner leaves [d_right(s), d_left(s)]. The footprint centre stands
+  `Vehicle.no_slip_offset` ahead of the planned point (0: the centre is the planned point;
+  CommonRoad's KS model plans the rear axle). A corner at offset (along, lat) from the
+  planned point lies at d + lat - kappa along^2 / (2 (1 - kappa (d + lat))) (exact to second
   order for locally constant curvature) and at arc length s + along / (1 - kappa d);
 - obstacle: collision.py.
 """
@@ -35,7 +37,7 @@ _TOL = 1e-9
 def _check(buf, road, s0, inv_ds, lim, flags):
     """lim: s_min, s_max, domain half width, min radius factor, a_max, v_switch, kappa_max,
     kappa_dot_max, yaw_rate_max, min_speed, dt, half_length, half_width, kappa_ref_dot_max
-    (0: unchecked)."""
+    (0: unchecked), no_slip_offset."""
     n_grid = road.shape[1] - 1
     s_min, s_max, dom_hw, min_rf = lim[0], lim[1], lim[2], lim[3]
     a_max = lim[4] * (1.0 + _TOL)
@@ -43,6 +45,7 @@ def _check(buf, road, s0, inv_ds, lim, flags):
     kmax, kdmax, yawmax = lim[6] * (1 + _TOL), lim[7] * (1 + _TOL), lim[8] * (1 + _TOL)
     min_speed, dt, hl, hw = lim[9], lim[10], lim[11], lim[12]
     krdmax = lim[13] * (1 + _TOL)
+    ahead = lim[14]
     for i in prange(buf.shape[1]):
         invalid = False
         kin = False
@@ -80,12 +83,13 @@ def _check(buf, road, s0, inv_ds, lim, flags):
             mv_prev = mv
             # road boundary: the four footprint corners in curvilinear coordinates
             kr, cr, sr = buf[KREF, i, j], buf[CREL, i, j], buf[SREL, i, j]
-            a1, a2, l1, l2 = hl * cr, hw * sr, hl * sr, hw * cr
+            a2, l2 = hw * sr, hw * cr
             inv_omkd = 1.0 / omkd if omkd != 0.0 else 1e12
             for sa in (1.0, -1.0):
+                a1, l1 = (ahead + sa * hl) * cr, (ahead + sa * hl) * sr
                 for sb in (1.0, -1.0):
-                    along = sa * a1 - sb * a2
-                    dl = d + sa * l1 + sb * l2
+                    along = a1 - sb * a2
+                    dl = d + l1 + sb * l2
                     den = 2.0 * (1.0 - kr * dl)
                     dc = dl - (kr * along * along / den if den != 0.0 else 0.0)
                     g, f = grid_cell((s + along * inv_omkd - s0) * inv_ds, n_grid)
@@ -105,7 +109,7 @@ def check_limits(path: ReferencePath, vehicle: Vehicle, min_speed: float, dt: fl
     return np.array([path.s_min, path.s_max, path.half_width, path.min_radius_factor,
                      vehicle.a_max, vehicle.v_switch, vehicle.kappa_max, vehicle.kappa_dot_max,
                      vehicle.yaw_rate_max, min_speed, dt, vehicle.half_length,
-                     vehicle.half_width, vehicle.kappa_ref_dot_max])
+                     vehicle.half_width, vehicle.kappa_ref_dot_max, vehicle.no_slip_offset])
 
 
 def check(buf: np.ndarray, path: ReferencePath, road: RoadBounds, limits: np.ndarray

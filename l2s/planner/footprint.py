@@ -1,48 +1,44 @@
-"""Where the footprint stands: the body's heading, not only the centre's course.
+"""Where the footprint stands relative to the planned point.
 
-l2s plans the footprint centre as a point; its course is the direction it moves. For l2s's
-own point model the body heads that way too. A vehicle whose no-slip point lies
-`Vehicle.no_slip_offset` = b behind the centre (CommonRoad's kinematic single-track model:
-the rear axle) turns its body less: on a path of curvature kappa its heading is the course
-minus the slip angle asin(b kappa) (steady turn). The boundary check, the obstacle screen
-and the exact verification must see that footprint, since it is the one the vehicle drives.
+l2s plans one point of the car as a point that does not slip. In its own model that point is
+the footprint centre. In CommonRoad's kinematic single-track (KS) model the point that never
+slips is the rear axle, `Vehicle.no_slip_offset` = b behind the centre: planning the rear
+axle makes the point model exact for KS (the rear axle moves along the body's heading with
+the curvature tan(delta) / wheelbase), and the footprint then stands b ahead of the planned
+point along the heading. The boundary check puts the corners there itself (`checks`); here
+the obstacle screen's and the exact verification's poses are moved to the footprint centre.
 With b = 0 nothing here runs and nothing changes.
 """
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
-from l2s.core.vehicle import MAX_SLIP_SINE, Vehicle
-from l2s.planner.buffers import COS, CREL, KAPPA, SIN, SREL, pick
+from l2s.core.vehicle import Vehicle
+from l2s.planner.buffers import COS, SIN, X, Y
 
 
-def _rotate_to_body(buf, offset, max_sine):
-    for i in prange(buf.shape[1]):
+def _shift(buf, offset):
+    for i in range(buf.shape[1]):
         for j in range(buf.shape[2]):
-            sb = min(max(offset * buf[KAPPA, i, j], -max_sine), max_sine)
-            cb = np.sqrt(1.0 - sb * sb)
-            c, s = buf[COS, i, j], buf[SIN, i, j]
-            buf[COS, i, j], buf[SIN, i, j] = c * cb + s * sb, s * cb - c * sb
-            c, s = buf[CREL, i, j], buf[SREL, i, j]
-            buf[CREL, i, j], buf[SREL, i, j] = c * cb + s * sb, s * cb - c * sb
+            buf[X, i, j] += offset * buf[COS, i, j]
+            buf[Y, i, j] += offset * buf[SIN, i, j]
 
 
-_rotate_serial = njit(cache=True)(_rotate_to_body)
-_rotate_parallel = njit(cache=True, parallel=True)(_rotate_to_body)
+_shift_serial = njit(cache=True)(_shift)     # a few flops per step: threads never pay
 
 
-def body_footprint(buf: np.ndarray, vehicle: Vehicle) -> None:
-    """Turn the candidates' heading fields (absolute and relative to Gamma) in place from
-    the course to the body's heading."""
+def to_footprint_centres(buf: np.ndarray, vehicle: Vehicle) -> None:
+    """Move the candidates' x, y in place from the planned point to the footprint centre."""
     if vehicle.no_slip_offset == 0.0:
         return
-    fn = pick(_rotate_serial, _rotate_parallel, buf.shape[1])
-    fn(buf, float(vehicle.no_slip_offset), MAX_SLIP_SINE)
+    _shift_serial(buf, float(vehicle.no_slip_offset))
 
 
-def body_trajectory(traj: dict, vehicle: Vehicle) -> dict:
-    """`traj` with `psi` the body's heading (the same dict when the centre does not slip)."""
-    if vehicle.no_slip_offset == 0.0:
+def footprint_trajectory(traj: dict, vehicle: Vehicle) -> dict:
+    """`traj` with x, y at the footprint centre (the same dict when the offset is 0)."""
+    b = vehicle.no_slip_offset
+    if b == 0.0:
         return traj
-    return {**traj, "psi": traj["psi"] - vehicle.body_slip(traj["kappa"])}
+    return {**traj, "x": traj["x"] + b * np.cos(traj["psi"]),
+            "y": traj["y"] + b * np.sin(traj["psi"])}

@@ -22,7 +22,7 @@ from l2s.planner.buffers import X, Y
 from l2s.planner.collision import (obstacle_table, screen, trajectory_obstacle_distance,
                                         verify_trajectory_fcl)
 from l2s.planner.config import PlannerConfig
-from l2s.planner.footprint import body_footprint, body_trajectory
+from l2s.planner.footprint import footprint_trajectory, to_footprint_centres
 from l2s.planner.cost import TERMS, cost_terms, total_cost
 from l2s.planner.generation import generate, time_grid, trajectory
 from l2s.planner.problem import PlanningProblem
@@ -95,9 +95,9 @@ class Planner:
         ego = np.array(problem.ego.as_tuple())
         t0 = time.perf_counter()
         buf, gen_terms = generate(problem.path, ego, goals, self.t, problem.desired_speed)
-        body_footprint(buf, veh)
         t1 = time.perf_counter()
         flags = checks.check(buf, problem.path, problem.road, self._limits(problem))
+        to_footprint_centres(buf, veh)     # the screen sees the footprint where it stands
         t2 = time.perf_counter()
         obstacle, penalty = screen(buf, obs_table, veh, cfg.clearance_margin)
         t3 = time.perf_counter()
@@ -126,7 +126,7 @@ class Planner:
             for idx in tries:
                 traj = trajectory(problem.path, problem.ego.as_tuple(), ev.goals[idx], self.t)
                 if not self.config.verify_with_fcl or verify_trajectory_fcl(
-                        body_trajectory(traj, self.config.vehicle), problem.obstacles.poses,
+                        footprint_trajectory(traj, self.config.vehicle), problem.obstacles.poses,
                         problem.obstacles.dims, obs_table, self.config.vehicle):
                     chosen = int(idx)
                     break
@@ -170,7 +170,7 @@ class Planner:
             chosen = 0
             traj = trajectory(problem.path, ego.as_tuple(), ev.goals[0], self.t)
         t0 = time.perf_counter()
-        dist = trajectory_obstacle_distance(body_trajectory(traj, cfg.vehicle), obs_table,
+        dist = trajectory_obstacle_distance(footprint_trajectory(traj, cfg.vehicle), obs_table,
                                             cfg.vehicle)
         timer["select"] = timer.get("select", 0.0) + (time.perf_counter() - t0) * 1e3
         timer["total"] = (time.perf_counter() - start) * 1e3

@@ -86,12 +86,13 @@ class Episode:
         self._corner_speeds = (ks_model.corner_speeds(self.path, float(__import__("os").environ.get("KSC", 0.155)))
                                if self.tracking == "ks" and float(__import__("os").environ.get("KSC", 0.155)) > 0 else None)
         e = sc.ego
-        s, sd, sdd, d, dd, ddd = (float(v) for v in cartesian_to_frenet_state(
-            self.path, e.x, e.y, e.psi, e.v, e.a, 0.0))
-        self.frenet = (s, max(sd, 0.0), sdd, d, dd, ddd)
         self.cart = {"x": e.x, "y": e.y, "psi": e.psi, "v": e.v, "a": e.a, "kappa": 0.0}
         if self.tracking == "ks":
             self.cart = ks_model.initial_state(e.x, e.y, e.psi, e.v, e.a)
+        px, py = self._planned_point()
+        s, sd, sdd, d, dd, ddd = (float(v) for v in cartesian_to_frenet_state(
+            self.path, px, py, e.psi, e.v, e.a, self.cart["kappa"]))
+        self.frenet = (s, max(sd, 0.0), sdd, d, dd, ddd)
         self.s_start = s
         self.step_index = 0
         self.done = False
@@ -204,17 +205,21 @@ class Episode:
             else:
                 self.cart = tracked[k - 1]
                 c = self.cart
-                # the planner's point model starts from the centre's own course and speed
-                course, speed = (ks_model.centre_motion(c) if "delta" in c
-                                 else (c["psi"], c["v"]))
-                fs = cartesian_to_frenet_state(self.path, c["x"], c["y"], course, speed,
-                                               c["a"], c["kappa"])
+                px, py = self._planned_point()
+                fs = cartesian_to_frenet_state(self.path, px, py, c["psi"], c["v"], c["a"],
+                                               c["kappa"])
                 self.frenet = tuple(float(v) for v in fs)
             self.ego_log.append(self._log_row())
             outcome = self._check_step()
             if outcome is not None:
                 return self._finish(outcome, s_before, stats)
         return self._finish(None, s_before, stats)
+
+    def _planned_point(self) -> tuple[float, float]:
+        """Where the planned point of `cart` (the centre state) is: the rear axle for the KS
+        model (the point of the car that never slips), else the centre."""
+        c = self.cart
+        return ks_model.rear_axle(c) if self.tracking == "ks" else (c["x"], c["y"])
 
     # -------------------------------------------------------------- checks
     def _check_step(self) -> str | None:

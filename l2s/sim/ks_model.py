@@ -8,19 +8,19 @@ vehicle is driven here: per step one (steering rate, acceleration), clipped to t
 limits, integrated with `vehiclemodels`' own KS right-hand side (which applies its steering
 and acceleration constraints inside, as the checker's odeint does) by RK4 with sub-steps.
 
-The planner plans the footprint centre as a point that does not slip. A KS vehicle whose
-centre follows such a path has, in a steady turn of centre curvature kappa_c, the slip angle
-beta with sin(beta) = b kappa_c between body and centre velocity (b: centre to rear axle), so
-the body heading is the path heading minus beta and the rear axle drives the curvature
-tan(beta) / b. The tracking controller follows that rear-axle reference: feed-forward
-steering from its curvature one step ahead, feedback on the rear axle's lateral and heading
-error (rear-axle kinematics give e'' + K_HEAD e' + K_LAT e = 0 per metre driven: K_LAT =
-0.1 1/m^2 and K_HEAD = 0.6 1/m, damping 0.95, a settling distance of about 14 m), and a
-speed that reaches the plan's speed at the end of each step (plus K_POS per second of the
-distance it lags behind).
+For CommonRoad scenarios the planner plans the rear axle (`ks_vehicle`: `no_slip_offset` =
+b, so the footprint stands b ahead of the planned point): for the rear axle l2s's point
+model is exact, its heading is the body's and its curvature is tan(delta) / wheelbase. The
+tracking controller follows the planned rear-axle trajectory: steering feed-forward from
+the plan's curvature one step ahead (so the steering angle reaches it when the plan does),
+feedback on the rear axle's lateral and heading error (rear-axle kinematics give
+e'' + K_HEAD e' + K_LAT e = 0 per metre driven: K_LAT = 0.1 1/m^2, K_HEAD = 0.6 1/m, damping
+0.95, settling within about 14 m), and a speed that reaches the plan's speed at the end of
+each step plus K_POS per second of the distance it lags behind. Only the steering-rate limit
+makes it deviate: the plan may change its curvature faster than 0.4 rad/s of steering can.
 
 Per executed step the caller gets the CENTRE state that CommonRoad's KS solution states use
-(x, y, psi = body heading, v = the KS speed, a, kappa = the centre path's curvature) and
+(x, y, psi = heading, v = the KS speed, a) with kappa = the rear axle's curvature and
 `delta`, the steering angle the next cycle starts from.
 """
 from __future__ import annotations
@@ -29,15 +29,17 @@ import math
 from functools import lru_cache
 
 import numpy as np
+from scipy.optimize import lsq_linear
 
 from l2s.core.vehicle import Vehicle
 
-K_LAT = 0.1           # 1/m^2, lateral error of the rear axle -> curvature
-K_HEAD = 0.6          # 1/m, heading error -> curvature
+PREVIEW_STEPS = int(__import__("os").environ.get("KSN", 20))     # XXX 2 s of preview for the steering
+W_LAT = float(__import__("os").environ.get("KSWL", 1.0))            # 1/m, weight of the predicted lateral error
+W_HEAD = float(__import__("os").environ.get("KSWH", 1.0))           # 1/rad, weight of the predicted heading error
+W_RATE = float(__import__("os").environ.get("KSWR", 0.05))          # s/rad, weight of the steering rate
 K_POS = 0.5           # 1/s, distance behind the plan -> extra speed
 SUBSTEPS = 10         # RK4 sub-steps per 0.1 s (errors ~1e-9 m, far below the checker's 0.02)
 MARGIN = 0.98         # keep friction circle and steering angle this far inside their limits
-MAX_SLIP_SINE = 0.95  # b * kappa_c is clipped here (a centre turn tighter than b is no turn)
 
 
 @lru_cache(maxsize=1)
@@ -48,64 +50,51 @@ def bmw_320i():
     return parameters_vehicle2()
 
 
-def wheelbase() -> float:
+def _wheelbase() -> float:
     p = bmw_320i()
     return float(p.a + p.b)
 
 
+def steering_kappa_dot_bound() -> float:
+    """The curvature rate the KS steering always reaches: the rear axle's curvature is
+    tan(delta) / l, its rate delta_dot / (l cos^2 delta) >= steering_rate_max / l at every
+    delta (0.155 1/(m s) for the BMW 320i)."""
+    p = bmw_320i()
+    return float(p.steering.v_max) / _wheelbase()
+
+
+@lru_cache(maxsize=1)
 def ks_vehicle() -> Vehicle:
-    """The planning vehicle for CommonRoad scenarios: the BMW 320i's geometry and limits, and
-    a curvature-rate limit the KS steering can follow.
-
-    The KS rear-axle curvature is tan(delta) / l, so its rate is delta_dot / (l cos^2 delta)
-    >= steering_rate_max / l whatever delta is; the centre's curvature changes no faster
-    (d kappa_c / d kappa_rear = (1 + b^2 kappa_rear^2)^-1.5 <= 1). steering_rate_max / l =
-    0.155 1/(m s) is therefore a bound the KS vehicle meets at every steering angle."""
+    """The planning vehicle for CommonRoad scenarios: the BMW 320i's geometry and limits, the
+    rear axle as the planned point, and the curvature-rate limits of `kappa_dot_limits`."""
     p = bmw_320i()
-    lwb = float(p.a + p.b)
-    return Vehicle(length=float(p.l), width=float(p.w), wheelbase=lwb,
+    kappa_dot, kappa_ref_dot = kappa_dot_limits()
+    return Vehicle(length=float(p.l), width=float(p.w), wheelbase=_wheelbase(),
                    max_steering=float(p.steering.max), a_max=float(p.longitudinal.a_max),
-                   v_switch=float(p.longitudinal.v_switch),
-                   kappa_dot_max=float(__import__("os").environ.get("KSX", p.steering.v_max / lwb)),  # XXX
-                   no_slip_offset=float(p.b) * float(__import__("os").environ.get("KSB", 1)),
-                   kappa_ref_dot_max=float(__import__("os").environ.get("KSR", p.steering.v_max / lwb)))
+                   v_switch=float(p.longitudinal.v_switch), kappa_dot_max=kappa_dot,
+                   no_slip_offset=float(p.b), kappa_ref_dot_max=kappa_ref_dot)
 
 
-def slip_angle(delta: float) -> float:
-    """Angle between the body and the centre's velocity for steering angle delta."""
-    p = bmw_320i()
-    return math.atan(p.b * math.tan(delta) / (p.a + p.b))
+def kappa_dot_limits() -> tuple[float, float]:
+    """(kappa_dot_max, kappa_ref_dot_max) for the KS planning vehicle. XXX being decided."""
+    import os
+
+    bound = steering_kappa_dot_bound()
+    return (float(os.environ.get("KSX", bound)), float(os.environ.get("KSR", 0.0)))
 
 
-def centre_motion(state: dict) -> tuple[float, float]:
-    """Course and speed of the centre point of a KS state (what the planner's point model
-    starts from): the body heading plus the slip angle, the KS speed over cos(slip)."""
-    beta = slip_angle(state["delta"])
-    return state["psi"] + beta, state["v"] / math.cos(beta)
+def rear_axle(state: dict) -> tuple[float, float]:
+    """Rear-axle position of a centre state (the checker's own conversion)."""
+    b = bmw_320i().b
+    return state["x"] - b * math.cos(state["psi"]), state["y"] - b * math.sin(state["psi"])
 
 
 def initial_state(x: float, y: float, psi: float, v: float, a: float = 0.0,
                   delta: float = 0.0) -> dict:
-    """A centre state at rest in the steering: CommonRoad's initial state has no steering
-    angle and its checker starts input solutions from delta = 0, so do we by default."""
+    """A centre state with steering angle delta. CommonRoad's initial state has none and its
+    checker starts input solutions from delta = 0, so the default is 0."""
     return {"x": float(x), "y": float(y), "psi": float(psi), "v": float(v), "a": float(a),
-            "kappa": _centre_curvature(delta), "delta": float(delta)}
-
-
-def _centre_curvature(delta: float) -> float:
-    return math.sin(slip_angle(delta)) / bmw_320i().b
-
-
-def rear_reference(traj: dict) -> dict[str, np.ndarray]:
-    """The rear-axle path of a KS vehicle whose centre follows the planned centre path."""
-    p = bmw_320i()
-    sin_beta = np.clip(p.b * np.asarray(traj["kappa"], float), -MAX_SLIP_SINE, MAX_SLIP_SINE)
-    beta = np.arcsin(sin_beta)
-    psi = np.asarray(traj["psi"], float) - beta
-    return {"t": np.asarray(traj["t"], float), "psi": psi,
-            "x": np.asarray(traj["x"], float) - p.b * np.cos(psi),
-            "y": np.asarray(traj["y"], float) - p.b * np.sin(psi),
-            "kappa": np.tan(beta) / p.b, "v": np.asarray(traj["v"], float) * np.cos(beta)}
+            "kappa": math.tan(delta) / _wheelbase(), "delta": float(delta)}
 
 
 def _ks_rhs(x, u, p):
@@ -149,60 +138,97 @@ def _centre_row(x: np.ndarray, acc: float) -> dict:
     p = bmw_320i()
     xr, yr, delta, v, psi = (float(c) for c in x)
     return {"x": xr + p.b * math.cos(psi), "y": yr + p.b * math.sin(psi), "psi": psi, "v": v,
-            "a": float(acc), "kappa": _centre_curvature(delta), "delta": delta}
+            "a": float(acc), "kappa": math.tan(delta) / (p.a + p.b), "delta": delta}
 
 
-def to_rear(state: dict) -> np.ndarray:
-    """The KS state vector of a centre state (the checker's own conversion)."""
-    p = bmw_320i()
-    psi = state["psi"]
-    return np.array([state["x"] - p.b * math.cos(psi), state["y"] - p.b * math.sin(psi),
-                     state["delta"], state["v"], psi])
+def to_vector(state: dict) -> np.ndarray:
+    """The KS state vector (x_rear, y_rear, delta, v, psi) of a centre state."""
+    xr, yr = rear_axle(state)
+    return np.array([xr, yr, state["delta"], state["v"], state["psi"]])
 
 
-def _project(ref: dict, px: float, py: float, t_guess: float) -> float:
-    """Plan time of the rear reference point abreast of (px, py): two Newton steps on the
+def _abreast(traj: dict, px: float, py: float, t_guess: float) -> float:
+    """Plan time of the reference point abreast of (px, py): two Newton steps on the
     along-track error, starting from the step's own time."""
     t = t_guess
-    t_ref = ref["t"]
+    t_ref = traj["t"]
     for _ in range(2):
-        rx, ry = np.interp(t, t_ref, ref["x"]), np.interp(t, t_ref, ref["y"])
-        rpsi, rv = np.interp(t, t_ref, ref["psi"]), np.interp(t, t_ref, ref["v"])
+        rx, ry = np.interp(t, t_ref, traj["x"]), np.interp(t, t_ref, traj["y"])
+        rpsi, rv = np.interp(t, t_ref, traj["psi"]), np.interp(t, t_ref, traj["v"])
         along = (px - rx) * math.cos(rpsi) + (py - ry) * math.sin(rpsi)
         t = float(np.clip(t + along / max(rv, 0.5), t_ref[0], t_ref[-1]))
     return t
 
 
-def control(x: np.ndarray, ref: dict, t_now: float, dt: float) -> tuple[float, float]:
-    """(steering rate, acceleration) for the step starting at plan time t_now, unclipped."""
+def _preview_steering_rate(delta: float, e_lat: float, e_head: float, traj: dict,
+                           t_at: float, dt: float) -> float:
+    """Steering rate for the next step from a preview over PREVIEW_STEPS steps: the rate
+    sequence (within the steering-rate limit) that minimises the rear axle's predicted
+    lateral and heading error from the plan, of which the first is applied.
+
+    Linearised about the plan (curvature kappa_k, steering delta_k = atan(l kappa_k), speed
+    v_k): delta' = u, e_head' = v sec^2(delta_k) (delta - delta_k) / l, e_lat' = v e_head;
+    per step the rate is held (the steering angle is taken at mid-step). The plan's own
+    steering is the feed-forward, the errors' weights are the feedback gains."""
+    p = bmw_320i()
+    lwb = p.a + p.b
+    n = PREVIEW_STEPS
+    t_ref = traj["t"]
+    t_mid = t_at + dt * (np.arange(n) + 0.5)
+    kappa = np.interp(t_mid, t_ref, traj["kappa"])
+    speed = np.maximum(np.interp(t_mid, t_ref, traj["v"]), 0.0)
+    delta_ref = np.arctan(lwb * kappa)
+    gain = dt * speed * (1.0 + (lwb * kappa) ** 2) / lwb
+    eye = np.eye(n)
+    d_c, d_u = delta, np.zeros(n)          # each quantity: constant + coefficients @ u
+    h_c, h_u = e_head, np.zeros(n)
+    e_c, e_u = e_lat, np.zeros(n)
+    rows, rhs = [], []
+    for k in range(n):
+        mid_u = d_u + 0.5 * dt * eye[k]
+        h2_c = h_c + gain[k] * (d_c - delta_ref[k])
+        h2_u = h_u + gain[k] * mid_u
+        e_c = e_c + 0.5 * dt * speed[k] * (h_c + h2_c)
+        e_u = e_u + 0.5 * dt * speed[k] * (h_u + h2_u)
+        h_c, h_u = h2_c, h2_u
+        d_u = d_u + dt * eye[k]
+        rows += [W_LAT * e_u, W_HEAD * h_u]
+        rhs += [-W_LAT * e_c, -W_HEAD * h_c]
+    a = np.vstack(rows + [W_RATE * eye])
+    b = np.concatenate([np.array(rhs), np.zeros(n)])
+    st = p.steering
+    return float(lsq_linear(a, b, bounds=(st.v_min, st.v_max), method="bvls").x[0])
+
+
+def control(x: np.ndarray, traj: dict, t_now: float, dt: float) -> tuple[float, float]:
+    """(steering rate, acceleration) for the step from plan time t_now, not yet clipped;
+    `traj` is the planned rear-axle trajectory."""
     p = bmw_320i()
     lwb = p.a + p.b
     xr, yr, delta, v, psi = (float(c) for c in x)
-    t_ref = ref["t"]
-    t_abreast = _project(ref, xr, yr, t_now)
-    rx, ry = np.interp(t_abreast, t_ref, ref["x"]), np.interp(t_abreast, t_ref, ref["y"])
-    rpsi = np.interp(t_abreast, t_ref, ref["psi"])
+    t_ref = traj["t"]
+    t_at = _abreast(traj, xr, yr, t_now)
+    rx, ry = np.interp(t_at, t_ref, traj["x"]), np.interp(t_at, t_ref, traj["y"])
+    rpsi = np.interp(t_at, t_ref, traj["psi"])
     e_lat = -(xr - rx) * math.sin(rpsi) + (yr - ry) * math.cos(rpsi)
     e_head = math.atan2(math.sin(psi - rpsi), math.cos(psi - rpsi))
-    kappa_ff = np.interp(t_abreast + dt, t_ref, ref["kappa"])
-    kappa_cmd = kappa_ff - K_LAT * e_lat - K_HEAD * e_head
+    rate = _preview_steering_rate(delta, e_lat, e_head, traj, t_at, dt)
     limit = MARGIN * p.steering.max
     if v > 0.1:        # keep v^2 tan(delta) / l inside the friction circle
         limit = min(limit, math.atan(MARGIN * p.longitudinal.a_max * lwb / (v * v)))
-    delta_target = float(np.clip(math.atan(lwb * kappa_cmd), -limit, limit))
-    behind = (t_now - t_abreast) * max(float(np.interp(t_abreast, t_ref, ref["v"])), 0.0)
-    v_target = float(np.interp(t_now + dt, t_ref, ref["v"])) + K_POS * behind
-    return (delta_target - delta) / dt, (max(v_target, 0.0) - v) / dt
+    rate = float(np.clip(rate, (-limit - delta) / dt, (limit - delta) / dt))
+    behind = (t_now - t_at) * max(float(np.interp(t_at, t_ref, traj["v"])), 0.0)
+    v_target = float(np.interp(t_now + dt, t_ref, traj["v"])) + K_POS * behind
+    return rate, (max(v_target, 0.0) - v) / dt
 
 
 def track_ks(state: dict, traj: dict, steps: int, dt: float) -> list[dict]:
-    """Drive `steps` 0.1 s steps of the planned centre trajectory `traj` from the centre
+    """Drive `steps` 0.1 s steps of the planned rear-axle trajectory `traj` from the centre
     state `state` (with its steering angle `delta`); the centre state after each step."""
-    ref = rear_reference(traj)
-    x = to_rear(state)
+    x = to_vector(state)
     out = []
     for k in range(steps):
-        steer_rate, acc = clip_inputs(x, *control(x, ref, k * dt, dt), dt)
+        steer_rate, acc = clip_inputs(x, *control(x, traj, k * dt, dt), dt)
         x = ks_step(x, (steer_rate, acc), dt)
         out.append(_centre_row(x, acc))
     return out
