@@ -137,8 +137,12 @@ class Episode:
             obstacles = Obstacles(poses[keep], dims[keep])
         else:
             obstacles = Obstacles(np.zeros((0, self.n_plan, 3)), np.zeros((0, 2)))
+        v_des = self.desired_speed()
+        if self._corner_speeds is not None:      # KS: corners slowly enough to steer in
+            v_des = min(v_des, float(np.interp(self.frenet[0], self.path.s,
+                                               self._corner_speeds)))
         return PlanningProblem(path=self.path, road=self.road, ego=FrenetState(*self.frenet),
-                               obstacles=obstacles, desired_speed=self.desired_speed())
+                               obstacles=obstacles, desired_speed=v_des)
 
     def desired_speed(self) -> float:
         """The scenario's desired speed; for a goal with a time window opening later
@@ -149,8 +153,6 @@ class Episode:
         if g.t_lo > 0.0:
             dt_left = max(0.5 * (g.t_lo + g.t_hi) - self.t, 0.5)
             v = float(np.clip((0.5 * (g.s_lo + g.s_hi) - self.frenet[0]) / dt_left, 0.0, v))
-        if self._corner_speeds is not None:
-            v = min(v, float(np.interp(self.frenet[0], self.path.s, self._corner_speeds)))
         return v
 
     def observation(self) -> dict[str, np.ndarray]:
