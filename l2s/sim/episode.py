@@ -80,7 +80,7 @@ class Episode:
         self.n_plan = self.planner.t.shape[0]
         sc = self.scenario
         self.path, self.road, self.goal = sc.path, sc.road, sc.goal
-        self.vehicle = pc.vehicle
+        self.vehicle = ks_model.ks_real() if self.tracking == "ks" else pc.vehicle
         self._precompute_obstacles()
         self.pieces = obsmod.lanelet_pieces(self.path, sc.lanes)
         self._corner_speeds = (ks_model.corner_speeds(self.path, float(__import__("os").environ.get("KSC", 0.155)))

@@ -26,6 +26,7 @@ Per executed step the caller gets the CENTRE state that CommonRoad's KS solution
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from functools import lru_cache
 
 import numpy as np
@@ -63,13 +64,19 @@ def steering_kappa_dot_bound() -> float:
     return float(p.steering.v_max) / _wheelbase()
 
 
+def ks_real() -> Vehicle:
+    p = bmw_320i()
+    return replace(ks_vehicle(), length=float(p.l), width=float(p.w))
+
+
 @lru_cache(maxsize=1)
 def ks_vehicle() -> Vehicle:
     """The planning vehicle for CommonRoad scenarios: the BMW 320i's geometry and limits, the
     rear axle as the planned point, and the curvature-rate limits of `kappa_dot_limits`."""
     p = bmw_320i()
     kappa_dot, kappa_ref_dot = kappa_dot_limits()
-    return Vehicle(length=float(p.l), width=float(p.w), wheelbase=_wheelbase(),
+    m = 2 * float(__import__("os").environ.get("KSM", 0.0))
+    return Vehicle(length=float(p.l) + m, width=float(p.w) + m, wheelbase=_wheelbase(),
                    max_steering=float(p.steering.max), a_max=float(p.longitudinal.a_max),
                    v_switch=float(p.longitudinal.v_switch), kappa_dot_max=kappa_dot,
                    no_slip_offset=float(p.b), kappa_ref_dot_max=kappa_ref_dot)
