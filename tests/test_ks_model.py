@@ -12,12 +12,17 @@ DT = 0.1
 
 def plan_from_curvature(kappa, v: float, psi0: float = 0.0) -> dict:
     """A rear-axle plan (what the planner hands the executor) driving curvature profile
-    `kappa` (one value per 0.1 s step) at constant speed v from the origin."""
+    `kappa` (held over each 0.1 s step) at constant speed v from the origin, integrated
+    exactly (arcs) so that the plan itself is a true path."""
     kappa = np.asarray(kappa, float)
     n = kappa.shape[0]
-    psi = psi0 + np.concatenate([[0.0], np.cumsum(v * kappa[:-1] * DT)])
-    x = np.concatenate([[0.0], np.cumsum(v * np.cos(psi[:-1]) * DT)])
-    y = np.concatenate([[0.0], np.cumsum(v * np.sin(psi[:-1]) * DT)])
+    x, y, psi = np.zeros(n), np.zeros(n), np.full(n, psi0)
+    for k in range(1, n):
+        dpsi = v * kappa[k - 1] * DT
+        chord = v * DT * (np.sinc(dpsi / (2 * np.pi)) if dpsi else 1.0)
+        mid = psi[k - 1] + 0.5 * dpsi
+        x[k], y[k] = x[k - 1] + chord * np.cos(mid), y[k - 1] + chord * np.sin(mid)
+        psi[k] = psi[k - 1] + dpsi
     return {"t": np.arange(n) * DT, "x": x, "y": y, "psi": psi, "v": np.full(n, v),
             "a": np.zeros(n), "kappa": kappa}
 
@@ -39,9 +44,8 @@ def test_a_constant_curvature_plan_is_followed_closely():
     rows = ks_model.track_ks(state, plan, 30, DT)
     for k, row in enumerate(rows, start=1):
         xr, yr = ks_model.rear_axle(row)
-        # the plan's polyline is a chord approximation of the arc: a few mm of its own error
-        assert math.hypot(xr - plan["x"][k], yr - plan["y"][k]) < 0.03
-        assert abs(row["psi"] - plan["psi"][k]) < 0.01
+        assert math.hypot(xr - plan["x"][k], yr - plan["y"][k]) < 0.01
+        assert abs(row["psi"] - plan["psi"][k]) < 0.002
         assert row["kappa"] == pytest.approx(kappa, rel=0.05)
 
 

@@ -1,3 +1,5 @@
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -6,6 +8,7 @@ from l2s.core.boxes import box_corners, sat_overlap
 from l2s.core import outcomes
 from l2s.core.geometry import RoadBounds, arc_polyline, poses_along, reference_path, straight_polyline
 from l2s.core.outcomes import CANDIDATE_CLASSES
+from l2s.core.vehicle import Vehicle
 from l2s.planner.buffers import COS, SIN, X, Y
 from l2s.planner.collision import obstacle_table
 from l2s.planner.config import PlannerConfig
@@ -14,6 +17,12 @@ from l2s.planner.problem import FrenetState, Obstacles, PlanningProblem, Problem
 from l2s.planner.scenes import SCENES, scene
 
 T = np.arange(31) * 0.1
+# the point model (the centre is planned) and CommonRoad's KS model (the rear axle, b behind)
+NO_SLIP_OFFSETS = [0.0, 1.4227]
+
+
+def planner_for(offset: float) -> Planner:
+    return Planner(PlannerConfig(vehicle=replace(Vehicle(), no_slip_offset=offset)))
 
 
 def problem(length=200.0, ego=FrenetState(s=10.0, s_dot=10.0), bounds=(5.25, -1.75),
@@ -65,9 +74,10 @@ def test_every_candidate_gets_exactly_one_class(name, setting):
     assert sum(res.stats.counts.values()) == res.stats.candidates
 
 
-def test_obstacle_screen_agrees_with_pairwise_sat():
+@pytest.mark.parametrize("offset", NO_SLIP_OFFSETS)
+def test_obstacle_screen_agrees_with_pairwise_sat(offset):
     prob = scene("straight4")
-    planner = Planner()
+    planner = planner_for(offset)
     obs_t = obstacle_table(prob.obstacles.poses, prob.obstacles.dims)
     ev = planner.evaluate(prob, np.array(Planner().plan(prob, "B800").goals), {}, obs_t)
     b, v = ev.states, planner.config.vehicle
@@ -82,10 +92,11 @@ def test_obstacle_screen_agrees_with_pairwise_sat():
     assert hit.sum() > 10
 
 
-def test_boundary_check_agrees_with_exact_corner_projection():
+@pytest.mark.parametrize("offset", NO_SLIP_OFFSETS)
+def test_boundary_check_agrees_with_exact_corner_projection(offset):
     path = reference_path(arc_polyline(60.0, 150.0))
     prob = problem(path=path, bounds=(3.0, -1.75))
-    planner = Planner()
+    planner = planner_for(offset)
     goals = np.array(planner.plan(prob, "B800").goals)
     ev = planner.evaluate(prob, goals, {}, obstacle_table(prob.obstacles.poses, prob.obstacles.dims))
     b, v = ev.states, planner.config.vehicle
@@ -100,6 +111,21 @@ def test_boundary_check_agrees_with_exact_corner_projection():
     margin = np.minimum(np.abs(d - 3.0), np.abs(d + 1.75)).min(axis=(1, 2))
     assert np.all(margin[disagree] < 5e-3)
     assert considered.sum() > 50 and ours.sum() > 10
+
+
+def test_the_footprint_stands_no_slip_offset_ahead_of_the_planned_point():
+    prob = scene("straight4")
+    point, rear = Planner(), planner_for(1.4227)
+    goals = np.array(point.plan(prob, "B125").goals)
+    obs_t = obstacle_table(prob.obstacles.poses, prob.obstacles.dims)
+    a = point.evaluate(prob, goals, {}, obs_t).states
+    b = rear.evaluate(prob, goals, {}, obs_t).states
+    # same candidates; the KS footprint centre is 1.4227 m ahead along the heading
+    assert np.allclose(b[X], a[X] + 1.4227 * a[COS]) and np.allclose(b[Y], a[Y] + 1.4227 * a[SIN])
+    # the returned trajectory is the planned point's (what the executor tracks)
+    tr = rear.plan(prob, "B125").trajectory
+    x, y = prob.path.to_cartesian(tr["s"], tr["d"])
+    assert np.allclose(tr["x"], x) and np.allclose(tr["y"], y)
 
 
 def test_chosen_trajectory_is_the_feasible_argmin():

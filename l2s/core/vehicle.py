@@ -25,9 +25,6 @@ class Vehicle:
     # l2s's point model (the centre is planned and does not slip); CommonRoad's kinematic
     # single-track model: the rear axle (b), the point of the car that truly never slips
     no_slip_offset: float = 0.0          # m
-    # how fast the reference path's curvature may change under the vehicle (v |dkappa_ref/ds|,
-    # a corner-speed rule for a rate-limited steering); 0: not checked (l2s's point model)
-    kappa_ref_dot_max: float = 0.0       # 1/(m s)
 
     @property
     def kappa_max(self) -> float:

@@ -10,9 +10,7 @@ failing check in that order, so each candidate gets exactly one class.
   min(1, v_switch / v) (CommonRoad's longitudinal model), a_lon < -a_max, a_lon^2 + a_lat^2
   > a_max^2, reversing (s_dot < -1e-3), and wherever v >= min_speed: |kappa| > kappa_max,
   |yaw rate| > yaw_rate_max, |kappa_dot| > kappa_dot_max (backward difference in time; the
-  first step uses the second step's value), and where the vehicle sets kappa_ref_dot_max
-  (a rate-limited steering, CommonRoad's KS model) |rate of Gamma's curvature under the
-  candidate| > kappa_ref_dot_max (so corners are entered slowly enough to steer in);
+  first step uses the second step's value);
 - boundary: a footprint corner leaves [d_right(s), d_left(s)]. The footprint centre stands
   `Vehicle.no_slip_offset` ahead of the planned point (0: the centre is the planned point;
   CommonRoad's KS model plans the rear axle). A corner at offset (along, lat) from the
@@ -36,22 +34,19 @@ _TOL = 1e-9
 
 def _check(buf, road, s0, inv_ds, lim, flags):
     """lim: s_min, s_max, domain half width, min radius factor, a_max, v_switch, kappa_max,
-    kappa_dot_max, yaw_rate_max, min_speed, dt, half_length, half_width, kappa_ref_dot_max
-    (0: unchecked), no_slip_offset."""
+    kappa_dot_max, yaw_rate_max, min_speed, dt, half_length, half_width, no_slip_offset."""
     n_grid = road.shape[1] - 1
     s_min, s_max, dom_hw, min_rf = lim[0], lim[1], lim[2], lim[3]
     a_max = lim[4] * (1.0 + _TOL)
     v_switch = lim[5]
     kmax, kdmax, yawmax = lim[6] * (1 + _TOL), lim[7] * (1 + _TOL), lim[8] * (1 + _TOL)
     min_speed, dt, hl, hw = lim[9], lim[10], lim[11], lim[12]
-    krdmax = lim[13] * (1 + _TOL)
-    ahead = lim[14]
+    ahead = lim[13]
     for i in prange(buf.shape[1]):
         invalid = False
         kin = False
         bnd = False
         k_prev = 0.0
-        kr_prev = 0.0
         mv_prev = False
         mv0 = False
         for j in range(buf.shape[2]):
@@ -76,10 +71,7 @@ def _check(buf, road, s0, inv_ds, lim, flags):
                     kin = True
                 if j == 1 and mv0 and kd > kdmax:
                     kin = True
-                if krdmax > 0.0 and mv and abs(buf[KREF, i, j] - kr_prev) / dt > krdmax:
-                    kin = True
             k_prev = kap
-            kr_prev = buf[KREF, i, j]
             mv_prev = mv
             # road boundary: the four footprint corners in curvilinear coordinates
             kr, cr, sr = buf[KREF, i, j], buf[CREL, i, j], buf[SREL, i, j]
@@ -109,7 +101,7 @@ def check_limits(path: ReferencePath, vehicle: Vehicle, min_speed: float, dt: fl
     return np.array([path.s_min, path.s_max, path.half_width, path.min_radius_factor,
                      vehicle.a_max, vehicle.v_switch, vehicle.kappa_max, vehicle.kappa_dot_max,
                      vehicle.yaw_rate_max, min_speed, dt, vehicle.half_length,
-                     vehicle.half_width, vehicle.kappa_ref_dot_max, vehicle.no_slip_offset])
+                     vehicle.half_width, vehicle.no_slip_offset])
 
 
 def check(buf: np.ndarray, path: ReferencePath, road: RoadBounds, limits: np.ndarray

@@ -22,8 +22,8 @@ from l2s.planner.buffers import X, Y
 from l2s.planner.collision import (obstacle_table, screen, trajectory_obstacle_distance,
                                         verify_trajectory_fcl)
 from l2s.planner.config import PlannerConfig
-from l2s.planner.footprint import footprint_trajectory, to_footprint_centres
 from l2s.planner.cost import TERMS, cost_terms, total_cost
+from l2s.planner.footprint import footprint_trajectory, to_footprint_centres
 from l2s.planner.generation import generate, time_grid, trajectory
 from l2s.planner.problem import PlanningProblem
 from l2s.planner.sampling import sample_goals, uniform_goals

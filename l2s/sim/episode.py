@@ -71,20 +71,22 @@ class Episode:
         self.config = (config or EpisodeConfig()).validate()
         self.tracking = resolve_tracking(self.config.tracking, scenario)
         self.planner = planner or Planner(self.config.planner)
-        if self.tracking == "ks" and self.planner.config.vehicle != ks_model.ks_vehicle():
-            # plan only what the KS vehicle can follow (its steering-rate limit)
-            self.planner = Planner(replace(self.planner.config, vehicle=ks_model.ks_vehicle()))
+        if self.tracking == "ks" and self.planner.config.vehicle != ks_model.planning_vehicle():
+            # plan the rear axle, within what the KS car's steering can follow
+            self.planner = Planner(replace(self.planner.config,
+                                           vehicle=ks_model.planning_vehicle()))
         pc = self.planner.config
         self.rng = rng if rng is not None else np.random.default_rng(pc.seed)
         self.scenario = scenario.prepare(pc.horizon)
         self.n_plan = self.planner.t.shape[0]
         sc = self.scenario
         self.path, self.road, self.goal = sc.path, sc.road, sc.goal
-        self.vehicle = ks_model.ks_real() if self.tracking == "ks" else pc.vehicle
+        # the footprint that is checked is the car's own (the planner's may carry a margin)
+        self.vehicle = ks_model.ks_vehicle() if self.tracking == "ks" else pc.vehicle
         self._precompute_obstacles()
         self.pieces = obsmod.lanelet_pieces(self.path, sc.lanes)
-        self._corner_speeds = (ks_model.corner_speeds(self.path, float(__import__("os").environ.get("KSC", 0.155)))
-                               if self.tracking == "ks" and float(__import__("os").environ.get("KSC", 0.155)) > 0 else None)
+        self._corner_speeds = (ks_model.corner_speeds(self.path, ks_model.CORNER_KAPPA_DOT)
+                               if self.tracking == "ks" else None)
         e = sc.ego
         self.cart = {"x": e.x, "y": e.y, "psi": e.psi, "v": e.v, "a": e.a, "kappa": 0.0}
         if self.tracking == "ks":

@@ -11,13 +11,16 @@ and acceleration constraints inside, as the checker's odeint does) by RK4 with s
 For CommonRoad scenarios the planner plans the rear axle (`ks_vehicle`: `no_slip_offset` =
 b, so the footprint stands b ahead of the planned point): for the rear axle l2s's point
 model is exact, its heading is the body's and its curvature is tan(delta) / wheelbase. The
-tracking controller follows the planned rear-axle trajectory: steering feed-forward from
-the plan's curvature one step ahead (so the steering angle reaches it when the plan does),
-feedback on the rear axle's lateral and heading error (rear-axle kinematics give
-e'' + K_HEAD e' + K_LAT e = 0 per metre driven: K_LAT = 0.1 1/m^2, K_HEAD = 0.6 1/m, damping
-0.95, settling within about 14 m), and a speed that reaches the plan's speed at the end of
-each step plus K_POS per second of the distance it lags behind. Only the steering-rate limit
-makes it deviate: the plan may change its curvature faster than 0.4 rad/s of steering can.
+tracking controller follows the planned rear-axle trajectory. Steering: feed-forward from
+the plan's curvature plus feedback on the rear axle's lateral and heading error, as a
+preview over the next 2 s (`_preview_steering_rate`): the steering-rate sequence within
++-0.4 rad/s that minimises W_LAT^2 sum e_lat^2 + W_HEAD^2 sum e_head^2 + W_RATE^2 sum u^2
+of the linearised error dynamics, whose first rate is applied. So a curvature change the
+steering cannot make in time is begun early instead of late (a car turning in before the
+corner rather than running wide after it). W_LAT = 1 1/m and W_HEAD = 1 1/rad weigh 1 m of
+lateral error like 1 rad of heading error; W_RATE = 0.05 s/rad keeps the steering calm
+where the plan is exact. Speed: the plan's speed at the end of each step (the KS pedal has
+no rate limit) plus K_POS per second of the distance the car lags behind the plan.
 
 Per executed step the caller gets the CENTRE state that CommonRoad's KS solution states use
 (x, y, psi = heading, v = the KS speed, a) with kappa = the rear axle's curvature and
@@ -34,13 +37,17 @@ from scipy.optimize import lsq_linear
 
 from l2s.core.vehicle import Vehicle
 
-PREVIEW_STEPS = int(__import__("os").environ.get("KSN", 20))     # XXX 2 s of preview for the steering
-W_LAT = float(__import__("os").environ.get("KSWL", 1.0))            # 1/m, weight of the predicted lateral error
-W_HEAD = float(__import__("os").environ.get("KSWH", 1.0))           # 1/rad, weight of the predicted heading error
-W_RATE = float(__import__("os").environ.get("KSWR", 0.05))          # s/rad, weight of the steering rate
+PREVIEW_STEPS = 20    # steering preview: 2 s
+W_LAT = 1.0           # 1/m, weight of the predicted lateral error
+W_HEAD = 1.0          # 1/rad, weight of the predicted heading error
+W_RATE = 0.05         # s/rad, weight of the steering rate
 K_POS = 0.5           # 1/s, distance behind the plan -> extra speed
 SUBSTEPS = 10         # RK4 sub-steps per 0.1 s (errors ~1e-9 m, far below the checker's 0.02)
 MARGIN = 0.98         # keep friction circle and steering angle this far inside their limits
+# What the planner of CommonRoad scenarios may propose (measured choices, see ks_vehicle)
+PLAN_KAPPA_DOT_MAX = 0.45   # 1/(m s), curvature rate of a candidate
+CORNER_KAPPA_DOT = 0.30     # 1/(m s), rate at which Gamma's curvature may change under the car
+TRACKING_MARGIN = 0.15      # m, the planned footprint is this much larger on every side
 
 
 @lru_cache(maxsize=1)
@@ -64,30 +71,38 @@ def steering_kappa_dot_bound() -> float:
     return float(p.steering.v_max) / _wheelbase()
 
 
-def ks_real() -> Vehicle:
+@lru_cache(maxsize=1)
+def ks_vehicle() -> Vehicle:
+    """The BMW 320i as CommonRoad's KS model drives it: its geometry and limits, the rear axle
+    as the planned point (`no_slip_offset` = b) and the steering-rate bound as curvature rate
+    (what the executed car can do; the episode checks this footprint)."""
     p = bmw_320i()
-    return replace(ks_vehicle(), length=float(p.l), width=float(p.w))
+    return Vehicle(length=float(p.l), width=float(p.w), wheelbase=_wheelbase(),
+                   max_steering=float(p.steering.max), a_max=float(p.longitudinal.a_max),
+                   v_switch=float(p.longitudinal.v_switch),
+                   kappa_dot_max=steering_kappa_dot_bound(), no_slip_offset=float(p.b))
 
 
 @lru_cache(maxsize=1)
-def ks_vehicle() -> Vehicle:
-    """The planning vehicle for CommonRoad scenarios: the BMW 320i's geometry and limits, the
-    rear axle as the planned point, and the curvature-rate limits of `kappa_dot_limits`."""
-    p = bmw_320i()
-    kappa_dot, kappa_ref_dot = kappa_dot_limits()
-    m = 2 * float(__import__("os").environ.get("KSM", 0.0))
-    return Vehicle(length=float(p.l) + m, width=float(p.w) + m, wheelbase=_wheelbase(),
-                   max_steering=float(p.steering.max), a_max=float(p.longitudinal.a_max),
-                   v_switch=float(p.longitudinal.v_switch), kappa_dot_max=kappa_dot,
-                   no_slip_offset=float(p.b), kappa_ref_dot_max=kappa_ref_dot)
+def planning_vehicle() -> Vehicle:
+    """What the planner of a CommonRoad scenario plans with: `ks_vehicle` with the footprint
+    grown by TRACKING_MARGIN on every side and the curvature rate PLAN_KAPPA_DOT_MAX.
 
-
-def kappa_dot_limits() -> tuple[float, float]:
-    """(kappa_dot_max, kappa_ref_dot_max) for the KS planning vehicle. XXX being decided."""
-    import os
-
-    bound = steering_kappa_dot_bound()
-    return (float(os.environ.get("KSX", bound)), float(os.environ.get("KSR", 0.0)))
+    Why not the steering bound itself (0.155 1/(m s)): l2s's candidates are the paper's
+    quintics, whose lateral move of at least the sampling grid's spacing ends within
+    tau <= 1.5 s; their curvature rate is about 60 dd / (tau^3 v^2). On both shared files the
+    smallest any B800 candidate needs at the first cycle is 0.17 and 0.31, so with 0.155 every
+    run ends in a planner failure at once. The car cannot drive such a plan exactly; the
+    preview steering spreads the steering change over a longer time (starting earlier), the
+    deviation stays within a few centimetres and the margin keeps it off the road edge and
+    the obstacles. Corners of Gamma, where the curvature changes for a long stretch, are
+    taken at most at CORNER_KAPPA_DOT / |dkappa/ds| (`corner_speeds`). The three numbers
+    are the smallest tried with which B800, B125, RL and RL2 reach the goal on the shared
+    files (all but Flensburg RL2; the report gives the measurement)."""
+    m = 2.0 * TRACKING_MARGIN
+    veh = ks_vehicle()
+    return replace(veh, length=veh.length + m, width=veh.width + m,
+                   kappa_dot_max=PLAN_KAPPA_DOT_MAX)
 
 
 def rear_axle(state: dict) -> tuple[float, float]:
