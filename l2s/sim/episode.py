@@ -72,30 +72,33 @@ class Episode:
         self.config = (config or EpisodeConfig()).validate()
         self.tracking = resolve_tracking(self.config.tracking, scenario)
         self.planner = planner or Planner(self.config.planner)
-        if self.tracking == "ks" and self.planner.config.vehicle != ks_model.ks_vehicle():
-            # plan only what the KS vehicle can follow (its steering-rate limit)
-            self.planner = Planner(replace(self.planner.config, vehicle=ks_model.ks_vehicle()))
+        if self.tracking == "ks" and self.planner.config.vehicle != ks_model.planning_vehicle():
+            # plan the rear axle, within what the KS car's steering can follow
+            self.planner = Planner(replace(self.planner.config,
+                                           vehicle=ks_model.planning_vehicle()))
         pc = self.planner.config
         self.rng = rng if rng is not None else np.random.default_rng(pc.seed)
         self.scenario = scenario.prepare(pc.horizon)
         self.n_plan = self.planner.t.shape[0]
         sc = self.scenario
         self.path, self.road, self.goal = sc.path, sc.road, sc.goal
-        self.vehicle = pc.vehicle
+        # the footprint that is checked is the car's own (the planner's may carry a margin)
+        self.vehicle = ks_model.ks_vehicle() if self.tracking == "ks" else pc.vehicle
         # CommonRoad imports are judged by CommonRoad's own code at every step
         self.judge = (CommonRoadJudge(sc.commonroad, self.vehicle.length, self.vehicle.width)
                       if sc.commonroad is not None else None)
         self._precompute_obstacles()
         self.pieces = obsmod.lanelet_pieces(self.path, sc.lanes)
-        self._corner_speeds = (ks_model.corner_speeds(self.path, float(__import__("os").environ.get("KSC", 0.155)))
-                               if self.tracking == "ks" and float(__import__("os").environ.get("KSC", 0.155)) > 0 else None)
+        self._corner_speeds = (ks_model.corner_speeds(self.path, ks_model.CORNER_KAPPA_DOT)
+                               if self.tracking == "ks" else None)
         e = sc.ego
-        s, sd, sdd, d, dd, ddd = (float(v) for v in cartesian_to_frenet_state(
-            self.path, e.x, e.y, e.psi, e.v, e.a, 0.0))
-        self.frenet = (s, max(sd, 0.0), sdd, d, dd, ddd)
         self.cart = {"x": e.x, "y": e.y, "psi": e.psi, "v": e.v, "a": e.a, "kappa": 0.0}
         if self.tracking == "ks":
             self.cart = ks_model.initial_state(e.x, e.y, e.psi, e.v, e.a)
+        px, py = self._planned_point()
+        s, sd, sdd, d, dd, ddd = (float(v) for v in cartesian_to_frenet_state(
+            self.path, px, py, e.psi, e.v, e.a, self.cart["kappa"]))
+        self.frenet = (s, max(sd, 0.0), sdd, d, dd, ddd)
         self.s_start = s
         self.step_index = 0
         self.done = False
@@ -140,8 +143,12 @@ class Episode:
             obstacles = Obstacles(poses[keep], dims[keep])
         else:
             obstacles = Obstacles(np.zeros((0, self.n_plan, 3)), np.zeros((0, 2)))
+        v_des = self.desired_speed()
+        if self._corner_speeds is not None:      # KS: corners slowly enough to steer in
+            v_des = min(v_des, float(np.interp(self.frenet[0], self.path.s,
+                                               self._corner_speeds)))
         return PlanningProblem(path=self.path, road=self.road, ego=FrenetState(*self.frenet),
-                               obstacles=obstacles, desired_speed=self.desired_speed())
+                               obstacles=obstacles, desired_speed=v_des)
 
     def desired_speed(self) -> float:
         """The scenario's desired speed; for a goal with a time window opening later
@@ -156,8 +163,6 @@ class Episode:
         if g.t_lo > 0.0:
             dt_left = max(0.5 * (g.t_lo + g.t_hi) - self.t, 0.5)
             v = float(np.clip((0.5 * (g.s_lo + g.s_hi) - self.frenet[0]) / dt_left, 0.0, v))
-        if self._corner_speeds is not None:
-            v = min(v, float(np.interp(self.frenet[0], self.path.s, self._corner_speeds)))
         return v
 
     def observation(self) -> dict[str, np.ndarray]:
@@ -212,17 +217,21 @@ class Episode:
             else:
                 self.cart = tracked[k - 1]
                 c = self.cart
-                # the planner's point model starts from the centre's own course and speed
-                course, speed = (ks_model.centre_motion(c) if "delta" in c
-                                 else (c["psi"], c["v"]))
-                fs = cartesian_to_frenet_state(self.path, c["x"], c["y"], course, speed,
-                                               c["a"], c["kappa"])
+                px, py = self._planned_point()
+                fs = cartesian_to_frenet_state(self.path, px, py, c["psi"], c["v"], c["a"],
+                                               c["kappa"])
                 self.frenet = tuple(float(v) for v in fs)
             self.ego_log.append(self._log_row())
             outcome = self._check_step()
             if outcome is not None:
                 return self._finish(outcome, s_before, stats)
         return self._finish(None, s_before, stats)
+
+    def _planned_point(self) -> tuple[float, float]:
+        """Where the planned point of `cart` (the centre state) is: the rear axle for the KS
+        model (the point of the car that never slips), else the centre."""
+        c = self.cart
+        return ks_model.rear_axle(c) if self.tracking == "ks" else (c["x"], c["y"])
 
     # -------------------------------------------------------------- checks
     def _check_step(self) -> str | None:
