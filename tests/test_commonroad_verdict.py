@@ -112,3 +112,20 @@ def test_the_verdict_is_reproducible(lohmar_run):
     assert again.outcome == ep.outcome
     assert np.allclose([r["x"] for r in again.ego_log], [r["x"] for r in ep.ego_log])
     assert commonroad_fields(again) == fields
+
+
+POOL = SHARED / "commonroad-pool"
+
+
+@pytest.mark.parametrize("name", ["USA_US101-26_2_T-1.xml", "RUS_Bicycle-8_2_T-1.xml",
+                                  "CHN_Sha-12_1_T-1.xml"])
+def test_on_pool_files_l2s_outcome_equals_commonroads_verdict(name):
+    """The CI share of the pool (the whole pool: `l2s eval --scenario DIR`, docs)."""
+    ep = run_episode(load_commonroad(str(POOL / name)), EpisodeConfig("B125"), Planner())
+    fields = commonroad_fields(ep)
+    assert (ep.outcome == "success") == cr_success(fields)
+    assert (ep.outcome == "collision") == fields["cr_collision"]
+    domain_exit = ep.reason.startswith("left the reference path")
+    assert (ep.outcome == "boundary" and not domain_exit) == fields["cr_offroad"]
+    if cr_success(fields):
+        assert fields["cr_solution_valid"] is True, fields["cr_solution_reason"]
