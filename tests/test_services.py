@@ -84,6 +84,25 @@ def test_posted_scenario_matches_in_process_eval(stack):
     assert len(cycles) == len(ref.cycles) and all("loop_ms" in c for c in cycles)
 
 
+def test_a_commonroad_upload_gets_commonroads_verdict_through_the_stack(stack):
+    """HTTP upload -> simulator -> planner -> result: CommonRoad's verdict in the summary,
+    the same as the in-process run's."""
+    from l2s.sim.commonroad_io import load_commonroad
+    from l2s.sim.evaluate import commonroad_fields
+
+    path = Path(__file__).resolve().parents[2] / "shared/scenarios/commonroad/DEU_Lohmar-65_1_T-1.xml"
+    r = httpx.post(f"{stack.url}/scenarios", json={"setting": "B125", "scenario": {
+        "commonroad_xml": path.read_text(), "name": path.name}}, timeout=30)
+    assert r.status_code == 202, r.text
+    run = wait_run(stack.url, r.json()["run_id"], timeout=180)
+    ref = run_episode(load_commonroad(str(path)), EpisodeConfig("B125"), Planner())
+    want = commonroad_fields(ref)
+    assert run["outcome"] == ref.outcome == "success"
+    got = {k: run["summary"][k] for k in want if k != "file"}
+    assert got == {k: v for k, v in want.items() if k != "file"}
+    assert got["cr_solution_valid"] is True
+
+
 def test_random_setting_reproduces_through_the_stack(stack):
     """`random` draws from a generator seeded like a suite evaluation (seed + index), so two
     submissions and the in-process run agree."""

@@ -46,6 +46,11 @@ def _require_free(port: int, what: str) -> None:
                              "(l2s up --port / --zenoh-port)") from None
 
 
+# the checkout (or install prefix) holding `services/`: the children run `-m services.<name>`
+# from there, so they import this very tree
+REPOSITORY = Path(__file__).resolve().parents[2]
+
+
 @dataclass
 class Stack:
     zenoh_port: int = 7447
@@ -109,7 +114,7 @@ class Stack:
         log = open(Path(self.log_dir) / f"{replica}.log", "ab")
         proc = subprocess.Popen([sys.executable, "-m", f"services.{service}"], env=self.env(replica),
                                 stdout=log, stderr=subprocess.STDOUT,
-                                cwd=str(Path(__file__).resolve().parents[1]))
+                                cwd=str(REPOSITORY))
         self.procs[replica] = proc
         return proc
 
