@@ -106,6 +106,12 @@ def moving_obstacle(oid, x0, y, v, t_first, t_last, shape):
                            TrajectoryPrediction(Trajectory(t_first + 1, states), shape))
 
 
+def s_of(sc, xs, y: float = 0.0) -> np.ndarray:
+    """Gamma's arc length at points (x, y) of the base road."""
+    xs = np.asarray(xs, float)
+    return sc.path.to_curvilinear(xs, np.full_like(xs, y))[0]
+
+
 # ------------------------------------------------------------------ judging runs
 @pytest.fixture
 def cr_decides(monkeypatch):
@@ -176,8 +182,8 @@ def test_shape_group_goal_targets_its_first_shape_and_commonroad_says_reached(
     set_goal(pps, [goal_state(0, 250, ShapeGroup([first, second]))])
     sc = load_commonroad(write(tmp_path, cr, pps))
     assert sc.meta["goal_kind"] == "ShapeGroup"
-    # Gamma starts at the ego (x = 5): the first rectangle spans s = 47..53
-    assert 46.5 <= sc.goal.s_lo < sc.goal.s_hi <= 53.5
+    s_first = s_of(sc, [52.0, 58.0])          # the first rectangle's ends on Gamma
+    assert s_first[0] - 0.5 <= sc.goal.s_lo < sc.goal.s_hi <= s_first[1] + 0.5
     assert target_is_in_commonroad_goal(sc)
     ep = drive(sc)
     assert reached_steps(sc.commonroad.problem.goal, ks_states(sc, ep))
@@ -277,9 +283,9 @@ def test_lanelet_goal_named_by_the_file(tmp_path):
     set_goal(pps, [goal_state(0, 200, ShapeGroup([ll.polygon]))], {0: [1006]})
     sc = load_commonroad(write(tmp_path, cr, pps))
     assert sc.meta["goal_kind"] == "lanelets" and sc.meta["route"][-1] == 1006
-    x0, x1 = ll.center_vertices[0, 0], ll.center_vertices[-1, 0]
-    assert sc.goal.s_lo == pytest.approx(x0 - 5.0, abs=0.5)
-    assert sc.goal.s_hi == pytest.approx(x1 - 5.0, abs=0.5)
+    s0, s1 = s_of(sc, [ll.center_vertices[0, 0], ll.center_vertices[-1, 0]])
+    assert sc.goal.s_lo == pytest.approx(s0, abs=0.5)
+    assert sc.goal.s_hi == pytest.approx(s1, abs=0.5)
     assert target_is_in_commonroad_goal(sc)
 
 

@@ -16,8 +16,8 @@ over 20 m), l2s instead blends over up to LANE_CHANGE_M of parallel lanelets, st
 earlier than the ego and ending where the goal begins if it lies in the target lane; the
 reference path reads `goal.state_list[0].position`, so a planning problem whose first goal
 state has no position fails when the route changes lanes; and it costs 15-230 ms per
-candidate route (US101 maps) against ~1 ms here. The route starts at the ego's projection on
-its lanelet (as generated scenarios do) and is continued EXTEND_PAST_GOAL m along successors
+candidate route (US101 maps) against ~1 ms here. The route starts KEEP_BEHIND_M behind the
+ego on its lanelet (where the lanelet is that long) and is continued EXTEND_PAST_GOAL m along successors
 past the goal so the planner's horizon stays on the road.
 """
 from __future__ import annotations
@@ -32,6 +32,7 @@ LANE_CHANGE_S = 4.0        # or this many seconds at the ego's start speed if lo
 MIN_CHANGE_M = 15.0        # a shorter blend is stretched to this where the lanes allow,
 MIN_CHANGE_S = 2.5         # or to this many seconds at the start speed if longer
 EXTEND_PAST_GOAL = 60.0
+KEEP_BEHIND_M = 30.0       # Gamma keeps this much of the real lane behind the ego
 
 
 class RouteError(ValueError):
@@ -174,7 +175,10 @@ def _entry_fraction(poly: np.ndarray, geometry) -> float | None:
 
 def route_polyline(net, ids: list[int], ego_xy, goal_geometry=None, speed: float = 0.0
                    ) -> np.ndarray:
-    """Gamma's polyline along the lanelet route `ids`, starting at the ego's projection.
+    """Gamma's polyline along the lanelet route `ids`, from KEEP_BEHIND_M behind the ego's
+    projection on its lanelet (the real lane, not only Gamma's straight extension, lies
+    behind the ego: where the route turns sharply, a straight line from the ego's position
+    backwards can come close to the route ahead, and projections onto Gamma would jump).
 
     A lane change (one or more lateral steps within a section) is blended from the source
     lane's centreline to the target lane's over the section, stretched backwards over up to
@@ -236,7 +240,7 @@ def route_polyline(net, ids: list[int], ego_xy, goal_geometry=None, speed: float
         gi += 1
     poly = np.vstack(pieces)
     keep = np.concatenate([[True], np.hypot(*np.diff(poly, axis=0).T) > 1e-6])
-    return _cut_at(poly[keep], s_ego)
+    return _cut_at(poly[keep], s_ego - KEEP_BEHIND_M)
 
 
 def _cut_at(poly: np.ndarray, s_cut: float) -> np.ndarray:

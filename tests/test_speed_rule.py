@@ -1,0 +1,42 @@
+"""The desired speed of CommonRoad imports (speed_rule.py): goal velocity at the goal only,
+speed limits where signed, arrival timing, waiting inside the goal."""
+import numpy as np
+import pytest
+
+from l2s.sim.scenario import Goal
+from l2s.sim.speed_rule import GOAL_DECEL, LIMIT_DECEL, SpeedRule
+
+GOAL = Goal(100.0, 120.0, -1.5, 1.5, 0.0, 30.0)
+
+
+def test_goal_velocity_brakes_into_the_goal_instead_of_crawling_from_the_start():
+    rule = SpeedRule(cruise=14.0, goal_velocity=(0.0, 1.0))
+    assert rule.desired(0.0, 0.0, GOAL) == pytest.approx(14.0)       # far away: cruise
+    v_target = 0.75             # cruise clipped into [0 + m, 1 - m], m = min(0.5, 1/4)
+    for s in (60.0, 90.0, 99.5):
+        expect = min(14.0, np.sqrt(v_target ** 2 + 2 * GOAL_DECEL * (101.0 - s)))
+        assert rule.desired(s, 0.0, GOAL) == pytest.approx(expect)
+    assert rule.desired(110.0, 0.0, GOAL) == pytest.approx(v_target)  # inside: in the interval
+
+
+def test_goal_velocity_above_cruise_is_reached_not_exceeded():
+    rule = SpeedRule(cruise=10.0, goal_velocity=(15.0, 20.0))
+    assert rule.desired(110.0, 0.0, GOAL) == pytest.approx(15.5)
+    assert rule.desired(0.0, 0.0, GOAL) == pytest.approx(10.0)
+
+
+def test_speed_limits_apply_where_signed_and_are_met_by_braking_before():
+    rule = SpeedRule(cruise=14.0, limits=((50.0, 80.0, 5.0),))
+    assert rule.desired(-100.0, 0.0, GOAL) == pytest.approx(14.0)       # 150 m before it
+    assert rule.desired(60.0, 0.0, GOAL) == pytest.approx(5.0)
+    assert rule.desired(40.0, 0.0, GOAL) == pytest.approx(np.sqrt(25 + 2 * LIMIT_DECEL * 10))
+    assert rule.desired(90.0, 0.0, GOAL) == pytest.approx(14.0)
+
+
+def test_a_later_window_sets_the_arrival_speed_and_the_ego_waits_inside():
+    late = Goal(100.0, 120.0, -1.5, 1.5, 20.0, 22.0)
+    rule = SpeedRule(cruise=14.0)
+    assert rule.desired(0.0, 0.0, late) == pytest.approx(110.0 / 21.0)
+    # inside before the window: keep the current speed, never leave before it closes
+    assert rule.desired(101.0, 18.0, late, v_now=3.0) == pytest.approx(3.0)
+    assert rule.desired(105.0, 15.0, late, v_now=9.0) == pytest.approx(14.0 / 7.0)
