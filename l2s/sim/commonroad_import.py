@@ -26,6 +26,7 @@ from l2s.sim.speed_rule import DEFAULT_CRUISE, SpeedRule
 MAX_TIME_LIMIT_S = 300.0   # per-step tables are sized by the goal window: bound the memory
 MAX_ROUTES = 8             # candidate routes tried per planning problem
 SLIVER_M = 0.05            # hairline gaps between neighbouring lanelets closed up to 2x this
+BOUNDS_SPACING_M = 0.25    # drivable bounds cut this often: a map may begin just behind the ego
 
 
 def lanes_of(net) -> list[Lane]:
@@ -201,7 +202,7 @@ def build_scenario(cr, pps, pid: int, name: str) -> Scenario:
               "planning_problems": sorted(int(k) for k in pps.planning_problem_dict),
               "initial_time_step": t0, "lane_changes": crroute.lane_changes(net, ids)},
         commonroad=CommonRoadSource(cr, pps, int(pid), t0), path=path,
-        road=drivable_bounds(path, [road_area(lanes)]))
+        road=drivable_bounds(path, [road_area(lanes)], spacing=BOUNDS_SPACING_M))
     try:
         return sc.prepare()        # the drivable bounds and the tables: fail here, not later
     except ValueError as exc:

@@ -176,9 +176,8 @@ def _entry_fraction(poly: np.ndarray, geometry) -> float | None:
 def route_polyline(net, ids: list[int], ego_xy, goal_geometry=None, speed: float = 0.0
                    ) -> np.ndarray:
     """Gamma's polyline along the lanelet route `ids`, from KEEP_BEHIND_M behind the ego's
-    projection on its lanelet (the real lane, not only Gamma's straight extension, lies
-    behind the ego: where the route turns sharply, a straight line from the ego's position
-    backwards can come close to the route ahead, and projections onto Gamma would jump).
+    projection on its lanelet (vehicles following the ego are placed along the real lane,
+    not along Gamma's straight extension).
 
     A lane change (one or more lateral steps within a section) is blended from the source
     lane's centreline to the target lane's over the section, stretched backwards over up to
