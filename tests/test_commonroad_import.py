@@ -369,7 +369,8 @@ def test_obstacle_shapes_keep_their_offset_and_orientation(tmp_path):
         801: Polygon(np.array([[0.5, -0.6], [3.2, -0.4], [3.6, 0.9], [1.4, 1.5], [0.2, 0.8]])),
         802: Rectangle(4.0, 1.8, np.array([0.9, -0.4]), 0.35),
         803: Circle(1.1, np.array([0.6, 0.3])),
-        804: ShapeGroup([Rectangle(2.0, 1.6, np.array([1.0, 0.0])), Circle(0.7, np.array([-0.8, 0.2]))]),
+        804: ShapeGroup([Rectangle(2.0, 1.6, np.array([1.0, 0.0])),
+                         Circle(0.7, np.array([-0.8, 0.2]))]),
     }
     for oid, shape in shapes.items():
         poses = [(30.0 + 3.0 * k, 1.0 + 0.05 * k * k, 0.04 * k) for k in range(41)]

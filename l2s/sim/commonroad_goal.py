@@ -13,8 +13,9 @@ box on Gamma with a time window), derived here:
   least half as far as the farthest does;
 - the target of a goal state: the first stretch of Gamma whose points lie in the goal shape
   (and, with an orientation interval, where Gamma's heading lies in it, if it does anywhere
-  ahead) and that ends ahead of the ego, from the ego on (the s-interval), with the shape's lateral extent across Gamma there
-  (the d-interval), and the goal state's time window relative to the initial time step;
+  ahead) and that ends ahead of the ego, from the ego on (the s-interval), with the shape's
+  lateral extent across Gamma there (the d-interval), and the goal state's time window
+  relative to the initial time step;
 - a goal state without a position (time only: be safe until the window) targets the last
   TIME_ONLY_REGION_M of the route the ego is on (its survival route).
 """

@@ -17,8 +17,8 @@ earlier than the ego and ending where the goal begins if it lies in the target l
 reference path reads `goal.state_list[0].position`, so a planning problem whose first goal
 state has no position fails when the route changes lanes; and it costs 15-230 ms per
 candidate route (US101 maps) against ~1 ms here. The route starts KEEP_BEHIND_M behind the
-ego on its lanelet (where the lanelet is that long) and is continued EXTEND_PAST_GOAL m along successors
-past the goal so the planner's horizon stays on the road.
+ego on its lanelet (where the lanelet is that long) and is continued EXTEND_PAST_GOAL m along
+successors past the goal so the planner's horizon stays on the road.
 """
 from __future__ import annotations
 

@@ -2,10 +2,10 @@
 
 `python -m l2s.tools.bench_import --json OUT.json DIR_OR_FILE...` imports every planning
 problem of every .xml file and writes per-problem rows (file, planning problem, ok, reason,
-build milliseconds, goal kind, target goal state, route, lane changes, target s-interval and the
-ego's s on Gamma, Gamma's largest curvature, the share of the target CommonRoad's goal test accepts) and the
-totals: imported / refused per reason,
-median and largest time to read a file (commonroad-io), to build a problem (l2s) and both.
+build milliseconds, goal kind, target goal state, route, lane changes, target s-interval and
+the ego's s on Gamma, Gamma's largest curvature, the share of the target CommonRoad's goal
+test accepts) and the totals: imported / refused per reason, median and largest time to read
+a file (commonroad-io), to build a problem (l2s) and both.
 """
 from __future__ import annotations
 
