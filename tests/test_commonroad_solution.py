@@ -110,6 +110,7 @@ def test_commonroad_scenarios_plan_the_rear_axle_of_the_ks_vehicle(shared_dir):
     assert ep.tracking == "ks"
     assert veh.no_slip_offset == pytest.approx(1.4227, abs=1e-4)
     assert veh.kappa_dot_max < Vehicle().kappa_dot_max
+    assert ep.planner.config.min_speed_for_curvature == 1.5
     # the executed footprint is the real one
     assert (ep.vehicle.length, ep.vehicle.width) == (4.508, 1.61)
     # the planner starts from the rear axle: it lies b behind the centre on Gamma's start

@@ -23,7 +23,7 @@ a cycle that needed the uniform fallback also costs p (an "error" that does not 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -71,10 +71,11 @@ class Episode:
         self.config = (config or EpisodeConfig()).validate()
         self.tracking = resolve_tracking(self.config.tracking, scenario)
         self.planner = planner or Planner(self.config.planner)
-        if self.tracking == "ks" and self.planner.config.vehicle != ks_model.planning_vehicle():
+        if self.tracking == "ks":
             # plan the rear axle, within what the KS car's steering can follow
-            self.planner = Planner(replace(self.planner.config,
-                                           vehicle=ks_model.planning_vehicle()))
+            ks_config = ks_model.planning_config(self.planner.config)
+            if ks_config != self.planner.config:
+                self.planner = Planner(ks_config)
         pc = self.planner.config
         self.rng = rng if rng is not None else np.random.default_rng(pc.seed)
         self.scenario = scenario.prepare(pc.horizon)

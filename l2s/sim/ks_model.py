@@ -36,6 +36,7 @@ import numpy as np
 from scipy.optimize import lsq_linear
 
 from l2s.core.vehicle import Vehicle
+from l2s.planner.config import PlannerConfig
 
 PREVIEW_STEPS = 20    # steering preview: 2 s
 W_LAT = 1.0           # 1/m, weight of the predicted lateral error
@@ -48,6 +49,7 @@ MARGIN = 0.98         # keep friction circle and steering angle this far inside 
 PLAN_KAPPA_DOT_MAX = 0.45   # 1/(m s), curvature rate of a candidate
 CORNER_KAPPA_DOT = 0.30     # 1/(m s), rate at which Gamma's curvature may change under the car
 TRACKING_MARGIN = 0.15      # m, the planned footprint is this much larger on every side
+CURVATURE_MIN_SPEED = 1.5   # m/s, curvature limits are checked above it (default: 0.5)
 
 
 @lru_cache(maxsize=1)
@@ -96,13 +98,26 @@ def planning_vehicle() -> Vehicle:
     preview steering spreads the steering change over a longer time (starting earlier), the
     deviation stays within a few centimetres and the margin keeps it off the road edge and
     the obstacles. Corners of Gamma, where the curvature changes for a long stretch, are
-    taken at most at CORNER_KAPPA_DOT / |dkappa/ds| (`corner_speeds`). The three numbers
-    are the smallest tried with which B800, B125, RL and RL2 reach the goal on the shared
-    files (all but Flensburg RL2; the report gives the measurement)."""
+    taken at most at CORNER_KAPPA_DOT / |dkappa/ds| (`corner_speeds`). These numbers (and
+    CURVATURE_MIN_SPEED) are, of the combinations tried on the two shared files, the one
+    with which B800, B125 and RL reach the goal on both and RL2 on Lohmar (the planner's
+    per-step deviation from the plan stays under 6 mm)."""
     m = 2.0 * TRACKING_MARGIN
     veh = ks_vehicle()
     return replace(veh, length=veh.length + m, width=veh.width + m,
                    kappa_dot_max=PLAN_KAPPA_DOT_MAX)
+
+
+def planning_config(config: PlannerConfig) -> PlannerConfig:
+    """`config` for a CommonRoad scenario driven by the KS model: `planning_vehicle`, and
+    curvature limits checked from CURVATURE_MIN_SPEED on. Below it a candidate's curvature
+    (about d'' / v^2 for its lateral move) and its rate grow without bound while the car
+    covers under 0.15 m per step: every lateral correction fails the rate limit, so the
+    planner could only stop (it did, in Flensburg's corner); the executor clips the steering
+    there and the deviation stays small."""
+    return replace(config, vehicle=planning_vehicle(),
+                   min_speed_for_curvature=max(config.min_speed_for_curvature,
+                                               CURVATURE_MIN_SPEED))
 
 
 def rear_axle(state: dict) -> tuple[float, float]:

@@ -246,8 +246,11 @@ class SimulatorService:
             return
         try:
             scenario = build_scenario(run.spec)
+            # `perfect` until the plan request carries the planning vehicle: a `ks` episode
+            # plans the rear axle with the KS limits, which the planner service cannot know
             run.episode = Episode(scenario, EpisodeConfig(setting=run.setting,
-                                                          replan_steps=run.replan_steps))
+                                                          replan_steps=run.replan_steps,
+                                                          tracking="perfect"))
         except Exception as exc:
             return self._end(run, f"scenario: {exc}")
         with self.lock:
