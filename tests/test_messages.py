@@ -5,6 +5,7 @@ import pytest
 from test_proto import validator
 
 from l2s.net import messages, wire
+from l2s.planner.config import PlannerConfig
 
 RUN = "0123456789abcdef0123456789abcdef"
 TRAJ = {k: np.linspace(0.0, 3.0, 31) for k in ("t", "s", "s_dot", "d", "x", "y", "psi", "v")}
@@ -53,6 +54,8 @@ CASES = {
     "ack": [dict(run_ids=[RUN]), dict(run_ids=[])],
     "ack_reply": [dict(acked=1)],
 }
+# a run whose planner config is not the default (CommonRoad: the KS planning vehicle)
+CASES["scene"].append({**CASES["scene"][0], "planner_config": PlannerConfig().to_dict()})
 BUILT = [(name, i) for name, forms in CASES.items() for i in range(len(forms))]
 
 
@@ -117,6 +120,7 @@ def test_the_world_models_reader_accepts_the_builders_observation():
     (messages.read_scene, "scene", {"reference": np.zeros(10)}, "scene.reference has shape"),
     (messages.read_scene, "scene", {"road_left": None}, "scene.road_left"),
     (messages.read_scene, "scene", {"planner_seed": -1}, "scene.planner_seed"),
+    (messages.read_scene, "scene", {"planner_config": [1]}, "scene.planner_config"),
     (messages.read_observation, "observation", {"cycle": "0"}, "observation.cycle"),
     (messages.read_observation, "observation", {"ego_frenet": np.zeros(5)},
      "observation.ego_frenet has shape"),

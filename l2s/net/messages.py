@@ -95,10 +95,14 @@ def start_reply(*, run_id: str, accepted: bool, busy: bool = False,
 def scene(*, run_id: str, setting: str, scenario: str, simulator: str, planner: str, dt: float,
           time_limit: float, reference: np.ndarray, road_left: np.ndarray,
           road_right: np.ndarray, goal: Mapping, lanes: list[Mapping], obstacles: list[Mapping],
-          ego_start: Mapping, planner_seed: int) -> bytes:
+          ego_start: Mapping, planner_seed: int,
+          planner_config: Mapping | None = None) -> bytes:
     """simulator -> all, once per run. `reference` (N, 2) is Gamma's polyline, the road
     bounds lie on its 0.2 m grid; goal has GOAL_KEYS; each lane id, center, left, right;
-    each obstacle id, length, width; ego_start EGO_START_KEYS."""
+    each obstacle id, length, width; ego_start EGO_START_KEYS. `planner_config`: the run's
+    PlannerConfig (`to_dict`) when it is not the default one (CommonRoad runs plan the KS
+    vehicle's rear axle), left out otherwise."""
+    extra = {} if planner_config is None else {"planner_config": dict(planner_config)}
     return wire.encode("scene", {
         "run_id": str(run_id), "setting": str(setting), "scenario": str(scenario),
         "simulator": str(simulator), "planner": str(planner), "dt": float(dt),
@@ -111,7 +115,7 @@ def scene(*, run_id: str, setting: str, scenario: str, simulator: str, planner: 
         "obstacles": [{"id": int(o["id"]), "length": float(o["length"]),
                        "width": float(o["width"])} for o in obstacles],
         "ego_start": _floats(ego_start, EGO_START_KEYS),
-        "planner_seed": int(planner_seed),
+        "planner_seed": int(planner_seed), **extra,
     })
 
 
@@ -281,6 +285,8 @@ def read_scene(msg: Mapping) -> Mapping:
     if "planner_seed" in msg:
         _get(msg, "planner_seed", lambda v: _is_int(v) and v >= 0, "a non-negative integer",
              "scene")
+    if "planner_config" in msg:
+        _get(msg, "planner_config", Mapping, "a map", "scene")
     return msg
 
 

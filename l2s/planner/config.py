@@ -32,3 +32,16 @@ class PlannerConfig:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "PlannerConfig":
+        """The inverse of `to_dict` (the scene message carries a run's config when it is not
+        the default, e.g. the KS planning vehicle of a CommonRoad run). Unknown or missing
+        fields are a ValueError naming them."""
+        d = dict(d)
+        try:
+            d["weights"] = CostWeights(**d.get("weights", {}))
+            d["vehicle"] = Vehicle(**d.get("vehicle", {}))
+            return cls(**d)
+        except TypeError as exc:
+            raise ValueError(f"planner_config: {exc}") from None

@@ -9,6 +9,7 @@ simulator if this replica missed it. The planning code is the in-process Planner
 """
 from __future__ import annotations
 
+import json
 import queue
 import time
 import zlib
@@ -20,6 +21,7 @@ from l2s.net import messages, wire
 from l2s.net.bus import Bus, env_number, run_keys, run_service, sim_keys
 from l2s.core.geometry import RoadBounds, reference_path
 from l2s.core.setting import SettingError, needs_goal
+from l2s.planner.config import PlannerConfig
 from l2s.planner.planner import Planner
 from l2s.planner.problem import FrenetState, Obstacles, PlanningProblem
 
@@ -38,6 +40,7 @@ class PlannerService:
     def __init__(self, bus: Bus, goal_timeout: float = GOAL_TIMEOUT):
         self.bus, self.goal_timeout = bus, goal_timeout
         self.planner = Planner()
+        self.planners: dict[str, Planner] = {}
         self.scenes: OrderedDict[str, tuple] = OrderedDict()
         self.rngs: dict[str, np.random.Generator] = {}
         self.pending: dict[tuple[str, int], dict] = {}
@@ -64,7 +67,8 @@ class PlannerService:
         left, right = np.asarray(msg["road_left"], float), np.asarray(msg["road_right"], float)
         if left.shape != path.s.shape or right.shape != path.s.shape:
             raise wire.WireError("scene road bounds do not match Gamma's grid")
-        self.scenes[str(msg["run_id"])] = (path, RoadBounds(left, right))
+        planner = self._planner_for(msg.get("planner_config"))
+        self.scenes[str(msg["run_id"])] = (path, RoadBounds(left, right), planner)
         # the simulator's seed rule for `random`; a scene that arrives twice (pushed, and
         # queried when an observation overtook it) must not restart the generator
         if "planner_seed" in msg and str(msg["run_id"]) not in self.rngs:
@@ -72,6 +76,16 @@ class PlannerService:
         self.scenes.move_to_end(str(msg["run_id"]))
         while len(self.scenes) > SCENE_CACHE:
             self.scenes.popitem(last=False)
+
+    def _planner_for(self, config) -> Planner:
+        """The default planner, or one per distinct config a scene asks for (CommonRoad runs
+        plan the KS vehicle's rear axle); a few configs at most, kept for the process."""
+        if config is None:
+            return self.planner
+        key = json.dumps(config, sort_keys=True)
+        if key not in self.planners:
+            self.planners[key] = Planner(PlannerConfig.from_dict(config))
+        return self.planners[key]
 
     def _scene(self, run_id: str, simulator: str):
         if run_id in self.scenes:
@@ -140,18 +154,18 @@ class PlannerService:
     def _plan(self, msg: dict, goal, goal_msg: dict | None = None) -> None:
         run_id = str(msg["run_id"])
         try:
-            path, road = self._scene(run_id, str(msg["simulator"]))
+            path, road, planner = self._scene(run_id, str(msg["simulator"]))
             pred = msg["predictions"]
             problem = PlanningProblem(
                 path=path, road=road, ego=FrenetState(*[float(v) for v in msg["ego_frenet"]]),
-                obstacles=Obstacles(np.asarray(pred["poses"], float).reshape(-1, self.planner.t.size, 3),
+                obstacles=Obstacles(np.asarray(pred["poses"], float).reshape(-1, planner.t.size, 3),
                                     np.asarray(pred["dims"], float).reshape(-1, 2)),
                 desired_speed=float(msg["desired_speed"]))
             # one generator per run (the `random` setting): seeded by the scene, else the id
             rng = self.rngs.get(run_id)
             if rng is None:
                 rng = self.rngs[run_id] = np.random.default_rng(zlib.crc32(run_id.encode()))
-            result = self.planner.plan(problem, str(msg["setting"]), goal, rng)
+            result = planner.plan(problem, str(msg["setting"]), goal, rng)
         except (ValueError, RuntimeError) as exc:
             return self._reply_error(msg, f"{type(exc).__name__}: {exc}")
         traj = {k: np.asarray(result.trajectory[k], float) for k in TRAJ_KEYS}

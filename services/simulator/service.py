@@ -77,7 +77,9 @@ def scene_message(run: Run, simulator: str) -> bytes:
                for ln in sc.lanes],
         obstacles=[{"id": o.id, "length": o.length, "width": o.width} for o in sc.obstacles],
         ego_start={"x": sc.ego.x, "y": sc.ego.y, "psi": sc.ego.psi, "v": sc.ego.v},
-        planner_seed=planner_seed(run))
+        planner_seed=planner_seed(run),
+        planner_config=(None if ep.planner.config == PlannerConfig()
+                        else ep.planner.config.to_dict()))
 
 
 def observation_message(run: Run, simulator: str, sent_at: float | None = None) -> bytes:
@@ -251,11 +253,10 @@ class SimulatorService:
             return
         try:
             scenario = build_scenario(run.spec)
-            # `perfect` until the plan request carries the planning vehicle: a `ks` episode
-            # plans the rear axle with the KS limits, which the planner service cannot know
+            # tracking "auto": CommonRoad uploads are driven by the KS model; the scene
+            # message hands the planner service the matching planning config
             run.episode = Episode(scenario, EpisodeConfig(setting=run.setting,
-                                                          replan_steps=run.replan_steps,
-                                                          tracking="perfect"))
+                                                          replan_steps=run.replan_steps))
         except Exception as exc:
             return self._end(run, f"scenario: {exc}")
         with self.lock:
