@@ -47,6 +47,7 @@ def reconstruction(proposer: BatchProposer, sequences) -> dict:
     from l2s.core.action import to_unit
 
     wm, dev = proposer.wm, proposer.device
+    torch.manual_seed(0)        # observe() samples the posterior: the same figures every run
     card_hits = {k: [] for k in ("obstacles", "lanelets")}
     sq = {k: [] for k in ("obstacles", "lanelets")}
     ego_sq = []
