@@ -124,6 +124,7 @@ def evaluate(scenarios: Iterable[Callable[[], Scenario]] | list[Scenario], confi
                     done[row["scenario_key"]] = row["summary"]
     items = list(scenarios)
     details: list[dict] = []
+    planner_configs: dict[str, dict] = {}     # what the episodes really planned with
     t0 = time.time()
     bar = tqdm(total=total or len(items), desc=f"eval {config.setting}", file=sys.stderr,
                disable=not progress, unit="ep")
@@ -142,6 +143,8 @@ def evaluate(scenarios: Iterable[Callable[[], Scenario]] | list[Scenario], confi
                 summary = refused_row(skey, config.setting, exc)
             if scenario is not None:
                 ep = run_episode(scenario, config, planner, proposer, suite_rng(config, k))
+                used = ep.planner.config.to_dict()    # CommonRoad runs: the KS planning config
+                planner_configs[json.dumps(used, sort_keys=True)] = used
                 summary = ep.summary()
                 if ep.judge is not None:
                     summary.update(commonroad_fields(ep, solutions_dir))
@@ -159,6 +162,7 @@ def evaluate(scenarios: Iterable[Callable[[], Scenario]] | list[Scenario], confi
     result = aggregate(config.setting, details)
     result["run"] = {"source": source, "key": key, "wall_s": round(time.time() - t0, 2),
                      "config": asdict(config), "proposer": proposer_id,
+                     "planner_configs": list(planner_configs.values()),
                      "python": sys.version.split()[0], "platform": platform.platform()}
     if json_path:
         write_json(json_path, result)
