@@ -123,14 +123,8 @@ def scenario_factories(args):
             source = f"dir:{os.path.abspath(spec)}:{_digest(files)}:pp={problem}"
             return facs, source, len(files), [os.path.basename(f) for f in files]
         if spec.endswith(".xml"):
-            import hashlib
-
-            try:
-                digest = hashlib.sha256(open(spec, "rb").read()).hexdigest()[:12]
-            except OSError as exc:
-                raise CliError(f"--scenario: cannot read {spec}: {exc.strerror}") from None
             return ([lambda: load_commonroad(spec, planning_problem=problem)],
-                    f"file:{spec}:{digest}:pp={problem}", 1, None)
+                    f"file:{spec}:{_digest([spec])}:pp={problem}", 1, None)
         parts = spec.split(":")
         if len(parts) != 3 or parts[0] not in SUITE_ID:
             raise CliError(f"--scenario: expected FILE.xml or suite:seed:index, got {spec!r}")
@@ -223,12 +217,8 @@ def cmd_render(args) -> int:
 
 
 def cmd_scenarios(args) -> int:
-    import os
-
     from l2s.sim.commonroad_io import export_commonroad
-    from l2s.sim.generator import generate_scenario
-
-    from l2s.sim.generator import SUITE_ID
+    from l2s.sim.generator import SUITE_ID, generate_scenario
 
     if args.suite not in SUITE_ID:
         raise CliError(f"--suite: unknown suite {args.suite!r}; choose one of {', '.join(SUITE_ID)}")
@@ -268,8 +258,6 @@ def cmd_train(args) -> int:
 
 def cmd_up(args) -> int:
     """The main job: the whole stack as local processes with an embedded SQLite database."""
-    import os
-
     from l2s.net.stack import Stack, run_until_interrupted
 
     has_wm = os.path.exists(os.path.join(args.checkpoint, "model.pt"))

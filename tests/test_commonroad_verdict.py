@@ -39,7 +39,7 @@ def test_a_commonroad_run_is_judged_by_commonroad_and_its_solution_is_accepted(l
 def test_the_judge_sees_a_collision_and_leaving_the_road(lohmar_run):
     ep, _ = lohmar_run
     src = ep.scenario.commonroad
-    judge = CommonRoadJudge(src, ep.vehicle.length, ep.vehicle.width)
+    judge = CommonRoadJudge(src, ep.vehicle)
     ob = src.scenario.dynamic_obstacles[0]
     k = 5
     st = ob.state_at_time(src.initial_time_step + k)

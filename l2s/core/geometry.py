@@ -356,6 +356,28 @@ class RoadBounds:
         return path.lerp(self.d_left, i, f), path.lerp(self.d_right, i, f)
 
 
+def arc_lengths(poly: np.ndarray) -> np.ndarray:
+    """Cumulative arc length at each vertex of a polyline (M, 2), starting at 0."""
+    return np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(poly, axis=0).T))])
+
+
+def polyline_length(poly: np.ndarray) -> float:
+    return float(arc_lengths(poly)[-1]) if len(poly) > 1 else 0.0
+
+
+def resample_polyline(poly: np.ndarray, n: int) -> np.ndarray:
+    """n points equally spaced by arc length along the polyline (ends kept)."""
+    cum = arc_lengths(poly)
+    u = np.linspace(0.0, cum[-1], n)
+    return np.column_stack([np.interp(u, cum, poly[:, 0]), np.interp(u, cum, poly[:, 1])])
+
+
+def drop_repeated_points(poly: np.ndarray, tol: float = 1e-6) -> np.ndarray:
+    """The polyline without vertices closer than `tol` to their predecessor."""
+    keep = np.concatenate([[True], np.hypot(*np.diff(poly, axis=0).T) > tol])
+    return poly[keep]
+
+
 def straight_polyline(length: float, step: float = 5.0, heading: float = 0.0,
                       origin=(0.0, 0.0)) -> np.ndarray:
     u = np.arange(0.0, length + 1e-9, step)

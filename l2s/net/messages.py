@@ -102,8 +102,7 @@ def scene(*, run_id: str, setting: str, scenario: str, simulator: str, planner: 
     each obstacle id, length, width; ego_start EGO_START_KEYS. `planner_config`: the run's
     PlannerConfig (`to_dict`) when it is not the default one (CommonRoad runs plan the KS
     vehicle's rear axle), left out otherwise."""
-    extra = {} if planner_config is None else {"planner_config": dict(planner_config)}
-    return wire.encode("scene", {
+    return wire.encode("scene", _optional({
         "run_id": str(run_id), "setting": str(setting), "scenario": str(scenario),
         "simulator": str(simulator), "planner": str(planner), "dt": float(dt),
         "time_limit": float(time_limit), "reference": np.asarray(reference, float),
@@ -115,8 +114,8 @@ def scene(*, run_id: str, setting: str, scenario: str, simulator: str, planner: 
         "obstacles": [{"id": int(o["id"]), "length": float(o["length"]),
                        "width": float(o["width"])} for o in obstacles],
         "ego_start": _floats(ego_start, EGO_START_KEYS),
-        "planner_seed": int(planner_seed), **extra,
-    })
+        "planner_seed": int(planner_seed),
+    }, planner_config=None if planner_config is None else dict(planner_config)))
 
 
 @_builder

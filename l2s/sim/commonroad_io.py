@@ -24,6 +24,7 @@ import defusedxml.ElementTree as SafeET
 import numpy as np
 from defusedxml import DefusedXmlException
 
+from l2s.core.geometry import polyline_length, resample_polyline
 from l2s.sim.scenario import Lane, Scenario, ScenarioError
 
 EXPORT_PIECE = 20.0
@@ -110,16 +111,6 @@ def scenario_of(cr, pps, planning_problem: int | None, name: str) -> Scenario:
         raise ScenarioError(f"{name}: cannot use it ({type(exc).__name__}: {exc})") from None
 
 
-def _length(poly: np.ndarray) -> float:
-    return float(np.sum(np.hypot(*np.diff(poly, axis=0).T))) if len(poly) > 1 else 0.0
-
-
-def _resample(poly: np.ndarray, n: int) -> np.ndarray:
-    cum = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(poly, axis=0).T))])
-    u = np.linspace(0.0, cum[-1], n)
-    return np.column_stack([np.interp(u, cum, poly[:, 0]), np.interp(u, cum, poly[:, 1])])
-
-
 # ---------------------------------------------------------------------------- export
 def export_commonroad(sc: Scenario, path: str) -> None:
     """Write a generated scenario as CommonRoad XML."""
@@ -183,9 +174,10 @@ def _export_lanelets(lanes: list[Lane], Lanelet) -> list:
     out = []
     cut = {}
     for lane in lanes:
-        n = max(int(np.ceil(_length(lane.center) / EXPORT_PIECE)), 1)
+        n = max(int(np.ceil(polyline_length(lane.center) / EXPORT_PIECE)), 1)
         m = max(len(lane.center), 2)
-        c, lft, rgt = (_resample(p, (m - 1) // n * n + 1) for p in (lane.center, lane.left, lane.right))
+        c, lft, rgt = (resample_polyline(p, (m - 1) // n * n + 1)
+                       for p in (lane.center, lane.left, lane.right))
         step = (c.shape[0] - 1) // n
         cut[lane.id] = [(c[i * step:(i + 1) * step + 1], lft[i * step:(i + 1) * step + 1],
                          rgt[i * step:(i + 1) * step + 1]) for i in range(n)]

@@ -27,6 +27,9 @@ import logging
 import numpy as np
 from shapely.geometry import LineString, Point
 
+from l2s.core.geometry import (arc_lengths, drop_repeated_points, polyline_length,
+                               resample_polyline)
+
 LANE_CHANGE_M = 50.0       # a lane-change blend reaches back this far over parallel lanelets,
 LANE_CHANGE_S = 4.0        # or this many seconds at the ego's start speed if longer
 MIN_CHANGE_M = 15.0        # a shorter blend is stretched to this where the lanes allow,
@@ -37,10 +40,6 @@ KEEP_BEHIND_M = 30.0       # Gamma keeps this much of the real lane behind the e
 
 class RouteError(ValueError):
     """No lanelet route (the message says why in CommonRoad's terms)."""
-
-
-def _length(poly: np.ndarray) -> float:
-    return float(np.sum(np.hypot(*np.diff(poly, axis=0).T))) if len(poly) > 1 else 0.0
 
 
 def plan_lanelet_routes(net, pp, goal_lanelets: set[int]) -> list[list[int]]:
@@ -113,7 +112,7 @@ def drop_opposite_start(net, ids: list[int], heading: float, xy) -> list[int]:
 def route_length(net, ids: list[int]) -> float:
     """Driven length: a lanelet left sideways for its neighbour is not driven twice."""
     rel = relations(net, ids) + ["follow"]
-    return sum(_length(np.asarray(net.find_lanelet_by_id(i).center_vertices, float))
+    return sum(polyline_length(np.asarray(net.find_lanelet_by_id(i).center_vertices, float))
                for i, nxt in zip(ids, rel[1:]) if nxt != "change")
 
 
@@ -137,23 +136,16 @@ def _counterpart(net, lid: int, steps: list[str]) -> int | None:
     return int(cur.lanelet_id)
 
 
-def _resample(poly: np.ndarray, n: int) -> np.ndarray:
-    cum = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(poly, axis=0).T))])
-    u = np.linspace(0.0, cum[-1], n)
-    return np.column_stack([np.interp(u, cum, poly[:, 0]), np.interp(u, cum, poly[:, 1])])
-
-
 def _chain(net, ids: list[int]) -> np.ndarray:
     pts = np.vstack([np.asarray(net.find_lanelet_by_id(i).center_vertices, float)
                      for i in ids])
-    keep = np.concatenate([[True], np.hypot(*np.diff(pts, axis=0).T) > 1e-6])
-    return pts[keep]
+    return drop_repeated_points(pts)
 
 
 def _blend(source: np.ndarray, target: np.ndarray, u0: float, u1: float) -> np.ndarray:
     """Source to target with a quintic smoothstep between arc fractions u0 and u1."""
-    n = max(int(np.ceil(max(_length(source), _length(target)) / 0.5)) + 1, 20)
-    a, b = _resample(source, n), _resample(target, n)
+    n = max(int(np.ceil(max(polyline_length(source), polyline_length(target)) / 0.5)) + 1, 20)
+    a, b = resample_polyline(source, n), resample_polyline(target, n)
     u = np.linspace(0.0, 1.0, n)
     x = np.clip((u - u0) / max(u1 - u0, 1e-9), 0.0, 1.0)[:, None]
     w = x ** 3 * (10 - 15 * x + 6 * x * x)
@@ -166,7 +158,7 @@ def _entry_fraction(poly: np.ndarray, geometry) -> float | None:
         return None
     import shapely
 
-    pts = _resample(poly, max(int(_length(poly) / 0.5), 2))
+    pts = resample_polyline(poly, max(int(polyline_length(poly) / 0.5), 2))
     inside = shapely.contains_xy(geometry, pts[:, 0], pts[:, 1])
     if not inside.any():
         return None
@@ -208,7 +200,7 @@ def route_polyline(net, ids: list[int], ego_xy, goal_geometry=None, speed: float
         src, dst = [group[0]], [group[-1]]
         k = gi - 1
         while k >= 0 and len(groups[k]) == 1 and k not in consumed and \
-                _length(_chain(net, src)) < reach:
+                polyline_length(_chain(net, src)) < reach:
             twin = _counterpart(net, groups[k][0], steps)
             if twin is None or dst[0] not in net.find_lanelet_by_id(twin).successor:
                 break
@@ -217,13 +209,13 @@ def route_polyline(net, ids: list[int], ego_xy, goal_geometry=None, speed: float
             consumed.add(k)
             k -= 1
         source, target = _chain(net, src), _chain(net, dst)
-        length = max(_length(source), 1e-6)
+        length = max(polyline_length(source), 1e-6)
         u0 = s_ego / length if k < 0 else 0.0
         u0 = min(max(u0, 0.0), 1.0)
         u1 = 1.0
         enter = _entry_fraction(_chain(net, [group[-1]]), goal_geometry)
         if enter is not None:
-            tail = _length(_chain(net, [group[-1]]))
+            tail = polyline_length(_chain(net, [group[-1]]))
             u1 = 1.0 - (1.0 - enter) * tail / length
         u1 = min(max(u1, u0 + shortest / length), 1.0)
         windows[gi] = (k + 1, _blend(source, target, u0, u1))
@@ -238,13 +230,12 @@ def route_polyline(net, ids: list[int], ego_xy, goal_geometry=None, speed: float
         pieces.append(_chain(net, groups[gi][:1]))
         gi += 1
     poly = np.vstack(pieces)
-    keep = np.concatenate([[True], np.hypot(*np.diff(poly, axis=0).T) > 1e-6])
-    return _cut_at(poly[keep], s_ego - KEEP_BEHIND_M)
+    return _cut_at(drop_repeated_points(poly), s_ego - KEEP_BEHIND_M)
 
 
 def _cut_at(poly: np.ndarray, s_cut: float) -> np.ndarray:
     """The polyline from arc length s_cut on."""
-    cum = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(poly, axis=0).T))])
+    cum = arc_lengths(poly)
     if s_cut <= 0.0 or s_cut >= cum[-1] - 1e-6:
         return poly
     k = int(np.searchsorted(cum, s_cut, side="right"))
@@ -262,7 +253,7 @@ def extension(net, last: int, metres: float = EXTEND_PAST_GOAL) -> list[int]:
         if nxt is None:
             break
         out.append(int(nxt))
-        got += _length(np.asarray(net.find_lanelet_by_id(nxt).center_vertices, float))
+        got += polyline_length(np.asarray(net.find_lanelet_by_id(nxt).center_vertices, float))
         seen.add(nxt)
         cur = nxt
     return out

@@ -24,20 +24,26 @@ import numpy as np
 def _steering_angle(row: dict, wheelbase: float) -> float:
     if "delta" in row:
         return float(row["delta"])
-    return float(math.atan(wheelbase * row["kappa"]))
+    return float(math.atan(wheelbase * row.get("kappa", 0.0)))
+
+
+def ks_state(row: dict, time_step: int, wheelbase: float):
+    """One executed state (an episode log row) as the KSState CommonRoad judges and solution
+    files carry: centre position, steering angle, speed, heading."""
+    from commonroad.scenario.state import KSState
+
+    return KSState(time_step=int(time_step),
+                   position=np.array([float(row["x"]), float(row["y"])]),
+                   steering_angle=_steering_angle(row, wheelbase), velocity=float(row["v"]),
+                   orientation=float(row["psi"]))
 
 
 def solution_states(episode) -> list:
     """The episode's executed states as CommonRoad KSStates (index 0 = the initial state)."""
-    from commonroad.scenario.state import KSState
-
     source = episode.scenario.commonroad
     t0 = int(source.initial_time_step) if source is not None else 0
     wb = episode.vehicle.wheelbase
-    return [KSState(time_step=t0 + k, position=np.array([float(row["x"]), float(row["y"])]),
-                    steering_angle=_steering_angle(row, wb), velocity=float(row["v"]),
-                    orientation=float(row["psi"]))
-            for k, row in enumerate(episode.ego_log)]
+    return [ks_state(row, t0 + k, wb) for k, row in enumerate(episode.ego_log)]
 
 
 def _scenario_id(scenario):
@@ -71,11 +77,16 @@ def solution_object(episode):
     return Solution(_scenario_id(episode.scenario), [pps])
 
 
-def export_solution(episode, path: str) -> str:
-    """Write the run's solution file to `path` (overwriting it); returns `path`."""
+def write_solution(solution, path: str) -> str:
+    """Write a commonroad `Solution` to `path` (overwriting it); returns `path`."""
     from commonroad.common.solution import CommonRoadSolutionWriter
 
     out_dir, fname = os.path.split(os.path.abspath(path))
-    CommonRoadSolutionWriter(solution_object(episode)).write_to_file(
-        output_path=out_dir, filename=fname, overwrite=True)
+    CommonRoadSolutionWriter(solution).write_to_file(output_path=out_dir, filename=fname,
+                                                     overwrite=True)
     return path
+
+
+def export_solution(episode, path: str) -> str:
+    """Write the run's solution file to `path` (overwriting it); returns `path`."""
+    return write_solution(solution_object(episode), path)

@@ -14,17 +14,22 @@ States are the episode's log rows (vehicle centre x, y, heading psi, speed v, st
 from __future__ import annotations
 
 import gc
+import os
 import warnings
+from functools import lru_cache
 
-import numpy as np
-
+from l2s.core.vehicle import Vehicle
+from l2s.sim import commonroad_solution as crs
+from l2s.sim.metrics import cr_success
 from l2s.sim.scenario import CommonRoadSource
 
 VERDICT_KEYS = ("cr_goal_reached", "cr_collision", "cr_offroad", "cr_solution_valid")
 
 
+@lru_cache(maxsize=1)
 def _quiet_import():
-    """commonroad_dc prints deprecation noise on import; keep the CLI's output clean."""
+    """commonroad_dc prints deprecation noise on import; keep the CLI's output clean. Once:
+    the per-step checks call it."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         import commonroad_dc.pycrcc as pycrcc
@@ -38,21 +43,17 @@ class CommonRoadJudge:
     """Asks CommonRoad about one run of one planning problem; the checkers are built once,
     on first use (the road boundary costs ~0.1-0.2 s on a Lohmar-sized map)."""
 
-    def __init__(self, source: CommonRoadSource, length: float, width: float):
+    def __init__(self, source: CommonRoadSource, vehicle: Vehicle):
         self.source = source
-        self.length, self.width = float(length), float(width)
+        self.length, self.width = float(vehicle.length), float(vehicle.width)
+        self.wheelbase = float(vehicle.wheelbase)
         self._obstacles = None
         self._road = None
 
     # ------------------------------------------------------------------ states
     def state(self, step: int, row: dict):
-        """The KS state CommonRoad judges: centre position, time step, speed, heading."""
-        from commonroad.scenario.state import KSState
-
-        return KSState(time_step=int(self.source.initial_time_step + step),
-                       position=np.array([float(row["x"]), float(row["y"])]),
-                       velocity=float(row["v"]), orientation=float(row["psi"]),
-                       steering_angle=float(row.get("delta", 0.0)))
+        """The KS state CommonRoad judges (the one the solution file carries)."""
+        return crs.ks_state(row, self.source.initial_time_step + step, self.wheelbase)
 
     def _box(self, row: dict):
         pycrcc = _quiet_import()[0]
@@ -135,3 +136,29 @@ class CommonRoadJudge:
         """Drop the compiled checkers now (nanobind reports objects alive at exit)."""
         self._obstacles = self._road = None
         gc.collect()
+
+
+def solution_file_name(ep) -> str:
+    """`<file>_pp<planning problem id>_solution.xml`: one per file and planning problem."""
+    stem = os.path.splitext(os.path.basename(str(ep.scenario.meta.get("file")
+                                                 or ep.scenario.name)))[0]
+    return f"{stem}_pp{int(ep.scenario.commonroad.problem_id)}_solution.xml"
+
+
+def commonroad_fields(ep, solutions_dir: str | None = None) -> dict:
+    """CommonRoad's verdict on a driven CommonRoad file (`cr_*` fields) and its planning
+    problem; for a CommonRoad success also the solution checker's word on the exported
+    solution (written to `solutions_dir` when given). `ep` is a finished Episode."""
+    src = ep.scenario.commonroad
+    out = {"file": ep.scenario.meta.get("file"), "planning_problem": int(src.problem_id)}
+    verdict = ep.judge.verdict(ep.ego_log)
+    if cr_success(verdict):
+        solution = crs.solution_object(ep)
+        verdict.update(ep.judge.check_solution(solution))
+        if solutions_dir:
+            os.makedirs(solutions_dir, exist_ok=True)
+            out["solution_file"] = crs.write_solution(
+                solution, os.path.join(solutions_dir, solution_file_name(ep)))
+    ep.judge.close()
+    out.update(verdict)
+    return out

@@ -16,6 +16,8 @@ this order):
   of the agent's choice);
 - planner_failure: the planner found no feasible candidate even after its uniform fallback
   (its braking trajectory is not executed; the episode ends before the step).
+A CommonRoad import is judged by CommonRoad's own code instead (collision checker, road
+boundary, `GoalRegion.is_reached`; `commonroad_verdict.py`, docs/commonroad.md).
 Reward (paper): r = ds * (1 - |d|)^2 + {+1 success, -1 collision/boundary/planner_failure},
 ds = progress along Gamma over the cycle divided by the goal's s_lo (so it sums to 1 at the
 goal), d = lateral offset / 5 m clipped to [-1, 1]. With `fallback_penalty` p > 0 (training),
@@ -86,7 +88,7 @@ class Episode:
         # the footprint that is checked is the car's own (the planner's may carry a margin)
         self.vehicle = ks_model.ks_vehicle() if self.tracking == "ks" else pc.vehicle
         # CommonRoad imports are judged by CommonRoad's own code at every step
-        self.judge = (CommonRoadJudge(sc.commonroad, self.vehicle.length, self.vehicle.width)
+        self.judge = (CommonRoadJudge(sc.commonroad, self.vehicle)
                       if sc.commonroad is not None else None)
         self._precompute_obstacles()
         self.pieces = obsmod.lanelet_pieces(self.path, sc.lanes)
@@ -239,7 +241,6 @@ class Episode:
         c = self.cart
         poses, speed, present = self.scenario.obstacle_state(self.step_index)
         idx = np.flatnonzero(present)
-        collides = False
         if idx.size:
             dims = self.scenario.obstacle_dims[idx]
             # clearance of the executed footprint (what the car drove, not what was planned)
@@ -248,12 +249,10 @@ class Episode:
                                 poses[idx, 0], poses[idx, 1], np.cos(poses[idx, 2]),
                                 np.sin(poses[idx, 2]), 0.5 * dims[:, 0], 0.5 * dims[:, 1])
             self.min_obstacle_distance = min(self.min_obstacle_distance, float(dist.min()))
-            if self.judge is None:
-                collides = footprint_collides(c["x"], c["y"], c["psi"], self.vehicle.length,
-                                              self.vehicle.width, poses[idx], dims)
         if self.judge is not None:
             return self._judged_step(c)
-        if collides:
+        if idx.size and footprint_collides(c["x"], c["y"], c["psi"], self.vehicle.length,
+                                           self.vehicle.width, poses[idx], dims):
             return "collision"
         if self._off_road():
             return "boundary"

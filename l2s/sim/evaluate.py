@@ -20,6 +20,7 @@ from tqdm import tqdm
 
 from l2s.core.setting import needs_goal
 from l2s.planner.planner import Planner
+from l2s.sim.commonroad_verdict import commonroad_fields
 from l2s.sim.episode import Episode, EpisodeConfig
 from l2s.sim.metrics import REFUSED, aggregate
 from l2s.sim.scenario import Scenario, ScenarioError
@@ -70,34 +71,6 @@ def refused_row(name: str, setting: str, exc: ScenarioError) -> dict:
     refusal = reason.split(": ", 1)[1] if reason.startswith(f"{name}: ") else reason
     return {"scenario": name, "file": name, "setting": setting, "outcome": REFUSED,
             "reason": reason, "refusal": refusal.split(" (")[0][:120]}
-
-
-def solution_file_name(ep: Episode) -> str:
-    """`<file>_pp<planning problem id>_solution.xml`: one per file and planning problem."""
-    stem = os.path.splitext(os.path.basename(str(ep.scenario.meta.get("file")
-                                                 or ep.scenario.name)))[0]
-    return f"{stem}_pp{int(ep.scenario.commonroad.problem_id)}_solution.xml"
-
-
-def commonroad_fields(ep: Episode, solutions_dir: str | None = None) -> dict:
-    """CommonRoad's verdict on a driven CommonRoad file (`cr_*` fields), its planning problem,
-    and, for a CommonRoad success, the solution checker's word on the exported solution
-    (written to `solutions_dir` when given)."""
-    from l2s.sim import commonroad_solution as crs
-    from l2s.sim.metrics import cr_success
-
-    src = ep.scenario.commonroad
-    out = {"file": ep.scenario.meta.get("file"), "planning_problem": int(src.problem_id)}
-    verdict = ep.judge.verdict(ep.ego_log)
-    if cr_success(verdict):
-        verdict.update(ep.judge.check_solution(crs.solution_object(ep)))
-        if solutions_dir:
-            os.makedirs(solutions_dir, exist_ok=True)
-            out["solution_file"] = crs.export_solution(
-                ep, os.path.join(solutions_dir, solution_file_name(ep)))
-    ep.judge.close()
-    out.update(verdict)
-    return out
 
 
 def evaluate(scenarios: Iterable[Callable[[], Scenario]] | list[Scenario], config: EpisodeConfig,

@@ -165,7 +165,7 @@ def clip_inputs(x: np.ndarray, steer_rate: float, acc: float, dt: float) -> tupl
     steer_rate = float(np.clip(steer_rate, st.v_min, st.v_max))
     v, delta = float(x[3]), float(x[2])
     drive = lo.a_max if v <= lo.v_switch else lo.a_max * lo.v_switch / v
-    lateral = v * v * math.tan(delta) / (p.a + p.b)
+    lateral = v * v * math.tan(delta) / _wheelbase()
     room = math.sqrt(max((MARGIN * lo.a_max) ** 2 - lateral * lateral, 0.0))
     acc = float(np.clip(acc, max(-lo.a_max, -room, -v / dt), min(drive, room)))
     return steer_rate, acc
@@ -175,7 +175,7 @@ def _centre_row(x: np.ndarray, acc: float) -> dict:
     p = bmw_320i()
     xr, yr, delta, v, psi = (float(c) for c in x)
     return {"x": xr + p.b * math.cos(psi), "y": yr + p.b * math.sin(psi), "psi": psi, "v": v,
-            "a": float(acc), "kappa": math.tan(delta) / (p.a + p.b), "delta": delta}
+            "a": float(acc), "kappa": math.tan(delta) / _wheelbase(), "delta": delta}
 
 
 def to_vector(state: dict) -> np.ndarray:
@@ -208,7 +208,7 @@ def _preview_steering_rate(delta: float, e_lat: float, e_head: float, traj: dict
     per step the rate is held (the steering angle is taken at mid-step). The plan's own
     steering is the feed-forward, the errors' weights are the feedback gains."""
     p = bmw_320i()
-    lwb = p.a + p.b
+    lwb = _wheelbase()
     n = PREVIEW_STEPS
     t_ref = traj["t"]
     t_mid = t_at + dt * (np.arange(n) + 0.5)
@@ -241,7 +241,7 @@ def control(x: np.ndarray, traj: dict, t_now: float, dt: float) -> tuple[float, 
     """(steering rate, acceleration) for the step from plan time t_now, not yet clipped;
     `traj` is the planned rear-axle trajectory."""
     p = bmw_320i()
-    lwb = p.a + p.b
+    lwb = _wheelbase()
     xr, yr, delta, v, psi = (float(c) for c in x)
     t_ref = traj["t"]
     t_at = _abreast(traj, xr, yr, t_now)

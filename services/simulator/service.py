@@ -22,8 +22,8 @@ from l2s.net import messages
 from l2s.net.bus import Bus, env_number, run_keys, run_service, sim_keys
 from l2s.planner.config import PlannerConfig
 from l2s.sim.commonroad_io import load_commonroad_bytes
+from l2s.sim.commonroad_verdict import commonroad_fields
 from l2s.sim.episode import Episode, EpisodeConfig
-from l2s.sim.evaluate import commonroad_fields
 from l2s.sim.generator import generate_scenario, scenario_name
 from l2s.sim.metrics import error_summary
 
