@@ -129,3 +129,27 @@ def test_on_pool_files_l2s_outcome_equals_commonroads_verdict(name):
     assert (ep.outcome == "boundary" and not domain_exit) == fields["cr_offroad"]
     if cr_success(fields):
         assert fields["cr_solution_valid"] is True, fields["cr_solution_reason"]
+
+
+SHARED_FILES = ["DEU_Lohmar-65_1_T-1.xml", "DEU_Flensburg-26_1_T-1.xml"]
+
+
+@pytest.fixture(scope="module")
+def shipped_proposer():
+    from l2s.world_model.checkpoints import DEFAULT_CHECKPOINT
+    from l2s.world_model.inference import load_proposer
+
+    return load_proposer(DEFAULT_CHECKPOINT, "cpu")
+
+
+@pytest.mark.parametrize("name,setting", [(n, s) for n in SHARED_FILES for s in ("B125", "RL", "RL2")
+                                          if (n, s) != (SHARED_FILES[0], "B125")])
+def test_both_shared_files_reach_the_goal_in_every_setting(name, setting, shipped_proposer):
+    """B800 on both: test_commonroad.py; B125 on Lohmar: `lohmar_run`. The oracle is CommonRoad's verdict and its solution
+    checker; RL settings use the shipped agent (Flensburg's corner: max_proposal_speed)."""
+    proposer = shipped_proposer if setting.startswith("RL") else None
+    ep = run_episode(load_commonroad(str(SHARED / "commonroad" / name)), EpisodeConfig(setting),
+                     Planner(), proposer)
+    fields = commonroad_fields(ep)
+    assert ep.outcome == "success" and cr_success(fields), (ep.outcome, ep.reason)
+    assert fields["cr_solution_valid"] is True, fields["cr_solution_reason"]

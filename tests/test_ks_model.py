@@ -133,3 +133,20 @@ def test_the_planning_vehicle_is_the_bmw_320i_with_the_rear_axle_planned():
     assert veh.kappa_max == pytest.approx(math.tan(p.steering.max) / (p.a + p.b))
     # a steering-rate-limited curvature rate: steering_rate_max / wheelbase at delta = 0
     assert ks_model.steering_kappa_dot_bound() == pytest.approx(0.4 / (p.a + p.b))
+
+
+def test_a_corner_cap_is_held_past_the_corner_for_proposals_only():
+    from l2s.core.geometry import arc_polyline, reference_path, straight_polyline
+
+    a = straight_polyline(40.0, step=1.0)
+    arc = arc_polyline(10.0, 15.0, origin=a[-1])
+    b = straight_polyline(40.0, step=1.0, heading=1.5, origin=arc[-1])
+    path = reference_path(np.vstack([a, arc[1:], b[1:]]))
+    plain = ks_model.corner_speeds(path, ks_model.CORNER_KAPPA_DOT)
+    held = ks_model.proposal_speed_caps(path)
+    lag = int(math.ceil(ks_model.PROPOSAL_EXIT_HOLD / path.ds))
+    expect = [plain[max(0, i - lag):i + 1].min() for i in range(plain.shape[0])]
+    assert np.allclose(held, expect)                 # the minimum over the last hold metres
+    assert np.any(held < plain - 1.0)                # ... which is lower just past the corner
+    assert ks_model.max_proposal_speed(10.0, 4.0) == pytest.approx(
+        ks_model.PROPOSAL_SPEED_RATIO * 4.0)

@@ -212,3 +212,17 @@ def test_stats_record_is_complete():
 def test_config_is_recorded():
     d = PlannerConfig().to_dict()
     assert d["vehicle"]["length"] == pytest.approx(4.508) and d["horizon"] == 3.0
+
+
+def test_the_problems_proposal_speed_bound_reaches_the_rl_candidates():
+    prob = problem()
+    free = Planner().plan(prob, "RL1", goal=[0.0, 14.0, 1.5])
+    bounded = Planner().plan(replace(prob, max_proposal_speed=6.0), "RL1", goal=[0.0, 14.0, 1.5])
+    assert free.goals[0].tolist() == [0.0, 14.0, 1.5]      # the proposal comes first
+    assert bounded.goals[0].tolist() == [0.0, 6.0, 1.5]
+    assert bounded.goals[:, 1].max() < free.goals[:, 1].max()
+    # uniform settings ignore it
+    assert np.array_equal(Planner().plan(replace(prob, max_proposal_speed=6.0), "B125").goals,
+                          Planner().plan(prob, "B125").goals)
+    with pytest.raises(ProblemError, match="max_proposal_speed"):
+        Planner().plan(replace(prob, max_proposal_speed=float("nan")), "RL", goal=[0, 5, 1])

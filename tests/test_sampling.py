@@ -80,3 +80,14 @@ def test_unit_mapping_round_trip():
     assert np.allclose(from_unit(to_unit(g)), g)
     assert np.allclose(from_unit([-1, -1, -1]), ACTION_LOW)
     assert np.allclose(from_unit([1, 1, 1]), ACTION_HIGH)
+
+
+def test_a_scenario_speed_bound_clamps_only_the_proposals_speed():
+    from l2s.planner.sampling import clamp_proposal_speed
+
+    g = clamp_proposal_speed([1.0, 12.0, 1.2], 4.5)
+    assert g.tolist() == [1.0, 4.5, 1.2]
+    assert clamp_proposal_speed([1.0, 3.0, 1.2], 4.5).tolist() == [1.0, 3.0, 1.2]
+    assert clamp_proposal_speed([1.0, 3.0, 1.2], -2.0)[1] == 0.0     # never below the domain
+    with pytest.raises(ValueError, match="s_dot"):
+        clamp_proposal_speed([1.0, 99.0, 1.2], 4.5)                  # still validated first

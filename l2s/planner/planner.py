@@ -26,7 +26,7 @@ from l2s.planner.cost import TERMS, cost_terms, total_cost
 from l2s.planner.footprint import footprint_trajectory, to_footprint_centres
 from l2s.planner.generation import generate, time_grid, trajectory
 from l2s.planner.problem import PlanningProblem
-from l2s.planner.sampling import sample_goals, uniform_goals
+from l2s.planner.sampling import clamp_proposal_speed, sample_goals, uniform_goals
 
 
 @dataclass
@@ -148,6 +148,8 @@ class Planner:
         obs_table = obstacle_table(problem.obstacles.poses, problem.obstacles.dims)
         if rng is None and kind == "random":
             rng = np.random.default_rng(cfg.seed)
+        if goal is not None and problem.max_proposal_speed is not None:
+            goal = clamp_proposal_speed(goal, problem.max_proposal_speed)
         goals = np.asarray(sample_goals(setting, goal, rng), dtype=float)
         ev = self.evaluate(problem, goals, timer, obs_table)
         chosen, traj = self._select(problem, ev, timer, obs_table)

@@ -73,12 +73,18 @@ class PlanningProblem:
     ego: FrenetState
     obstacles: Obstacles = field(default_factory=Obstacles)
     desired_speed: float = 10.0
+    # the scenario's bound on an RL proposal's target speed (None: the action domain's own);
+    # CommonRoad runs set it from their corner caps (ks_model.proposal_speed_caps)
+    max_proposal_speed: float | None = None
 
     def validate(self, steps: int) -> "PlanningProblem":
         self.ego.validate()
         self.obstacles.validate(steps)
         if not (np.isfinite(self.desired_speed) and self.desired_speed >= 0):
             raise ProblemError(f"desired_speed must be finite and >= 0, got {self.desired_speed}")
+        mps = self.max_proposal_speed
+        if mps is not None and not (np.isfinite(mps) and mps >= 0):
+            raise ProblemError(f"max_proposal_speed must be finite and >= 0, got {mps}")
         if self.road.d_left.shape != self.path.s.shape:
             raise ProblemError("road bounds must be sampled on the path's grid")
         return self

@@ -71,6 +71,15 @@ def neighbourhood_offsets(layers: int) -> np.ndarray:
     return off
 
 
+def clamp_proposal_speed(goal, max_speed: float) -> np.ndarray:
+    """The proposal with its target speed at most `max_speed` (never below the action
+    domain's lowest speed): how a scenario's own speed bound (a CommonRoad corner) narrows the
+    agent's fixed action domain before the neighbourhood is laid around the proposal."""
+    g = validate_goal(goal).copy()
+    g[1] = min(g[1], max(float(max_speed), float(ACTION_LOW[1])))
+    return g
+
+
 def sample_goals(name: str, goal=None, rng: np.random.Generator | None = None) -> np.ndarray:
     """Candidate goals (N, 3) for a setting; RL settings need the agent's goal."""
     setting = parse_setting(name)

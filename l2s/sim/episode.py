@@ -94,6 +94,8 @@ class Episode:
         self.pieces = obsmod.lanelet_pieces(self.path, sc.lanes)
         self._corner_speeds = (ks_model.corner_speeds(self.path, ks_model.CORNER_KAPPA_DOT)
                                if self.tracking == "ks" else None)
+        self._proposal_caps = (ks_model.proposal_speed_caps(self.path)
+                               if self.tracking == "ks" else None)
         e = sc.ego
         self.cart = {"x": e.x, "y": e.y, "psi": e.psi, "v": e.v, "a": e.a, "kappa": 0.0}
         if self.tracking == "ks":
@@ -150,8 +152,13 @@ class Episode:
         if self._corner_speeds is not None:      # KS: corners slowly enough to steer in
             v_des = min(v_des, float(np.interp(self.frenet[0], self.path.s,
                                                self._corner_speeds)))
+        max_proposal = None
+        if self._proposal_caps is not None:      # KS: the agent's speed within the corners
+            max_proposal = ks_model.max_proposal_speed(
+                v_des, float(np.interp(self.frenet[0], self.path.s, self._proposal_caps)))
         return PlanningProblem(path=self.path, road=self.road, ego=FrenetState(*self.frenet),
-                               obstacles=obstacles, desired_speed=v_des)
+                               obstacles=obstacles, desired_speed=v_des,
+                               max_proposal_speed=max_proposal)
 
     def desired_speed(self) -> float:
         """The scenario's desired speed; for a goal with a time window opening later

@@ -50,6 +50,8 @@ PLAN_KAPPA_DOT_MAX = 0.45   # 1/(m s), curvature rate of a candidate
 CORNER_KAPPA_DOT = 0.30     # 1/(m s), rate at which Gamma's curvature may change under the car
 TRACKING_MARGIN = 0.15      # m, the planned footprint is this much larger on every side
 CURVATURE_MIN_SPEED = 1.5   # m/s, curvature limits are checked above it (default: 0.5)
+PROPOSAL_SPEED_RATIO = 1.2  # an RL proposal's speed: at most this times the corner-held cap
+PROPOSAL_EXIT_HOLD = 5.0    # m, how far past a corner its cap still bounds an RL proposal
 
 
 @lru_cache(maxsize=1)
@@ -274,13 +276,38 @@ def track_ks(state: dict, traj: dict, steps: int, dt: float) -> list[dict]:
 CORNER_BRAKING = 2.0   # m/s^2, deceleration assumed ahead of a corner speed
 
 
-def corner_speeds(path, kappa_dot_max: float, braking: float = CORNER_BRAKING) -> np.ndarray:
+def proposal_speed_caps(path) -> np.ndarray:
+    """The corner caps (on path.s) held PROPOSAL_EXIT_HOLD m past each corner: an RL
+    proposal's target speed in a CommonRoad run is at most PROPOSAL_SPEED_RATIO times the
+    smaller of this and the desired speed (`max_proposal_speed`).
+
+    Why: the shipped agent, trained on the synthetic roads and their fixed [0, 15] m/s
+    domain, proposed 8-10 m/s in Flensburg's 4 m-radius corner; RL2's cheapest neighbour
+    left it at 4-6 m/s, and unwinding 0.57 rad of steering at 0.4 rad/s on the way out built a
+    1.1 m/s sideways drift no candidate could take back (a planner failure at 6.4 s). With
+    this bound (ratio 1.0-1.5 and a hold of 3-8 m all work there) RL and RL2 reach the goal;
+    the desired speed itself keeps no hold (held, B800 ran out of time in the same corner)."""
+    return corner_speeds(path, CORNER_KAPPA_DOT, exit_hold=PROPOSAL_EXIT_HOLD)
+
+
+def max_proposal_speed(desired_speed: float, held_cap: float) -> float:
+    return PROPOSAL_SPEED_RATIO * min(float(desired_speed), float(held_cap))
+
+
+def corner_speeds(path, kappa_dot_max: float, braking: float = CORNER_BRAKING,
+                  exit_hold: float = 0.0) -> np.ndarray:
     """Speed cap along Gamma (on path.s) at which a steering that turns the curvature at most
     kappa_dot_max per second can follow Gamma's curvature (v |dkappa/ds| <= kappa_dot_max),
-    lowered ahead of each corner so that `braking` reaches it."""
+    lowered ahead of each corner so that `braking` reaches it and, with `exit_hold`, held for
+    that many metres past it (read at the rear axle, the cap rises while the steering is still
+    unwinding: speeding up there builds a sideways drift; see `proposal_speed_caps`)."""
     v = kappa_dot_max / np.maximum(np.abs(path.dkappa), 1e-9)
     v = np.minimum(v, 1e3)
     gain = 2.0 * braking * path.ds
     for i in range(v.shape[0] - 2, -1, -1):
         v[i] = min(v[i], math.sqrt(v[i + 1] * v[i + 1] + gain))
-    return v
+    lag = int(math.ceil(exit_hold / max(float(path.ds), 1e-9))) if exit_hold > 0 else 0
+    held = v.copy()
+    for k in range(1, min(lag, v.shape[0] - 1) + 1):
+        held[k:] = np.minimum(held[k:], v[:-k])
+    return held

@@ -160,7 +160,9 @@ class PlannerService:
                 path=path, road=road, ego=FrenetState(*[float(v) for v in msg["ego_frenet"]]),
                 obstacles=Obstacles(np.asarray(pred["poses"], float).reshape(-1, planner.t.size, 3),
                                     np.asarray(pred["dims"], float).reshape(-1, 2)),
-                desired_speed=float(msg["desired_speed"]))
+                desired_speed=float(msg["desired_speed"]),
+                max_proposal_speed=(None if msg.get("max_proposal_speed") is None
+                                    else float(msg["max_proposal_speed"])))
             # one generator per run (the `random` setting): seeded by the scene, else the id
             rng = self.rngs.get(run_id)
             if rng is None:

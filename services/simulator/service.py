@@ -90,7 +90,8 @@ def observation_message(run: Run, simulator: str, sent_at: float | None = None) 
         planner=run.planner, reward=run.reward, ego_frenet=problem.ego.as_tuple(),
         desired_speed=problem.desired_speed, poses=problem.obstacles.poses,
         dims=problem.obstacles.dims, obs=ep.observation(),
-        sent_at=time.time() if sent_at is None else sent_at)
+        sent_at=time.time() if sent_at is None else sent_at,
+        max_proposal_speed=problem.max_proposal_speed)
 
 
 def latency_breakdown(sent: float, timing: dict, received: float, applied: float) -> dict:
