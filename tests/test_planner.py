@@ -226,3 +226,35 @@ def test_the_problems_proposal_speed_bound_reaches_the_rl_candidates():
                           Planner().plan(prob, "B125").goals)
     with pytest.raises(ProblemError, match="max_proposal_speed"):
         Planner().plan(replace(prob, max_proposal_speed=float("nan")), "RL", goal=[0, 5, 1])
+
+
+def test_the_adaptive_setting_widens_only_while_nothing_is_feasible():
+    prob = problem(ego=FrenetState(s=10.0, s_dot=8.0))
+    planner = Planner()
+    good = planner.plan(prob, "RLA", goal=[0.0, 8.0, 1.5])
+    assert good.stats.candidates == 1 and good.stats.layer == 0
+    assert good.stats.chosen_class == "feasible" and good.stats.fallback == "none"
+    # a proposal off the road (d = 4.9 beyond the 5.25 m edge with the car's half width):
+    # widened ring by ring until a candidate is feasible, never to the uniform fallback
+    bad = planner.plan(prob, "RLA", goal=[4.9, 8.0, 1.5])
+    assert bad.stats.layer >= 1 and bad.stats.fallback == "none"
+    k = bad.stats.layer
+    assert bad.stats.candidates == (2 * k + 1) ** 3 == sum(bad.stats.counts.values())
+    assert bad.classes[:1].tolist() != [outcomes.FEASIBLE]
+    # the rings evaluated up to layer k are RL<k>'s candidate set: the same choice
+    fixed = planner.plan(prob, f"RL{k}", goal=[4.9, 8.0, 1.5])
+    assert sorted(map(tuple, bad.goals)) == sorted(map(tuple, fixed.goals))
+    assert bad.stats.chosen_goal == fixed.stats.chosen_goal
+    # one layer fewer had nothing feasible
+    if k >= 1:
+        assert Planner(replace(PlannerConfig(), fallback_setting="")).plan(
+            prob, f"RL{k - 1}", goal=[4.9, 8.0, 1.5]).stats.fallback == "brake"
+
+
+def test_an_adaptive_run_that_finds_nothing_falls_back_to_uniform():
+    # a wall of obstacles across the road right ahead: no neighbour of the proposal survives
+    prob = problem(ego=FrenetState(s=10.0, s_dot=10.0),
+                   obstacles=[(22.0, d, 0.0) for d in (-1.0, 1.0, 3.0, 5.0)])
+    res = Planner().plan(prob, "RLA", goal=[0.0, 14.0, 1.5])
+    assert res.stats.layer == 3 and res.stats.candidates == 343
+    assert res.stats.fallback in ("uniform", "brake")

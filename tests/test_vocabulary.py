@@ -23,6 +23,7 @@ REPO = Path(__file__).resolve().parents[1]
     ("B800", "uniform", 800, 800, False), ("B1", "uniform", 1, 1, False),
     ("random", "random", 1, 1, False), ("RL", "neighbourhood", 0, 1, True),
     ("RL2", "neighbourhood", 2, 125, True), ("RL6", "neighbourhood", 6, 2197, True),
+    ("RLA", "adaptive", 3, 343, True), ("RLA1", "adaptive", 1, 27, True),
 ])
 def test_a_setting_is_parsed_into_what_every_layer_asks_of_it(name, kind, size, candidates, goal):
     s = parse_setting(name)
@@ -30,7 +31,8 @@ def test_a_setting_is_parsed_into_what_every_layer_asks_of_it(name, kind, size, 
     assert (s.candidates, s.needs_goal, needs_goal(name)) == (candidates, goal, goal)
 
 
-@pytest.mark.parametrize("name", ["RLx", "RL7", "rl2", "B0", "B20001", "", None, 800])
+@pytest.mark.parametrize("name", ["RLx", "RL7", "rl2", "B0", "B20001", "", None, 800, "RLA0",
+                                  "RLA7", "RLAx"])
 def test_names_that_only_look_like_settings_are_refused(name):
     with pytest.raises(SettingError, match="setting"):
         needs_goal(name)

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from l2s.core.action import validate_goal
 from l2s.core.outcomes import CANDIDATE_CLASSES, FEASIBLE, OBSTACLE
 from l2s.core.setting import parse_setting
 from l2s.planner import checks
@@ -26,7 +27,8 @@ from l2s.planner.cost import TERMS, cost_terms, total_cost
 from l2s.planner.footprint import footprint_trajectory, to_footprint_centres
 from l2s.planner.generation import generate, time_grid, trajectory
 from l2s.planner.problem import PlanningProblem
-from l2s.planner.sampling import clamp_proposal_speed, sample_goals, uniform_goals
+from l2s.planner.sampling import (adaptive_layer_goals, clamp_proposal_speed, sample_goals,
+                                  uniform_goals)
 
 
 @dataclass
@@ -45,6 +47,7 @@ class CycleStats:
     min_obstacle_distance: float | None = None
     fcl_verified: bool | None = None
     runtime_ms: dict[str, float] = field(default_factory=dict)
+    layer: int | None = None               # adaptive settings: the layer it widened to
 
     def to_dict(self) -> dict:
         # flat and shallow: dataclasses.asdict deep-copies and costs ~0.2 ms per cycle
@@ -54,7 +57,8 @@ class CycleStats:
                 "fallback": self.fallback, "fallback_candidates": self.fallback_candidates,
                 "fallback_feasible": self.fallback_feasible,
                 "min_obstacle_distance": self.min_obstacle_distance,
-                "fcl_verified": self.fcl_verified, "runtime_ms": dict(self.runtime_ms)}
+                "fcl_verified": self.fcl_verified, "runtime_ms": dict(self.runtime_ms),
+                **({} if self.layer is None else {"layer": self.layer})}
 
 
 @dataclass
@@ -70,6 +74,18 @@ class Evaluation:
     def feasible(self) -> np.ndarray:
         """Indices of the feasible candidates."""
         return np.flatnonzero(self.classes == FEASIBLE)
+
+    @staticmethod
+    def concat(parts: list["Evaluation"]) -> "Evaluation":
+        """Goal sets evaluated one after another, as one (the adaptive setting's rings)."""
+        if len(parts) == 1:
+            return parts[0]
+        return Evaluation(
+            goals=np.concatenate([p.goals for p in parts]),
+            states=np.concatenate([p.states for p in parts], axis=1),
+            classes=np.concatenate([p.classes for p in parts]),
+            terms={k: np.concatenate([p.terms[k] for p in parts]) for k in parts[0].terms},
+            cost=np.concatenate([p.cost for p in parts]))
 
 
 @dataclass
@@ -134,6 +150,26 @@ class Planner:
         timer["select"] = timer.get("select", 0.0) + (time.perf_counter() - t0) * 1e3
         return chosen, (traj if chosen is not None else None)
 
+    def _widen(self, problem: PlanningProblem, setting: str, goal, timer: dict, obs_table
+               ) -> tuple[Evaluation, int | None, dict | None, int]:
+        """The adaptive setting: the proposal alone, then one more neighbourhood ring at a
+        time while nothing evaluated so far is feasible (each goal evaluated once). Returns
+        everything evaluated, the choice (None: no ring had a feasible candidate) and the
+        layer reached."""
+        g = validate_goal(goal) if goal is not None else None
+        if g is None:
+            sample_goals(setting, None)           # the setting's own error
+        parts: list[Evaluation] = []
+        chosen, traj, layer = None, None, 0
+        for layer in range(parse_setting(setting).size + 1):
+            parts.append(self.evaluate(problem, adaptive_layer_goals(g, layer), timer, obs_table))
+            ev = Evaluation.concat(parts)
+            chosen, traj = self._select(problem, ev, timer, obs_table)
+            if chosen is not None:
+                break
+            parts = [ev]          # keep the classes _select updated (fcl rejections)
+        return ev, chosen, traj, layer
+
     def plan(self, problem: PlanningProblem, setting: str, goal=None,
              rng: np.random.Generator | None = None, keep_candidates: bool = False
              ) -> PlanResult:
@@ -150,9 +186,14 @@ class Planner:
             rng = np.random.default_rng(cfg.seed)
         if goal is not None and problem.max_proposal_speed is not None:
             goal = clamp_proposal_speed(goal, problem.max_proposal_speed)
-        goals = np.asarray(sample_goals(setting, goal, rng), dtype=float)
-        ev = self.evaluate(problem, goals, timer, obs_table)
-        chosen, traj = self._select(problem, ev, timer, obs_table)
+        layer = None
+        if kind == "adaptive":
+            ev, chosen, traj, layer = self._widen(problem, setting, goal, timer, obs_table)
+            goals = ev.goals
+        else:
+            goals = np.asarray(sample_goals(setting, goal, rng), dtype=float)
+            ev = self.evaluate(problem, goals, timer, obs_table)
+            chosen, traj = self._select(problem, ev, timer, obs_table)
         primary = ev
         counts = checks.class_counts(ev.classes)
         fallback, fb_n, fb_feasible = "none", 0, 0
@@ -186,7 +227,7 @@ class Planner:
             fallback=fallback, fallback_candidates=fb_n, fallback_feasible=fb_feasible,
             min_obstacle_distance=dist,
             fcl_verified=(fallback != "brake") if cfg.verify_with_fcl else None,
-            runtime_ms={k: round(v, 4) for k, v in timer.items()})
+            runtime_ms={k: round(v, 4) for k, v in timer.items()}, layer=layer)
         xy = (primary.states[X], primary.states[Y]) if keep_candidates else None
         return PlanResult(trajectory=traj, stats=stats, goals=primary.goals,
                           classes=primary.classes, candidate_xy=xy)

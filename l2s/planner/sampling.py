@@ -71,6 +71,22 @@ def neighbourhood_offsets(layers: int) -> np.ndarray:
     return off
 
 
+@lru_cache(maxsize=16)
+def neighbourhood_ring(layer: int) -> np.ndarray:
+    """The offsets that layer `layer` adds to the neighbourhood of layer - 1 (layer 0: the
+    zero offset alone); the rings 0..k together are `neighbourhood_offsets(k)`, nested, so the
+    adaptive setting evaluates each goal once however far it widens."""
+    off = neighbourhood_offsets(layer)
+    if layer == 0:
+        ring = off[:1].copy()
+    else:
+        inner = (np.arange(1, layer) * np.arange(2, layer + 1) / 2).max(initial=0.0)
+        inside = np.all(np.abs(off) <= inner * NEIGHBOURHOOD_BASE + 1e-9, axis=1)
+        ring = off[~inside]
+    ring.setflags(write=False)
+    return ring
+
+
 def clamp_proposal_speed(goal, max_speed: float) -> np.ndarray:
     """The proposal with its target speed at most `max_speed` (never below the action
     domain's lowest speed): how a scenario's own speed bound (a CommonRoad corner) narrows the
@@ -91,4 +107,12 @@ def sample_goals(name: str, goal=None, rng: np.random.Generator | None = None) -
     if goal is None:
         raise SettingError(f"setting {name!r} needs a goal proposal g = (d, s_dot, tau)")
     g = validate_goal(goal)
+    if setting.kind == "adaptive":      # every goal it may reach, ring by ring (the planner
+        # evaluates them one ring at a time: Planner.plan)
+        return np.concatenate([adaptive_layer_goals(g, j) for j in range(setting.size + 1)])
     return np.clip(g + neighbourhood_offsets(setting.size), ACTION_LOW, ACTION_HIGH)
+
+
+def adaptive_layer_goals(goal: np.ndarray, layer: int) -> np.ndarray:
+    """The goals that widening to `layer` adds around a (validated) proposal."""
+    return np.clip(goal + neighbourhood_ring(layer), ACTION_LOW, ACTION_HIGH)

@@ -51,7 +51,7 @@ ScenarioSpec = Annotated[Union[Annotated[GeneratedScenario, Tag("generated")],
 
 class RunRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    setting: str = Field(description="B800, B605, B236, B125, B1, random, RL, RL1, RL2, RL3, B<n>",
+    setting: str = Field(description="B800, B605, B236, B125, B1, random, RL, RL1, RL2, RL3, RLA (adaptive), B<n>",
                          max_length=16)
     scenario: ScenarioSpec
     replan_steps: int = Field(default=1, ge=1, le=10)
