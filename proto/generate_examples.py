@@ -18,6 +18,7 @@ from l2s.net import messages, wire  # noqa: E402
 from l2s.planner.planner import Planner  # noqa: E402
 from l2s.sim.episode import Episode, EpisodeConfig  # noqa: E402
 from l2s.sim.generator import generate_scenario  # noqa: E402
+from services.planner.service import candidate_message  # noqa: E402
 from services.simulator.service import Run, observation_message, result_body, scene_message  # noqa: E402
 
 OUT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "examples")
@@ -52,6 +53,8 @@ def main() -> None:
     msgs["plan"] = messages.plan(run_id=RUN, cycle=0, planner="plan0",
                                  trajectory={k: res.trajectory[k] for k in TRAJ_KEYS},
                                  stats=fixed_stats(res.stats))
+    kept = planner.plan(ep.problem(), "B125", keep_candidates=True)
+    msgs["candidates"] = candidate_message(RUN, 0, "plan0", "B125", kept)
     for _ in range(3):
         r = planner.plan(ep.problem(), "B125")
         ep.apply_plan(r.trajectory, fixed_stats(r.stats))

@@ -47,6 +47,12 @@ CASES = {
     "plan": [dict(run_id=RUN, cycle=3, planner="plan0", trajectory=TRAJ, stats=STATS,
                   timing={"observation_received_at": 1.0, "sent_at": 1.01}),
              dict(run_id=RUN, cycle=3, planner="plan0", error="no goal from world_model")],
+    "candidates": [dict(run_id=RUN, cycle=3, planner="plan0", setting="RL1", origin=(10.0, -2.0),
+                        xy=np.random.default_rng(0).uniform(-30, 60, (27, 7, 2)),
+                        classes=np.arange(27) % 5, chosen=np.zeros((7, 2)), proposal=0),
+                   dict(run_id=RUN, cycle=0, planner="plan0", setting="B1", origin=(0.0, 0.0),
+                        xy=np.zeros((1, 7, 2)), classes=[0], chosen=np.zeros((7, 2)),
+                        fallback="uniform")],
     "result": [BODY, {**BODY, "outcome": "error", "reason": "scenario: bad", "cycles": [],
                       "trajectory": {}}],
     "results": [dict(simulator="sim0", results=[messages.result_body(**BODY)]),
@@ -56,6 +62,8 @@ CASES = {
 }
 # a run whose planner config is not the default (CommonRoad: the KS planning vehicle)
 CASES["scene"].append({**CASES["scene"][0], "planner_config": PlannerConfig().to_dict()})
+CASES["scene"].append({**CASES["scene"][0], "keep_candidates": True})
+CASES["start"].append({**CASES["start"][0], "keep_candidates": True})
 BUILT = [(name, i) for name, forms in CASES.items() for i in range(len(forms))]
 
 
@@ -77,6 +85,19 @@ def test_optional_fields_left_at_none_are_not_sent():
     assert "timing" not in build("plan", 1) and "timing" in build("plan", 0)
     assert "sent_at" not in build("goal", 0) and build("goal", 1)["sent_at"] == 1.1
     assert "held" not in build("results", 0) and build("results", 1)["held"] == [RUN]
+    assert "keep_candidates" not in build("start", 0) and build("start", 2)["keep_candidates"]
+    assert "keep_candidates" not in build("scene", 0) and build("scene", 2)["keep_candidates"]
+    assert "proposal" not in build("candidates", 1) and build("candidates", 0)["proposal"] == 0
+
+
+def test_candidate_poses_travel_as_decimetres_and_come_back_in_metres():
+    """int16 decimetres from the origin: 4 bytes a pose, within 5 cm of the planner's."""
+    xy = CASES["candidates"][0]["xy"]
+    msg = build("candidates", 0)
+    assert msg["xy"].dtype == np.dtype("<i2") and msg["classes"].dtype == np.uint8
+    assert np.abs(messages.candidate_metres(msg) - xy).max() <= 0.05 + 1e-9
+    raw = messages.candidates(**CASES["candidates"][0])
+    assert len(raw) < 27 * 7 * 4 + 400          # the poses and little else
 
 
 def test_a_failed_plan_carries_its_error_and_no_trajectory():
@@ -99,6 +120,7 @@ READERS = [
     (messages.read_goal, "goal", 1), (messages.read_plan, "plan", 0),
     (messages.read_plan, "plan", 1), (messages.read_result, "result", 0),
     (messages.read_results, "results", 1), (messages.read_ack, "ack", 0),
+    (messages.read_candidates, "candidates", 0), (messages.read_candidates, "candidates", 1),
 ]
 
 
@@ -137,6 +159,13 @@ def test_the_world_models_reader_accepts_the_builders_observation():
     (messages.read_results, "results", {"results": [1]}, "results.results"),
     (messages.read_results, "results", {"held": "r1"}, "results.held"),
     (messages.read_ack, "ack", {"run_ids": "r1"}, "ack.run_ids"),
+    (messages.read_candidates, "candidates", {"classes": np.zeros(3, np.uint8)},
+     "candidates.classes has shape"),
+    (messages.read_candidates, "candidates", {"classes": np.full(27, 9, np.uint8)},
+     "candidates.classes must be codes"),
+    (messages.read_candidates, "candidates", {"xy": np.zeros((27, 7), np.int16)},
+     "candidates.xy has shape"),
+    (messages.read_candidates, "candidates", {"proposal": 99}, "candidates.proposal"),
 ])
 def test_readers_name_the_field_they_refuse(reader, name, change, field):
     msg = build(name)

@@ -283,7 +283,8 @@ class Bus:
 def run_keys(run_id: str = "*") -> dict[str, str]:
     """Per-run topics (proto/topics.md)."""
     base = f"{PREFIX}/run/{run_id}"
-    return {k: f"{base}/{k}" for k in ("scene", "observation", "goal", "plan", "result")}
+    return {k: f"{base}/{k}" for k in ("scene", "observation", "goal", "plan", "candidates",
+                                       "result")}
 
 
 def sim_keys(replica: str = "*") -> dict[str, str]:

@@ -19,11 +19,14 @@ from collections.abc import Callable, Mapping
 
 import numpy as np
 
+from l2s.core.outcomes import CANDIDATE_CLASSES
 from l2s.net import wire
 
 GOAL_KEYS = ("s_lo", "s_hi", "d_lo", "d_hi", "t_lo", "t_hi")
 EGO_START_KEYS = ("x", "y", "psi", "v")
 UPLOAD_NAME = "upload.xml"          # a CommonRoad upload's label when the sender gave none
+CANDIDATE_UNIT_M = 0.1              # candidate poses travel as int16 decimetres from `origin`
+CANDIDATE_MAX_M = 3000.0            # |offset| an int16 of decimetres can hold (clipped beyond)
 
 BUILDERS: dict[str, Callable[..., bytes]] = {}
 
@@ -77,11 +80,15 @@ def read_scenario(spec) -> dict:
 
 # ------------------------------------------------------------------------ builders
 @_builder
-def start(*, run_id: str, setting: str, scenario: dict, replan_steps: int = 1) -> bytes:
-    """gateway -> simulator: start one run (scenario from generated_/commonroad_scenario)."""
-    return wire.encode("start", {"run_id": str(run_id), "setting": str(setting),
-                                 "replan_steps": int(replan_steps),
-                                 "scenario": read_scenario(scenario)})
+def start(*, run_id: str, setting: str, scenario: dict, replan_steps: int = 1,
+          keep_candidates: bool = False) -> bytes:
+    """gateway -> simulator: start one run (scenario from generated_/commonroad_scenario).
+    `keep_candidates`: the planner publishes each cycle's candidate set (sent only when
+    true, so the default run's messages stay as they were)."""
+    return wire.encode("start", _optional({"run_id": str(run_id), "setting": str(setting),
+                                           "replan_steps": int(replan_steps),
+                                           "scenario": read_scenario(scenario)},
+                                          keep_candidates=True if keep_candidates else None))
 
 
 @_builder
@@ -96,12 +103,13 @@ def scene(*, run_id: str, setting: str, scenario: str, simulator: str, planner: 
           time_limit: float, reference: np.ndarray, road_left: np.ndarray,
           road_right: np.ndarray, goal: Mapping, lanes: list[Mapping], obstacles: list[Mapping],
           ego_start: Mapping, planner_seed: int,
-          planner_config: Mapping | None = None) -> bytes:
+          planner_config: Mapping | None = None, keep_candidates: bool = False) -> bytes:
     """simulator -> all, once per run. `reference` (N, 2) is Gamma's polyline, the road
     bounds lie on its 0.2 m grid; goal has GOAL_KEYS; each lane id, center, left, right;
     each obstacle id, length, width; ego_start EGO_START_KEYS. `planner_config`: the run's
     PlannerConfig (`to_dict`) when it is not the default one (CommonRoad runs plan the KS
-    vehicle's rear axle), left out otherwise."""
+    vehicle's rear axle), left out otherwise. `keep_candidates` (sent only when true): the
+    planner publishes a `candidates` message every cycle of this run."""
     return wire.encode("scene", _optional({
         "run_id": str(run_id), "setting": str(setting), "scenario": str(scenario),
         "simulator": str(simulator), "planner": str(planner), "dt": float(dt),
@@ -115,7 +123,8 @@ def scene(*, run_id: str, setting: str, scenario: str, simulator: str, planner: 
                        "width": float(o["width"])} for o in obstacles],
         "ego_start": _floats(ego_start, EGO_START_KEYS),
         "planner_seed": int(planner_seed),
-    }, planner_config=None if planner_config is None else dict(planner_config)))
+    }, planner_config=None if planner_config is None else dict(planner_config),
+        keep_candidates=True if keep_candidates else None))
 
 
 @_builder
@@ -162,6 +171,33 @@ def plan(*, run_id: str, cycle: int, planner: str, trajectory: Mapping | None = 
          "trajectory": {k: np.asarray(v, float) for k, v in trajectory.items()} if ok else {},
          "stats": dict(stats) if ok else {}},
         timing=dict(timing) if timing is not None else None))
+
+
+def _decimetres(xy, origin: np.ndarray) -> np.ndarray:
+    off = (np.asarray(xy, float) - origin) / CANDIDATE_UNIT_M
+    lim = CANDIDATE_MAX_M / CANDIDATE_UNIT_M
+    return np.round(np.clip(np.nan_to_num(off, nan=0.0), -lim, lim)).astype("<i2")
+
+
+@_builder
+def candidates(*, run_id: str, cycle: int, planner: str, setting: str, origin, xy,
+               classes, chosen, proposal: int | None = None, fallback: str = "none") -> bytes:
+    """planner -> gateway, tools, every cycle of a run that asked for it: the setting's
+    candidate set for a viewer. `xy` (N, P, 2) metres (each candidate downsampled to P
+    poses), `classes` (N,) codes of core.outcomes.CANDIDATE_CLASSES, `chosen` (Q, 2) the
+    executed plan, `proposal` the index of the agent's own goal (RL settings). Poses travel
+    as int16 decimetres from `origin` (4 bytes a pose), so a B800 cycle is ~23 kB."""
+    origin = np.asarray(origin, float).reshape(2)
+    xy = np.asarray(xy, float)
+    if xy.ndim != 3 or xy.shape[2] != 2:
+        raise ValueError(f"candidates xy must be (N, P, 2), got {xy.shape}")
+    return wire.encode("candidates", _optional(
+        {"run_id": str(run_id), "cycle": int(cycle), "planner": str(planner),
+         "setting": str(setting), "origin": origin, "unit_m": CANDIDATE_UNIT_M,
+         "xy": _decimetres(xy, origin), "classes": np.asarray(classes).astype("|u1"),
+         "chosen": _decimetres(np.asarray(chosen, float).reshape(-1, 2), origin),
+         "fallback": str(fallback)},
+        proposal=None if proposal is None else int(proposal)))
 
 
 def result_body(*, run_id: str, simulator: str, planner: str, setting: str, scenario: str,
@@ -329,6 +365,28 @@ def read_plan(msg: Mapping) -> Mapping:
             _array(traj, key, "plan.trajectory", (None,))
         _get(msg, "stats", Mapping, "a map", "plan")
     return msg
+
+
+def read_candidates(msg: Mapping) -> Mapping:
+    """A viewer's (the gateway's) view: the arrays agree in shape and the codes are classes."""
+    _header(msg, "candidates")
+    _array(msg, "origin", "candidates", (2,))
+    xy = _array(msg, "xy", "candidates", (None, None, 2))
+    classes = _array(msg, "classes", "candidates", (xy.shape[0],))
+    _array(msg, "chosen", "candidates", (None, 2))
+    if classes.size and (classes.min() < 0 or classes.max() >= len(CANDIDATE_CLASSES)):
+        raise wire.WireError(f"candidates.classes must be codes 0-{len(CANDIDATE_CLASSES) - 1}"
+                             " (core.outcomes.CANDIDATE_CLASSES)")
+    if "proposal" in msg:
+        _get(msg, "proposal", lambda v: _is_int(v) and 0 <= v < xy.shape[0],
+             "an index into xy", "candidates")
+    return msg
+
+
+def candidate_metres(msg: Mapping, name: str = "xy") -> np.ndarray:
+    """A candidates message's poses back in metres (absolute coordinates)."""
+    unit = float(msg.get("unit_m", CANDIDATE_UNIT_M))
+    return np.asarray(msg[name], float) * unit + np.asarray(msg["origin"], float)
 
 
 def read_result(msg: Mapping) -> Mapping:

@@ -1,7 +1,7 @@
 """MessagePack encoding of every l2s message (the contract is proto/: topics and schemas).
 
 Every message is a map with `v` (schema version) and `type`. NumPy arrays travel as typed
-binary: a map {"dtype": "<f8" | "<f4" | "|u1" | "|i1" | "<i8", "shape": [...], "data": <bin>} (little
+binary: a map {"dtype": "<f8" | "<f4" | "|u1" | "|i1" | "<i2" | "<i8" | "|b1", "shape": [...], "data": <bin>} (little
 endian, C order), so a tool in any language can rebuild them without parsing float lists.
 Decoding validates the version and type and raises WireError with the reason; subscribers
 log and drop such messages instead of crashing.
@@ -15,9 +15,9 @@ import msgpack
 import numpy as np
 
 SCHEMA_VERSION = 1
-ALLOWED_DTYPES = {"<f8", "<f4", "|u1", "|i1", "<i8", "|b1"}
-MESSAGE_TYPES = ("start", "start_reply", "scene", "observation", "goal", "plan", "result",
-                 "results", "ack", "ack_reply")
+ALLOWED_DTYPES = {"<f8", "<f4", "|u1", "|i1", "<i2", "<i8", "|b1"}
+MESSAGE_TYPES = ("start", "start_reply", "scene", "observation", "goal", "plan", "candidates",
+                 "result", "results", "ack", "ack_reply")
 MAX_MESSAGE_BYTES = 64 * 1024 * 1024
 
 

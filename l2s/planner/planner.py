@@ -80,6 +80,16 @@ class PlanResult:
     classes: np.ndarray
     candidate_xy: tuple[np.ndarray, np.ndarray] | None = None
 
+    def candidate_poses(self, stride: int = 5) -> np.ndarray:
+        """The kept candidates (plan(keep_candidates=True)) as (N, P, 2) x, y of every
+        `stride`-th step and the last one: what a viewer draws, at a fraction of the size
+        (5: 7 of 31 poses, 0.5 s apart; the polynomials are smooth at that spacing)."""
+        if self.candidate_xy is None:
+            raise ValueError("plan(..., keep_candidates=True) keeps the candidates")
+        xs, ys = self.candidate_xy
+        steps = sorted(set(range(0, xs.shape[1], max(int(stride), 1))) | {xs.shape[1] - 1})
+        return np.stack([xs[:, steps], ys[:, steps]], axis=-1)
+
 
 class Planner:
     """Holds the configuration and its time grid; nothing that changes between cycles."""

@@ -20,13 +20,14 @@ import numpy as np
 from l2s.net import messages, wire
 from l2s.net.bus import Bus, env_number, run_keys, run_service, sim_keys
 from l2s.core.geometry import RoadBounds, reference_path
-from l2s.core.setting import SettingError, needs_goal
+from l2s.core.setting import SettingError, needs_goal, parse_setting
 from l2s.planner.config import PlannerConfig
 from l2s.planner.planner import Planner
 from l2s.planner.problem import FrenetState, Obstacles, PlanningProblem
 
 GOAL_TIMEOUT = 1.5          # s; L2S_GOAL_TIMEOUT overrides
 SCENE_CACHE = 256
+CANDIDATE_STRIDE = 5       # every 5th of the 31 poses (and the last) of each candidate
 TRAJ_KEYS = ("t", "s", "s_dot", "s_ddot", "d", "d_dot", "d_ddot", "x", "y", "psi", "v", "a",
              "kappa")
 
@@ -44,6 +45,7 @@ class PlannerService:
         self.scenes: OrderedDict[str, tuple] = OrderedDict()
         self.rngs: dict[str, np.random.Generator] = {}
         self.pending: dict[tuple[str, int], dict] = {}
+        self.keep: set[str] = set()      # runs whose scene asked for their candidate sets
         self.events: queue.Queue = queue.Queue()
         keys = run_keys()
         bus.subscribe(keys["scene"], self._mine(lambda m: self.events.put(("scene", m))), "scene")
@@ -69,6 +71,8 @@ class PlannerService:
             raise wire.WireError("scene road bounds do not match Gamma's grid")
         planner = self._planner_for(msg.get("planner_config"))
         self.scenes[str(msg["run_id"])] = (path, RoadBounds(left, right), planner)
+        if msg.get("keep_candidates") is True:
+            self.keep.add(str(msg["run_id"]))
         # the simulator's seed rule for `random`; a scene that arrives twice (pushed, and
         # queried when an observation overtook it) must not restart the generator
         if "planner_seed" in msg and str(msg["run_id"]) not in self.rngs:
@@ -115,6 +119,7 @@ class PlannerService:
                     run_id = messages.read_result(msg)["run_id"]
                     self.scenes.pop(run_id, None)
                     self.rngs.pop(run_id, None)
+                    self.keep.discard(run_id)
                     self.bus.forget_publishers(f"l2s/run/{run_id}/")
             except Exception as exc:
                 self.bus.log("worker_error", level="error", error=f"{type(exc).__name__}: {exc}")
@@ -165,7 +170,8 @@ class PlannerService:
             rng = self.rngs.get(run_id)
             if rng is None:
                 rng = self.rngs[run_id] = np.random.default_rng(zlib.crc32(run_id.encode()))
-            result = planner.plan(problem, str(msg["setting"]), goal, rng)
+            keep = run_id in self.keep
+            result = planner.plan(problem, str(msg["setting"]), goal, rng, keep_candidates=keep)
         except (ValueError, RuntimeError) as exc:
             return self._reply_error(msg, f"{type(exc).__name__}: {exc}")
         traj = {k: np.asarray(result.trajectory[k], float) for k in TRAJ_KEYS}
@@ -178,11 +184,28 @@ class PlannerService:
         self.bus.publish(run_keys(run_id)["plan"], messages.plan(
             run_id=run_id, cycle=msg["cycle"], planner=self.bus.replica, trajectory=traj,
             stats=result.stats.to_dict(), timing=timing))
+        if keep:   # after the plan: the closed loop never waits for the viewer's copy
+            self.bus.publish(run_keys(run_id)["candidates"], candidate_message(
+                run_id, int(msg["cycle"]), self.bus.replica, str(msg["setting"]), result))
 
     def _reply_error(self, msg: dict, error: str) -> None:
         self.bus.log("plan_error", level="warning", run_id=msg.get("run_id"), error=error)
         self.bus.publish(run_keys(str(msg["run_id"]))["plan"], messages.plan(
             run_id=msg["run_id"], cycle=msg["cycle"], planner=self.bus.replica, error=error))
+
+
+def candidate_message(run_id: str, cycle: int, planner: str, setting: str, result) -> bytes:
+    """The `candidates` message of one cycle: the setting's own set (not a fallback's),
+    downsampled, with the executed plan and, for RL settings, the agent's proposal (the
+    zero offset, row 0 of the neighbourhood)."""
+    traj = result.trajectory
+    chosen = np.stack([traj["x"], traj["y"]], axis=-1)[::CANDIDATE_STRIDE]
+    proposal = 0 if parse_setting(setting).kind == "neighbourhood" else None
+    return messages.candidates(
+        run_id=run_id, cycle=cycle, planner=planner, setting=setting,
+        origin=(float(traj["x"][0]), float(traj["y"][0])),
+        xy=result.candidate_poses(CANDIDATE_STRIDE), classes=result.classes, chosen=chosen,
+        proposal=proposal, fallback=result.stats.fallback)
 
 
 def main() -> None:

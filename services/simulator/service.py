@@ -39,6 +39,7 @@ class Run:
     setting: str
     spec: dict = field(default_factory=dict)
     replan_steps: int = 1
+    keep_candidates: bool = False    # the viewer asked for every cycle's candidate set
     planner: str = ""
     cycle: int = 0
     deadline: float = 0.0
@@ -79,7 +80,8 @@ def scene_message(run: Run, simulator: str) -> bytes:
         ego_start={"x": sc.ego.x, "y": sc.ego.y, "psi": sc.ego.psi, "v": sc.ego.v},
         planner_seed=planner_seed(run),
         planner_config=(None if ep.planner.config == PlannerConfig()
-                        else ep.planner.config.to_dict()))
+                        else ep.planner.config.to_dict()),
+        keep_candidates=run.keep_candidates)
 
 
 def observation_message(run: Run, simulator: str, sent_at: float | None = None) -> bytes:
@@ -183,6 +185,7 @@ class SimulatorService:
             parse_setting(setting)
             spec = messages.read_scenario(msg["scenario"])
             steps = int(msg.get("replan_steps", 1))
+            keep = msg.get("keep_candidates", False) is True
         except Exception as exc:
             self.bus.log("start_rejected", level="warning", run_id=run_id, reason=str(exc))
             return reply(False, str(exc))
@@ -191,7 +194,7 @@ class SimulatorService:
                 return reply(True)                      # idempotent re-dispatch
             if len(self.runs) >= self.concurrency:
                 return reply(False, "simulator at capacity", busy=True)
-            self.runs[run_id] = Run(run_id, None, setting, spec, steps)
+            self.runs[run_id] = Run(run_id, None, setting, spec, steps, keep)
         self.events.put(("begin", run_id))
         self.bus.log("run_accepted", run_id=run_id, setting=setting)
         return reply(True)
