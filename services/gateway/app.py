@@ -10,23 +10,27 @@ from __future__ import annotations
 from fastapi import FastAPI
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from fastapi.staticfiles import StaticFiles
 
 from services.gateway.body_limit import BodyLimit
 from services.gateway.metrics import Metrics
-from services.gateway.routers import health, runs, scenarios, suites
+from services.gateway.routers import health, runs, scenarios, suites, ui
 from services.gateway.settings import Settings
 from services.gateway.storage import Storage
 
 
-def create_app(settings: Settings, storage: Storage, metrics: Metrics, alive=None) -> FastAPI:
-    """`alive(service) -> [replica ids]` comes from the Zenoh bus (None: no bus attached)."""
+def create_app(settings: Settings, storage: Storage, metrics: Metrics, alive=None,
+               live=None) -> FastAPI:
+    """`alive(service) -> [replica ids]` comes from the Zenoh bus (None: no bus attached);
+    `live` is the viewer's LiveHub on that bus (None: the viewer replays stored runs only)."""
     app = FastAPI(title="l2s gateway", version="1",
                   description="Submit scenarios and suites, query runs and metrics.")
     app.state.settings, app.state.storage, app.state.metrics = settings, storage, metrics
-    app.state.alive = alive
+    app.state.alive, app.state.live = alive, live
     app.add_exception_handler(RequestValidationError, on_invalid)
-    for module in (scenarios, suites, runs, health):     # the order of the OpenAPI paths
+    for module in (scenarios, suites, runs, health, ui):   # the order of the OpenAPI paths
         app.include_router(module.router)
+    app.mount("/ui/static", StaticFiles(directory=ui.STATIC), name="ui-static")
     if settings.max_body_bytes:
         app.add_middleware(BodyLimit, limit=settings.max_body_bytes)
     return app

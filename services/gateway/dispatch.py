@@ -73,7 +73,8 @@ class Dispatcher:
                     continue
                 sim = prior
             start = messages.start(run_id=run["id"], setting=run["setting"],
-                                   scenario=run["scenario"], replan_steps=run["replan_steps"])
+                                   scenario=run["scenario"], replan_steps=run["replan_steps"],
+                                   keep_candidates=bool(run.get("keep_candidates")))
             self.sticky[run["id"]] = sim
             replies = self.bus.query(sim_keys(sim)["start"], start, timeout=5.0)
             if not replies:

@@ -55,6 +55,9 @@ class RunRequest(BaseModel):
                          max_length=16)
     scenario: ScenarioSpec
     replan_steps: int = Field(default=1, ge=1, le=10)
+    store_candidates: bool = Field(
+        default=False, description="store every cycle's candidate set for the viewer (/ui): "
+                                   "~4 bytes a pose, 7 poses a candidate (B800: ~23 kB a cycle)")
 
     @field_validator("setting")
     @classmethod
@@ -68,6 +71,9 @@ class SuiteRequest(BaseModel):
     suite: Literal["train", "val", "test"] = "test"
     n: int = Field(ge=1, le=1000)
     seed: int = Field(default=0, ge=0, le=2 ** 31 - 1)
+    store_candidates: bool = Field(
+        default=False, description="store every cycle's candidate set of every run of the "
+                                   "suite for the viewer (/ui); see RunRequest")
 
     @field_validator("settings")
     @classmethod
@@ -104,6 +110,7 @@ class RunBrief(BaseModel):
     scenario_name: str | None
     created_at: float
     finished_at: float | None
+    keep_candidates: bool = Field(default=False, description="candidate sets stored (viewer)")
 
 
 class RunDetail(RunBrief):

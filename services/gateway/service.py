@@ -12,6 +12,7 @@ import zenoh
 from l2s.net.bus import Bus, SettingError, startup_failed
 from services.gateway.app import create_app
 from services.gateway.dispatch import Dispatcher
+from services.gateway.live import LiveHub
 from services.gateway.metrics import Metrics
 from services.gateway.settings import Settings
 from services.gateway.storage import Storage
@@ -47,16 +48,19 @@ def main() -> None:
         startup_failed("gateway", exc, bus)
     metrics = Metrics()
     dispatcher = Dispatcher(bus, storage, metrics, settings.sim_capacity)
-    app = create_app(settings, storage, metrics, AliveCache(bus))
+    live = LiveHub(bus, storage)
+    app = create_app(settings, storage, metrics, AliveCache(bus), live)
     dispatcher.start()
     bus.announce()
     bus.log("listening", url=f"http://{settings.host}:{settings.port}", db=settings.db_path)
     server = uvicorn.Server(uvicorn.Config(app, host=settings.host, port=settings.port,
-                                           log_level="warning", access_log=False))
+                                           log_level="warning", access_log=False,
+                                           timeout_graceful_shutdown=3))   # open viewer streams
     try:
         server.run()          # handles SIGTERM/SIGINT itself and returns
     finally:
         bus.stop.set()
         dispatcher.thread.join(timeout=5.0)
+        live.close()
         bus.close()
         storage.close()

@@ -35,6 +35,10 @@ CREATE TABLE IF NOT EXISTS deliveries (
   run_id TEXT NOT NULL, simulator TEXT NOT NULL, started_at REAL NOT NULL,
   PRIMARY KEY (run_id, simulator, started_at)
 );
+CREATE TABLE IF NOT EXISTS candidates (
+  run_id TEXT NOT NULL, cycle INTEGER NOT NULL, message BLOB NOT NULL,
+  PRIMARY KEY (run_id, cycle)
+);
 CREATE TABLE IF NOT EXISTS suites (
   id TEXT PRIMARY KEY, settings TEXT NOT NULL, suite TEXT NOT NULL, n INTEGER NOT NULL,
   seed INTEGER NOT NULL, created_at REAL NOT NULL
@@ -42,7 +46,8 @@ CREATE TABLE IF NOT EXISTS suites (
 """
 RUN_COLUMNS = ("id", "suite_id", "setting", "scenario", "replan_steps", "status", "outcome",
                "reason", "simulator", "planner", "scenario_name", "created_at", "dispatched_at",
-               "finished_at", "summary", "trajectory", "attempts")
+               "finished_at", "summary", "trajectory", "attempts", "keep_candidates")
+MAX_CANDIDATE_CYCLES = 5000     # per run: a misbehaving publisher cannot fill the disk
 
 
 def _json(obj) -> str:
@@ -75,6 +80,10 @@ class Storage:
         self.db.execute("PRAGMA journal_mode=WAL")
         self.db.execute("PRAGMA synchronous=NORMAL")
         self.db.executescript(SCHEMA)
+        columns = {r[1] for r in self.db.execute("PRAGMA table_info(runs)")}
+        if "keep_candidates" not in columns:      # a database written before the viewer
+            self.db.execute("ALTER TABLE runs ADD COLUMN keep_candidates INTEGER NOT NULL"
+                            " DEFAULT 0")
 
     def close(self) -> None:
         with self.lock:
@@ -98,9 +107,11 @@ class Storage:
                                      suite["n"], suite["seed"], now))
                 self.db.executemany(
                     "INSERT INTO runs (id, suite_id, setting, scenario, replan_steps, status,"
-                    " scenario_name, created_at) VALUES (?, ?, ?, ?, ?, 'queued', ?, ?)",
+                    " scenario_name, created_at, keep_candidates)"
+                    " VALUES (?, ?, ?, ?, ?, 'queued', ?, ?, ?)",
                     [(r["id"], r.get("suite_id"), r["setting"], pack_scenario(r["scenario"]),
-                      r.get("replan_steps", 1), r.get("scenario_name"), now) for r in runs])
+                      r.get("replan_steps", 1), r.get("scenario_name"), now,
+                      int(bool(r.get("keep_candidates")))) for r in runs])
                 self.db.execute("COMMIT")
             except Exception:
                 self.db.execute("ROLLBACK")
@@ -160,6 +171,18 @@ class Storage:
                 self.db.execute("ROLLBACK")
                 raise
 
+    def store_candidates(self, run_id: str, cycle: int, message: bytes) -> bool:
+        """Keep one cycle's `candidates` message as it came (MessagePack), only for a run
+        that asked for it and only up to MAX_CANDIDATE_CYCLES cycles (True if stored)."""
+        if not 0 <= int(cycle) < MAX_CANDIDATE_CYCLES:
+            return False
+        with self.lock:
+            cur = self.db.execute(
+                "INSERT OR REPLACE INTO candidates SELECT ?, ?, ? WHERE EXISTS"
+                " (SELECT 1 FROM runs WHERE id=? AND keep_candidates=1)",
+                (run_id, int(cycle), bytes(message), run_id))
+            return cur.rowcount > 0
+
     # ----------------------------------------------------------------- reads
     def run(self, run_id: str) -> dict | None:
         rows = self._rows("SELECT * FROM runs WHERE id=?", (run_id,))
@@ -168,7 +191,8 @@ class Storage:
     def runs(self, status: str | None = None, suite_id: str | None = None, limit: int = 100,
              offset: int = 0) -> list[dict]:
         sql, args = "SELECT id, suite_id, setting, status, outcome, reason, simulator, planner," \
-                    " scenario_name, created_at, finished_at FROM runs WHERE 1=1", []
+                    " scenario_name, created_at, finished_at, keep_candidates FROM runs" \
+                    " WHERE 1=1", []
         if status:
             sql += " AND status=?"
             args.append(status)
@@ -179,7 +203,8 @@ class Storage:
         return self._rows(sql, (*args, limit, offset))
 
     def queued(self, limit: int) -> list[dict]:
-        return _with_scenario(self._rows("SELECT id, setting, scenario, replan_steps FROM runs"
+        return _with_scenario(self._rows("SELECT id, setting, scenario, replan_steps,"
+                                         " keep_candidates FROM runs"
                                          " WHERE status='queued' ORDER BY created_at, id LIMIT ?",
                                          (limit,)))
 
@@ -189,6 +214,30 @@ class Storage:
     def cycles(self, run_id: str) -> list[dict]:
         return [json.loads(r["stats"]) for r in
                 self._rows("SELECT stats FROM cycles WHERE run_id=? ORDER BY cycle", (run_id,))]
+
+    def candidate_cycles(self, run_id: str) -> list[int]:
+        return [r["cycle"] for r in self._rows("SELECT cycle FROM candidates WHERE run_id=?"
+                                               " ORDER BY cycle", (run_id,))]
+
+    def candidates(self, run_id: str, cycle: int) -> bytes | None:
+        rows = self._rows("SELECT message FROM candidates WHERE run_id=? AND cycle=?",
+                          (run_id, int(cycle)))
+        return rows[0]["message"] if rows else None
+
+    def candidate_bytes(self, run_id: str) -> int:
+        """What a run's stored candidate sets take (the messages' bytes)."""
+        return int(self._rows("SELECT COALESCE(SUM(LENGTH(message)), 0) AS n FROM candidates"
+                              " WHERE run_id=?", (run_id,))[0]["n"])
+
+    def suites(self, limit: int = 100) -> list[dict]:
+        """The newest suites first, each with its runs counted by status."""
+        rows = self._rows("SELECT * FROM suites ORDER BY created_at DESC, id LIMIT ?", (limit,))
+        for row in rows:
+            row["settings"] = json.loads(row["settings"])
+            row["progress"] = {r["status"]: r["n"] for r in self._rows(
+                "SELECT status, COUNT(*) AS n FROM runs WHERE suite_id=? GROUP BY status",
+                (row["id"],))}
+        return rows
 
     def suite(self, suite_id: str) -> dict | None:
         rows = self._rows("SELECT * FROM suites WHERE id=?", (suite_id,))

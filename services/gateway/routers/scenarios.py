@@ -21,7 +21,8 @@ def post_scenario(req: S.RunRequest, storage: StorageDep, metrics: MetricsDep) -
     scenario, name = wire_scenario(req.scenario)
     run_id = uuid.uuid4().hex
     storage.add_runs([{"id": run_id, "setting": req.setting, "scenario": scenario,
-                       "replan_steps": req.replan_steps, "scenario_name": name}])
+                       "replan_steps": req.replan_steps, "scenario_name": name,
+                       "keep_candidates": req.store_candidates}])
     metrics.accepted.inc()
     return S.Accepted(run_id=run_id, status="queued")
 

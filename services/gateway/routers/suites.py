@@ -21,7 +21,8 @@ def post_suite(req: S.SuiteRequest, storage: StorageDep, metrics: MetricsDep) ->
     suite_id = uuid.uuid4().hex
     runs = [{"id": uuid.uuid4().hex, "suite_id": suite_id, "setting": s,
              "scenario": messages.generated_scenario(suite=req.suite, seed=req.seed, index=i),
-             "scenario_name": scenario_name(req.suite, req.seed, i)}
+             "scenario_name": scenario_name(req.suite, req.seed, i),
+             "keep_candidates": req.store_candidates}
             for s in req.settings for i in range(req.n)]
     storage.add_runs(runs, {"id": suite_id, "settings": req.settings, "suite": req.suite,
                             "n": req.n, "seed": req.seed})
