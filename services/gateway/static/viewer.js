@@ -161,7 +161,7 @@ async function runPage() {
   function setMeta(m) {
     $("#title").textContent = `${m.setting} on ${m.scenario_name || "?"}`;
     const status = el("span", {id: "status", class: `status-${m.status}`}, m.status);
-    const parts = [`run ${m.id}`, "status ", status];
+    const parts = [`run ${m.id}, status `, status];
     if (m.outcome) parts.push(`, outcome ${m.outcome}` + (m.reason ? ` (${m.reason})` : ""));
     parts.push(m.keep_candidates ? ", candidate sets stored" : ", no candidate sets stored");
     $("#meta").replaceChildren(...parts.map((p) => typeof p === "string" ? document.createTextNode(p) : p));
@@ -324,12 +324,14 @@ async function runPage() {
     for (const k of CLASSES) { const b = $(`#count-${k}`); if (b) b.textContent = ""; }
     if (c) {
       const counts = {};
-      c.xy.forEach((line, i) => {
+      // the failed classes first, so the feasible ones are drawn on top of them
+      const order = c.xy.map((_, i) => i).sort((a, b) => (c.classes[a] === 0) - (c.classes[b] === 0));
+      for (const i of order) {
         const cls = CLASSES[c.classes[i]];
         counts[cls] = (counts[cls] || 0) + 1;
-        candG.appendChild(svg("polyline", {class: `cand ${cls}`, points: pts(line), stroke: COLOURS[cls],
+        candG.appendChild(svg("polyline", {class: `cand ${cls}`, points: pts(c.xy[i]), stroke: COLOURS[cls],
                                            "vector-effect": "non-scaling-stroke", "stroke-width": 1}));
-      });
+      }
       if (c.proposal !== null && c.proposal !== undefined) {
         candG.appendChild(svg("polyline", {class: "proposal", points: pts(c.xy[c.proposal]),
                                            "vector-effect": "non-scaling-stroke", "stroke-width": 2.5}));
