@@ -35,3 +35,32 @@ def test_cli_errors_are_one_line_not_tracebacks():
     proc = subprocess.run([sys.executable, "-m", "l2s.cli", "plan", "--setting", "RL",
                            "--goal", "9,1,1"], capture_output=True, text=True)
     assert proc.returncode == 2 and "goal.d" in proc.stderr
+
+
+def test_the_cycle_picture_is_cropped_to_the_scene_with_the_legend_off_the_drawing(tmp_path):
+    """Before: a 120 m x 8 m road in 1440 x 600 px, ~90 % of the pixels white, the legend
+    over the road."""
+    import matplotlib.pyplot as plt
+    import numpy as np
+    from PIL import Image
+
+    from l2s.planner.planner import Planner
+    from l2s.planner.scenes import scene
+    from l2s.tools.plot import plot_cycle
+
+    png = tmp_path / "b800.png"
+    assert main(["plan", "--scene", "straight4", "--setting", "B800", "--png", str(png)]) == 0
+    img = np.asarray(Image.open(png).convert("RGB"))
+    assert (img.min(-1) > 250).mean() < 0.7
+    planner = Planner()
+    problem = scene("straight4")
+    result = planner.plan(problem, "B800", keep_candidates=True)
+    fig, ax = plt.subplots(figsize=(12, 3))
+    plot_cycle(problem, result, planner.config.vehicle, "", ax=ax)
+    fig.canvas.draw()
+    legend, frame = ax.get_legend().get_window_extent(), ax.get_window_extent()
+    assert legend.x0 >= frame.x1 or legend.y1 <= frame.y0      # beside or below, never on it
+    assert ax.get_xlabel() == "x [m]" and ax.get_ylabel() == "y [m]"
+    x0, x1 = ax.get_xlim()
+    assert x1 - x0 < 80                                         # the candidates' reach, not the road's
+    plt.close(fig)
