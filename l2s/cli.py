@@ -320,6 +320,17 @@ def cmd_demo(args) -> int:
             own.stop()
 
 
+def cmd_report(args) -> int:
+    from l2s.tools.report import make_report
+
+    planner_threads()
+    res = make_report(args.src, args.out, args.checkpoint, candidates=not args.no_candidates)
+    for note in res["notes"] + [f"skipped {s}" for s in res["skipped"]]:
+        print(f"l2s report: {note}", file=sys.stderr)
+    print(f"wrote {len(res['files'])} files to {args.out}: {', '.join(res['files'])}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="l2s", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -402,6 +413,16 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--planners", type=int, default=1)
     up.add_argument("--checkpoint", default=DEFAULT_CHECKPOINT)
     up.set_defaults(func=cmd_up)
+
+    rp = sub.add_parser("report", help="the paper's figures and an HTML page from eval/bench JSON")
+    rp.add_argument("--from", required=True, dest="src",
+                    help="folder with the JSON files of l2s eval and l2s bench planner")
+    rp.add_argument("--out", required=True, help="folder for the PNGs and index.html")
+    rp.add_argument("--checkpoint", default=DEFAULT_CHECKPOINT,
+                    help="world model for the RL settings' candidate pictures")
+    rp.add_argument("--no-candidates", action="store_true", dest="no_candidates",
+                    help="skip the candidate-set pictures (they drive one scenario per setting)")
+    rp.set_defaults(func=cmd_report)
 
     dm = sub.add_parser("demo", help="run a short suite through the HTTP API and print the table")
     dm.add_argument("--url", default="http://127.0.0.1:8000")

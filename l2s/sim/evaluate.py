@@ -101,6 +101,8 @@ def evaluate(scenarios: Iterable[Callable[[], Scenario]] | list[Scenario], confi
     t0 = time.time()
     bar = tqdm(total=total or len(items), desc=f"eval {config.setting}", file=sys.stderr,
                disable=not progress, unit="ep")
+    if jsonl:     # the episode log sits beside the JSON, whose folder may not exist yet
+        os.makedirs(os.path.dirname(os.path.abspath(jsonl)), exist_ok=True)
     out = open(jsonl, "a") if jsonl else None
     try:
         for k, item in enumerate(items):

@@ -44,14 +44,17 @@ def scene_extent(problem, result, margin: float = 1.5) -> tuple[float, float, fl
     x = np.concatenate(xs)
     y = np.concatenate(ys)
     x0, x1, y0, y1 = x.min(), x.max(), y.min(), y.max()
+    car = 3.0                                   # a box's half length and then some
+    x0, x1 = min(x0, tr["x"][0] - car), max(x1, tr["x"][0] + car)
+    y0, y1 = min(y0, tr["y"][0] - car), max(y1, tr["y"][0] + car)
     poses = problem.obstacles.poses
     if poses.size:
         near = poses[:, 0, :2]
         keep = (near[:, 0] > x0 - 20) & (near[:, 0] < x1 + 20) & \
                (near[:, 1] > y0 - 20) & (near[:, 1] < y1 + 20)
         if keep.any():
-            x0, x1 = min(x0, near[keep, 0].min()), max(x1, near[keep, 0].max())
-            y0, y1 = min(y0, near[keep, 1].min()), max(y1, near[keep, 1].max())
+            x0, x1 = min(x0, near[keep, 0].min() - car), max(x1, near[keep, 0].max() + car)
+            y0, y1 = min(y0, near[keep, 1].min() - car), max(y1, near[keep, 1].max() + car)
     return x0 - margin, x1 + margin, y0 - margin, y1 + margin
 
 
