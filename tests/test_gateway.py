@@ -117,3 +117,99 @@ def test_every_write_is_guarded_and_documents_its_errors(tmp_path):
             assert "404" in paths[path]["get"]["responses"], path
     finally:
         storage.close()
+
+
+# ------------------------------------------------------------------ the viewer (/ui), no bus
+def candidates_message(run_id: str, cycle: int) -> bytes:
+    import numpy as np
+    rng = np.random.default_rng(cycle)
+    return messages.candidates(run_id=run_id, cycle=cycle, planner="plan0", setting="B125",
+                               origin=(5.0, 0.0), xy=rng.uniform(0, 40, (125, 7, 2)),
+                               classes=np.arange(125) % 5, chosen=np.zeros((7, 2)))
+
+
+def test_store_candidates_travels_to_the_simulator_only_when_asked(gateway):
+    client, storage, dispatcher, bus = gateway
+    with_sets = client.post("/suites", json={"settings": ["B125"], "n": 1,
+                                             "store_candidates": True}).json()
+    plain = client.post("/scenarios", json={"setting": "B1", "scenario": {
+        "suite": "test", "seed": 0, "index": 2}}).json()["run_id"]
+    sent = dispatched(dispatcher, bus)
+    kept = [i for i, m in sent.items() if m.get("keep_candidates") is True]
+    assert len(kept) == 1 and storage.run(kept[0])["suite_id"] == with_sets["suite_id"]
+    assert "keep_candidates" not in sent[plain]
+    bad = client.post("/scenarios", json={"setting": "B1", "store_candidates": "maybe",
+                                          "scenario": {"suite": "test", "seed": 0, "index": 2}})
+    assert bad.status_code == 422 and bad.json()["detail"][0]["loc"] == ["body", "store_candidates"]
+
+
+def test_candidate_sets_are_stored_for_runs_that_asked_and_served_in_metres(gateway):
+    client, storage, _, _ = gateway
+    keep = client.post("/scenarios", json={"setting": "B125", "store_candidates": True,
+                                           "scenario": {"suite": "test", "seed": 0, "index": 1}})
+    plain = client.post("/scenarios", json={"setting": "B125", "scenario": {
+        "suite": "test", "seed": 0, "index": 1}})
+    keep, plain = keep.json()["run_id"], plain.json()["run_id"]
+    raw = candidates_message(keep, 4)
+    assert storage.store_candidates(keep, 4, raw)
+    assert not storage.store_candidates(plain, 4, candidates_message(plain, 4))   # not asked
+    assert not storage.store_candidates("no-such-run", 4, raw)
+    got = client.get(f"/ui/api/runs/{keep}/candidates/4").json()
+    want = messages.candidate_metres(wire.decode(raw, "candidates"))
+    assert len(got["xy"]) == 125 and abs(got["xy"][7][3][0] - want[7, 3, 0]) <= 0.05 + 1e-9
+    assert got["classes"][:5] == [0, 1, 2, 3, 4] and got["proposal"] is None
+    replay = client.get(f"/ui/api/runs/{keep}/replay").json()
+    assert replay["candidate_cycles"] == [4] and replay["candidate_bytes"] == len(raw)
+    assert replay["trajectory"] == {} and replay["run"]["keep_candidates"] is True
+    missing = client.get(f"/ui/api/runs/{keep}/candidates/5")
+    assert missing.status_code == 404 and "cycle 5" in missing.json()["detail"]
+    scene = client.get(f"/ui/api/runs/{plain}/scene").json()["scene"]
+    assert scene["name"] == "test-0-0001" and scene["lanes"] and scene["obstacles"]
+    assert all(len(o["poses"][0]) == 3 for o in scene["obstacles"])
+
+
+def test_viewer_reads_are_open_and_unknown_ids_get_a_404_page(tmp_path):
+    settings = Settings(db_path=str(tmp_path / "gw.db"), api_token="tok")
+    storage = Storage(settings.db_path)
+    try:
+        client = TestClient(create_app(settings, storage, Metrics()))
+        for path in ("/ui", "/ui/runs", "/ui/static/viewer.js", "/ui/static/viewer.css",
+                     "/ui/api/suites"):
+            assert client.get(path).status_code == 200, path
+        page = client.get("/ui/runs/<script>x")
+        assert page.status_code == 404 and "No run" in page.text and "<script>x" not in page.text
+        assert client.get("/ui/suites/abc").status_code == 404
+        assert client.get("/ui/api/runs/abc/replay").status_code == 404
+        r = client.post("/scenarios", json={"setting": "B1", "scenario": {
+            "suite": "test", "seed": 0, "index": 0}}, headers={"Authorization": "Bearer tok"})
+        run_id = r.json()["run_id"]
+        assert client.get(f"/ui/runs/{run_id}").status_code == 200
+        storage.mark_failed(run_id, "test: ended")
+        # an ended run's stream says so and ends (no bus needed)
+        with client.stream("GET", f"/ui/api/runs/{run_id}/events") as resp:
+            body = "".join(resp.iter_text())
+        assert "event: status" in body and "event: end" in body and '"failed"' in body
+    finally:
+        storage.close()
+
+
+def test_a_database_from_before_the_viewer_gets_the_candidates_column(tmp_path):
+    import sqlite3
+    path = str(tmp_path / "old.db")
+    db = sqlite3.connect(path)
+    db.executescript("CREATE TABLE runs (id TEXT PRIMARY KEY, suite_id TEXT, setting TEXT NOT "
+                     "NULL, scenario TEXT NOT NULL, replan_steps INTEGER NOT NULL DEFAULT 1, "
+                     "status TEXT NOT NULL, outcome TEXT, reason TEXT, simulator TEXT, planner "
+                     "TEXT, scenario_name TEXT, created_at REAL NOT NULL, dispatched_at REAL, "
+                     "finished_at REAL, summary TEXT, trajectory TEXT, attempts INTEGER DEFAULT 0);"
+                     "INSERT INTO runs (id, setting, scenario, status, created_at) VALUES "
+                     "('old', 'B1', '{\"suite\": \"test\", \"seed\": 0, \"index\": 0}', "
+                     "'finished', 1.0);")
+    db.commit()
+    db.close()
+    storage = Storage(path)
+    try:
+        assert storage.run("old")["keep_candidates"] == 0
+        assert storage.runs()[0]["keep_candidates"] == 0
+    finally:
+        storage.close()
