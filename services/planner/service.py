@@ -22,6 +22,7 @@ from l2s.net.bus import Bus, env_number, run_keys, run_service, sim_keys
 from l2s.core.geometry import RoadBounds, reference_path
 from l2s.core.setting import SettingError, needs_goal, parse_setting
 from l2s.planner.config import PlannerConfig
+from l2s.planner.footprint import footprint_trajectory
 from l2s.planner.planner import Planner
 from l2s.planner.problem import FrenetState, Obstacles, PlanningProblem
 
@@ -186,7 +187,8 @@ class PlannerService:
             stats=result.stats.to_dict(), timing=timing))
         if keep:   # after the plan: the closed loop never waits for the viewer's copy
             self.bus.publish(run_keys(run_id)["candidates"], candidate_message(
-                run_id, int(msg["cycle"]), self.bus.replica, str(msg["setting"]), result))
+                run_id, int(msg["cycle"]), self.bus.replica, str(msg["setting"]), result,
+                planner.config.vehicle))
 
     def _reply_error(self, msg: dict, error: str) -> None:
         self.bus.log("plan_error", level="warning", run_id=msg.get("run_id"), error=error)
@@ -194,11 +196,14 @@ class PlannerService:
             run_id=msg["run_id"], cycle=msg["cycle"], planner=self.bus.replica, error=error))
 
 
-def candidate_message(run_id: str, cycle: int, planner: str, setting: str, result) -> bytes:
+def candidate_message(run_id: str, cycle: int, planner: str, setting: str, result,
+                      vehicle=None) -> bytes:
     """The `candidates` message of one cycle: the setting's own set (not a fallback's),
     downsampled, with the executed plan and, for RL settings, the agent's proposal (the
-    zero offset, row 0 of the neighbourhood)."""
-    traj = result.trajectory
+    zero offset, row 0 of the neighbourhood). All poses are footprint centres (the kept
+    candidates are; a KS run plans the rear axle, so its plan is moved the same way)."""
+    traj = result.trajectory if vehicle is None else footprint_trajectory(result.trajectory,
+                                                                          vehicle)
     chosen = np.stack([traj["x"], traj["y"]], axis=-1)[::CANDIDATE_STRIDE]
     proposal = 0 if parse_setting(setting).kind == "neighbourhood" else None
     return messages.candidates(
