@@ -26,7 +26,7 @@ def create_app(settings: Settings, storage: Storage, metrics: Metrics, alive=Non
     app = FastAPI(title="l2s gateway", version="1",
                   description="Submit scenarios and suites, query runs and metrics.")
     app.state.settings, app.state.storage, app.state.metrics = settings, storage, metrics
-    app.state.alive, app.state.live = alive, live
+    app.state.alive, app.state.live, app.state.scenes = alive, live, ui.SceneCache()
     app.add_exception_handler(RequestValidationError, on_invalid)
     for module in (scenarios, suites, runs, health, ui):   # the order of the OpenAPI paths
         app.include_router(module.router)

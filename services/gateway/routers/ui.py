@@ -36,8 +36,24 @@ SSE_MAX_S = 600.0           # a stream ends after this; EventSource reconnects b
 SCENE_CACHE = 32
 
 router = APIRouter(include_in_schema=False)
-_scenes: OrderedDict[str, dict] = OrderedDict()
-_scene_lock = threading.Lock()
+
+
+class SceneCache:
+    """The last SCENE_CACHE scenes drawn (rebuilding a CommonRoad upload takes ~2 s)."""
+
+    def __init__(self):
+        self.items: OrderedDict[str, dict] = OrderedDict()
+        self.lock = threading.Lock()
+
+    def get(self, key: str) -> dict | None:
+        with self.lock:
+            return self.items.get(key)
+
+    def put(self, key: str, view: dict) -> None:
+        with self.lock:
+            self.items[key] = view
+            while len(self.items) > SCENE_CACHE:
+                self.items.popitem(last=False)
 
 
 def page(name: str) -> FileResponse:
@@ -107,20 +123,17 @@ def build_scene(row: dict) -> dict:
 
 
 @router.get("/ui/api/runs/{run_id}/scene")
-def api_scene(run_id: str, storage: StorageDep):
+def api_scene(run_id: str, request: Request, storage: StorageDep):
     row = _run_or_404(storage, run_id)
-    with _scene_lock:
-        view = _scenes.get(run_id)
+    cache = request.app.state.scenes
+    view = cache.get(run_id)
     if view is None:
         try:
             view = build_scene(row)
         except Exception as exc:     # an upload this gateway accepted but cannot redraw
             raise HTTPException(422, f"scenario of run {run_id}: cannot draw it "
                                      f"({type(exc).__name__}: {exc})") from None
-        with _scene_lock:
-            _scenes[run_id] = view
-            while len(_scenes) > SCENE_CACHE:
-                _scenes.popitem(last=False)
+        cache.put(run_id, view)
     return {"run": run_meta(row), "scene": view}
 
 
