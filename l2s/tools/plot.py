@@ -10,6 +10,7 @@ from matplotlib.patches import Polygon  # noqa: E402
 
 from l2s.core.boxes import box_corners  # noqa: E402
 from l2s.core.outcomes import CANDIDATE_CLASSES  # noqa: E402
+from l2s.core.setting import parse_setting  # noqa: E402
 
 CLASS_COLOURS = {"feasible": "#2a9d8f", "invalid": "#8d99ae", "kinematic": "#e9c46a",
                  "boundary": "#f4a261", "obstacle": "#e63946"}
@@ -80,6 +81,8 @@ def plot_cycle(problem, result, vehicle, png_path: str, title: str = "", ax=None
             if idx.size:
                 ax.plot(xs[idx].T, ys[idx].T, color=CLASS_COLOURS[name], lw=0.6, alpha=0.55)
             ax.plot([], [], color=CLASS_COLOURS[name], lw=2, label=f"{name} ({idx.size})")
+        if parse_setting(result.stats.setting).kind == "neighbourhood":   # row 0: the agent's goal
+            ax.plot(xs[0], ys[0], color="#9b5de5", lw=2.0, ls="--", label="proposal")
     poses, dims = problem.obstacles.poses, problem.obstacles.dims
     for k in range(poses.shape[0]):
         for j in range(0, poses.shape[1], 10):

@@ -332,12 +332,12 @@ async function runPage() {
         candG.appendChild(svg("polyline", {class: `cand ${cls}`, points: pts(c.xy[i]), stroke: COLOURS[cls],
                                            "vector-effect": "non-scaling-stroke", "stroke-width": 1}));
       }
-      if (c.proposal !== null && c.proposal !== undefined) {
-        candG.appendChild(svg("polyline", {class: "proposal", points: pts(c.xy[c.proposal]),
-                                           "vector-effect": "non-scaling-stroke", "stroke-width": 2.5}));
-      }
       chosenG.appendChild(svg("polyline", {class: "chosen", points: pts(c.chosen),
                                            "vector-effect": "non-scaling-stroke", "stroke-width": 3}));
+      if (c.proposal !== null && c.proposal !== undefined) {    // on top: often the chosen one
+        chosenG.appendChild(svg("polyline", {class: "proposal", points: pts(c.xy[c.proposal]),
+                                             "vector-effect": "non-scaling-stroke", "stroke-width": 2.5}));
+      }
       for (const [k, v] of Object.entries(counts)) $(`#count-${k}`).textContent = `(${v})`;
       note.textContent = `${c.xy.length} candidates of ${c.setting} at cycle ${cycle}` +
         (c.fallback !== "none" ? `; the chosen plan came from the ${c.fallback} fallback` : "");
