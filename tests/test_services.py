@@ -167,7 +167,7 @@ def test_malformed_messages_are_logged_and_dropped(stack):
         bus.close()
     time.sleep(1.0)
     health = httpx.get(f"{stack.url}/healthz").json()
-    assert all(health["services"][s] for s in ("simulator", "planner", "world_model", "gateway"))
+    assert all(health["services"][s] for s in ("simulator", "planner", "world_model", "gateway")), health
     assert wait_run(stack.url, submit(stack.url, "B125", 5))["outcome"] == "success"
     logs = "".join(p.read_text() for p in Path(stack.log_dir).glob("*.log"))
     assert "dropped_message" in logs and "Traceback" not in logs
