@@ -61,6 +61,8 @@ def cmd_bench(args) -> int:
 
         bench_env.main(args.json, args.setting, args.steps)
         return 0
+    if args.what == "peers":
+        return bench_peers(args)
     if args.what == "planner":
         from l2s.tools import bench_planner as bench
 
@@ -71,6 +73,26 @@ def cmd_bench(args) -> int:
         print(json.dumps(res["ratios"]))
         return 0
     raise CliError(f"unknown benchmark {args.what!r}")
+
+
+def bench_peers(args) -> int:
+    """`l2s bench peers`: l2s settings and a peer planner on the same CommonRoad files."""
+    from l2s.tools import bench_peers as bench
+    from l2s.tools.peers import PeerUnavailable
+
+    if not args.scenario:
+        raise CliError("--scenario is required for bench peers: a CommonRoad FILE.xml or a "
+                       "folder of them")
+    if args.limit is not None:
+        _at_least("--limit", args.limit, 1)
+    try:
+        res = bench.main(args.scenario, args.json, args.settings, args.peer, args.limit,
+                         args.planning_problem, args.replan_steps, args.checkpoint)
+    except PeerUnavailable as exc:
+        raise CliError(f"--peer {args.peer}: {exc}") from None
+    print(bench.format_table(res["table"]))
+    print(json.dumps(res["ratios"]))
+    return 0
 
 
 def cmd_plan(args) -> int:
@@ -325,7 +347,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     b = sub.add_parser("bench", help="benchmarks with JSON output")
-    b.add_argument("what", choices=["planner", "env", "stack", "world-model"])
+    b.add_argument("what", choices=["planner", "env", "stack", "world-model", "peers"])
     b.add_argument("--json", help="write the full result here")
     b.add_argument("--reps", type=int, default=200, help="planner: repetitions per setting")
     b.add_argument("--warmup", type=int, default=20)
@@ -334,6 +356,15 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--n", type=int, default=300, help="stack: suite size")
     b.add_argument("--checkpoint", default=DEFAULT_CHECKPOINT)
     b.add_argument("--device", default=None, help="world-model: cpu or cuda")
+    b.add_argument("--scenario", help="peers: a CommonRoad FILE.xml or a folder of them")
+    b.add_argument("--settings", default="B800,RL2,RLA", help="peers: l2s settings")
+    b.add_argument("--peer", default="reactive", help="peers: the peer planner "
+                   "(reactive: commonroad-reactive-planner; needs pip install -e '.[peers]')")
+    b.add_argument("--limit", type=int, default=None, help="peers: the first N files by name")
+    b.add_argument("--planning-problem", type=int, default=None, dest="planning_problem",
+                   help="peers: CommonRoad planning problem id (default: each file's first)")
+    b.add_argument("--replan-steps", type=int, default=1, dest="replan_steps",
+                   help="peers: steps executed per planning cycle (both planners)")
     b.set_defaults(func=cmd_bench)
 
     def scenario_args(q, with_suite=True):
