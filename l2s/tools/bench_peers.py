@@ -259,7 +259,7 @@ def run(files: list[str], settings: list[str], peer_name: str = "reactive",
             proposers[setting] = shared
     from l2s.planner.buffers import set_planner_threads
 
-    set_planner_threads()                 # after torch is loaded (see l2s.cli.planner_threads)
+    threads = set_planner_threads()       # after torch is loaded (see l2s.cli.planner_threads)
     peer_version = peer.version()
     config_dicts = {s: EpisodeConfig(setting=s, replan_steps=replan_steps).validate()
                     for s in settings}
@@ -333,7 +333,8 @@ def run(files: list[str], settings: list[str], peer_name: str = "reactive",
                 "wall_s": round(time.time() - t_start, 1),
                 "loadavg_start": [round(v, 2) for v in load_start],
                 "loadavg_end": [round(v, 2) for v in os.getloadavg()],
-                "cpus": os.cpu_count(), "python": sys.version.split()[0],
+                "cpus": os.cpu_count(), "l2s_planner_threads": threads,
+                "python": sys.version.split()[0],
                 "numpy": np.__version__, "platform": platform.platform()},
     }
     if json_path:

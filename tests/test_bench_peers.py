@@ -1,0 +1,102 @@
+"""`l2s bench peers`: the CommonRoad reactive planner driven closed-loop on a CommonRoad file
+and judged by l2s's CommonRoadJudge, and the command that runs it beside l2s.
+
+These tests need the `peers` extra (`make test` installs `.[dev,peers]`); without it they
+fail, never skip: the benchmark is part of what CI checks.
+"""
+import json
+import sys
+
+import pytest
+
+from l2s.cli import main
+from l2s.core.outcomes import EPISODE_OUTCOMES
+from l2s.sim.metrics import cr_success
+
+# 2 s to the goal window's end, 4 obstacles: the shortest real file of the shared pool
+SHORT = "DEU_Gar-1_1_T-1.xml"
+
+
+@pytest.fixture(scope="module")
+def short_file(shared_dir):
+    path = shared_dir / "scenarios" / "commonroad-pool" / SHORT
+    assert path.is_file(), path
+    return str(path)
+
+
+def test_reactive_planner_runs_closed_loop_with_commonroads_verdict(short_file):
+    from l2s.tools.peers import load_peer
+
+    peer = load_peer("reactive")
+    row = peer.run_file(short_file)
+    assert row["outcome"] in EPISODE_OUTCOMES, row
+    assert row["cycles"] == len(row["runtime_ms"]) >= 1
+    assert all(t > 0.0 for t in row["runtime_ms"])
+    for key in ("cr_goal_reached", "cr_collision", "cr_offroad"):
+        assert isinstance(row[key], bool), key
+    # the run ended where CommonRoad's judge said so: its verdict and the outcome agree
+    assert (row["outcome"] == "success") == cr_success(row)
+    # the peer reaches this goal (deterministic: no sampling randomness in the peer) and
+    # CommonRoad's solution checker accepts its executed states as a KS / BMW 320i solution
+    assert row["outcome"] == "success" and row["cr_goal_step"] is not None
+    assert row["cr_solution_valid"] is True, row["cr_solution_reason"]
+    assert row["config"]["vehicle_type"] == 2 and row["config"]["horizon_s"] == 3.0
+    assert row["planning_problem"] == 800 and row["time"] <= 2.0 + 1e-9
+
+
+def test_cli_writes_both_planners_rows_and_resumes(short_file, tmp_path, capsys):
+    out = tmp_path / "peers.json"
+    argv = ["bench", "peers", "--scenario", short_file, "--settings", "B800",
+            "--json", str(out)]
+    assert main(argv) == 0
+    res = json.loads(out.read_text())
+    assert [t["planner"] for t in res["table"]] == ["l2s B800", "reactive"]
+    assert {r["planner"] for r in res["rows"]} == {"l2s B800", "reactive"}
+    assert all(r["file"] == SHORT for r in res["rows"])
+    for t in res["table"]:
+        assert t["files"] == 1 and t["driven"] == 1
+        assert t["cycle_ms"]["median"] > 0.0 and t["cycles"] >= 1
+    assert "cr_success_no_fallback" in res["table"][0]          # l2s: the strict metric
+    assert res["ratios"]["reactive_over_l2s_B800_median"] > 0.0
+    assert res["run"]["peer_version"] == "2025.1" and res["run"]["peer_config"]
+    jsonl = tmp_path / "peers.json.rows.jsonl"
+    assert len(jsonl.read_text().splitlines()) == 2
+    capsys.readouterr()
+    assert main(argv) == 0                                       # resumed: nothing re-run
+    assert capsys.readouterr().err.count("done before") == 2
+    assert len(jsonl.read_text().splitlines()) == 2
+    assert json.loads(out.read_text())["rows"] == res["rows"]
+
+
+def test_missing_extra_is_a_clear_error_naming_the_install(short_file, tmp_path,
+                                                           monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "commonroad_rp", None)     # import fails: not installed
+    monkeypatch.delitem(sys.modules, "l2s.tools.peers.reactive", raising=False)
+    out = tmp_path / "peers.json"
+    rc = main(["bench", "peers", "--scenario", short_file, "--json", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert "pip install -e '.[peers]'" in err and "commonroad-reactive-planner==2025.1" in err
+    assert "Traceback" not in err and not out.exists()
+
+
+@pytest.mark.parametrize("extra, words", [
+    (["--settings", "B800,XX9"], "--settings"),
+    (["--settings", ""], "--settings"),
+    (["--limit", "0"], "--limit"),
+    (["--peer", "frenetix"], "--peer"),
+    (["--replan-steps", "0"], "--replan-steps"),
+])
+def test_bad_arguments_name_the_argument(short_file, extra, words, capsys):
+    assert main(["bench", "peers", "--scenario", short_file, *extra]) == 2
+    err = capsys.readouterr().err
+    assert words in err and "Traceback" not in err
+
+
+def test_scenario_is_required_and_checked(tmp_path, capsys):
+    assert main(["bench", "peers"]) == 2
+    assert "--scenario is required" in capsys.readouterr().err
+    assert main(["bench", "peers", "--scenario", str(tmp_path)]) == 2
+    assert "no CommonRoad .xml file" in capsys.readouterr().err
+    assert main(["bench", "peers", "--scenario", str(tmp_path / "none.xml")]) == 2
+    assert "--scenario: no file" in capsys.readouterr().err
