@@ -46,8 +46,9 @@ def test_reactive_planner_runs_closed_loop_with_commonroads_verdict(short_file):
 
 def test_cli_writes_both_planners_rows_and_resumes(short_file, tmp_path, capsys):
     out = tmp_path / "peers.json"
+    # every 2nd step re-planned: half the cycles of the adapter test above (test time)
     argv = ["bench", "peers", "--scenario", short_file, "--settings", "B800",
-            "--json", str(out)]
+            "--replan-steps", "2", "--json", str(out)]
     assert main(argv) == 0
     res = json.loads(out.read_text())
     assert [t["planner"] for t in res["table"]] == ["l2s B800", "reactive"]
@@ -59,6 +60,8 @@ def test_cli_writes_both_planners_rows_and_resumes(short_file, tmp_path, capsys)
     assert "cr_success_no_fallback" in res["table"][0]          # l2s: the strict metric
     assert res["ratios"]["reactive_over_l2s_B800_median"] > 0.0
     assert res["run"]["peer_version"] == "2025.1" and res["run"]["peer_config"]
+    assert res["run"]["replan_steps"] == 2
+    assert all(r["cycles"] <= 10 for r in res["rows"])           # 2 s, 2 steps per cycle
     jsonl = tmp_path / "peers.json.rows.jsonl"
     assert len(jsonl.read_text().splitlines()) == 2
     capsys.readouterr()
