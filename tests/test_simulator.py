@@ -272,18 +272,65 @@ def test_a_plan_queued_behind_a_busy_worker_is_not_a_missing_plan():
     assert "no plan from planner p0" in svc.outbox["r1"]["reason"]
 
 
-def test_a_run_started_before_liveliness_arrived_asks_for_peers_instead_of_failing():
-    """Just after start-up the simulator may not have heard the planner's and world model's
-    liveliness yet; an RL run must not fail for that."""
+class _PeersBus(_QuietBus):
+    """A bus whose liveliness get answers `found` and whose events the test sends."""
+
+    def __init__(self, found=None):
+        self.found = found or {}
+        self.watchers = {}
+
+    def alive(self, service, timeout=1.0):
+        return list(self.found.get(service, []))
+
+    def watch_alive(self, service, callback):
+        self.watchers[service] = callback
+
+
+def _waiting_sim(found=None, peer_wait=10.0):
     from services.simulator.service import Run, SimulatorService
 
-    class Bus(_QuietBus):
-        def alive(self, service, timeout=1.0):
-            return {"planner": ["plan0"], "world_model": ["wm0"]}[service]
-
-    svc = SimulatorService(Bus())
+    bus = _PeersBus(found)
+    svc = SimulatorService(bus, peer_wait=peer_wait)
     svc.runs["r1"] = Run("r1", None, "RL2", {"kind": "generated", "suite": "test", "seed": 0,
                                              "index": 1})
     svc._begin("r1")
-    assert "r1" in svc.runs and not svc.outbox
-    assert svc.runs["r1"].planner == "plan0" and svc.world_models == {"wm0"}
+    return svc, bus
+
+
+def test_a_run_not_yet_started_waits_for_its_peers_instead_of_failing():
+    """No planner or world model alive when the run is built (a restart, a stall, a process
+    that has just started): the run waits, and starts as soon as liveliness says they are up."""
+    svc, bus = _waiting_sim()
+    assert "r1" in svc.runs and not svc.outbox and svc.runs["r1"].planner == ""
+    bus.watchers["planner"]("plan0", True)
+    svc._start_waiting()
+    assert svc.runs["r1"].planner == "" and not svc.outbox       # RL2 needs a world model too
+    bus.watchers["world_model"]("wm0", True)
+    svc._start_waiting()
+    assert svc.runs["r1"].planner == "plan0" and svc.runs["r1"].wait_until == 0.0
+
+
+def test_a_waiting_run_asks_liveliness_and_fails_naming_the_missing_peer_at_its_deadline():
+    svc, bus = _waiting_sim({"planner": ["plan0"]}, peer_wait=0.0)
+    assert "no planner" not in svc.outbox["r1"]["reason"]
+    assert svc.outbox["r1"]["reason"] == ("world_model unavailable: RL settings need a live "
+                                          "world_model (waited 0.0 s)")
+    svc, bus = _waiting_sim({"planner": ["plan0"], "world_model": ["wm0"]}, peer_wait=0.0)
+    assert not svc.outbox and svc.runs["r1"].planner == "plan0"   # the get found them
+
+
+def test_a_stalled_simulator_gives_its_runs_back_the_time_it_was_stopped():
+    """A simulator frozen (SIGSTOP) past its runs' plan deadlines must not blame the planner
+    when it wakes: deadlines count its own running time."""
+    import time
+
+    from services.simulator.service import Run, SimulatorService
+
+    svc = SimulatorService(_PeersBus(), plan_timeout=3.0)
+    run = Run("r1", Episode(generate_scenario("test", 0, 0), EpisodeConfig("B125")), "B125",
+              planner="p0", cycle=3, deadline=time.time() + 1.0)
+    svc.runs["r1"] = run
+    svc.clock.last -= 12.0                          # the process was stopped for 12 s
+    svc._shift_deadlines(svc.clock.tick())
+    svc._check_deadlines()
+    assert "r1" in svc.runs and run.deadline > time.time() + 10.0

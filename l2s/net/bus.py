@@ -245,6 +245,21 @@ class Bus:
                 out.append(str(rep.ok.key_expr).rsplit("/", 1)[-1])
         return sorted(set(out))
 
+    def bus_problem(self) -> str | None:
+        """Why this session cannot reach the bus it was configured for (None: it can).
+        A client or peer with connect endpoints needs a router: peers that reached each
+        other directly keep working without it, but nothing new can join, so the stack
+        is degraded (what /healthz reports)."""
+        if self._closed:
+            return "session closed"
+        if self.settings.mode == "router" or not self.settings.connect:
+            return None
+        try:
+            routers = self.session.info.routers_zid()
+        except Exception as exc:
+            return f"session info unavailable: {type(exc).__name__}"
+        return None if routers else f"no router connected ({', '.join(self.settings.connect)})"
+
     def watch_alive(self, service: str, callback: Callable[[str, bool], None]) -> None:
         def on_sample(sample):
             replica = str(sample.key_expr).rsplit("/", 1)[-1]

@@ -25,14 +25,16 @@ def main(argv=None) -> int:
     import zenoh  # noqa: F401  (after the cheap path)
 
     from l2s.net.bus import Bus, BusSettings
+    from l2s.net.peers import PeerView
 
     replica = os.environ.get("L2S_REPLICA") or socket.gethostname()
+    mine = lambda ids: any(r == replica or r.startswith(replica) for r in ids)  # noqa: E731
     bus = Bus("healthcheck", BusSettings.from_env(), replica=f"probe-{os.getpid()}")
-    try:
-        alive = bus.alive(service, timeout=2.0)
+    try:   # the liveliness events, not one get (a get can miss a live token: l2s/net/peers.py)
+        alive = PeerView(bus, (service,), reconcile_s=0).wait_for(service, 3.0, accept=mine)
     finally:
         bus.close()
-    return 0 if any(r == replica or r.startswith(replica) for r in alive) else 1
+    return 0 if mine(alive) else 1
 
 
 if __name__ == "__main__":

@@ -18,12 +18,14 @@ from services.gateway.settings import Settings
 from services.gateway.storage import Storage
 
 
-def create_app(settings: Settings, storage: Storage, metrics: Metrics, alive=None) -> FastAPI:
-    """`alive(service) -> [replica ids]` comes from the Zenoh bus (None: no bus attached)."""
+def create_app(settings: Settings, storage: Storage, metrics: Metrics, alive=None,
+               bus_status=None) -> FastAPI:
+    """`alive(service) -> [replica ids]` comes from the Zenoh bus (None: no bus attached);
+    `bus_status() -> None | reason` says whether the bus itself is reachable."""
     app = FastAPI(title="l2s gateway", version="1",
                   description="Submit scenarios and suites, query runs and metrics.")
     app.state.settings, app.state.storage, app.state.metrics = settings, storage, metrics
-    app.state.alive = alive
+    app.state.alive, app.state.bus_status = alive, bus_status
     app.add_exception_handler(RequestValidationError, on_invalid)
     for module in (scenarios, suites, runs, health):     # the order of the OpenAPI paths
         app.include_router(module.router)

@@ -38,10 +38,16 @@ async def get_alive(request: Request) -> Callable[[str], list[str]] | None:
     return request.app.state.alive
 
 
+async def get_bus_status(request: Request) -> Callable[[], str | None] | None:
+    """`bus_status() -> None | reason`: why the bus is out of reach (None when it is not)."""
+    return getattr(request.app.state, "bus_status", None)
+
+
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 StorageDep = Annotated[Storage, Depends(get_storage)]
 MetricsDep = Annotated[Metrics, Depends(get_metrics)]
 AliveDep = Annotated[Callable[[str], list[str]] | None, Depends(get_alive)]
+BusStatusDep = Annotated[Callable[[], str | None] | None, Depends(get_bus_status)]
 
 
 async def require_token(request: Request, settings: SettingsDep) -> None:

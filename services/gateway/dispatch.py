@@ -14,6 +14,7 @@ import time
 
 from l2s.net import messages, wire
 from l2s.net.bus import Bus, sim_keys
+from l2s.net.peers import PeerView
 from services.gateway.metrics import Metrics
 from services.gateway.storage import Storage
 
@@ -23,19 +24,14 @@ MAX_ATTEMPTS = 3
 
 
 class Dispatcher:
-    def __init__(self, bus: Bus, storage: Storage, metrics: Metrics, capacity: int = 8):
+    def __init__(self, bus: Bus, storage: Storage, metrics: Metrics, capacity: int = 8,
+                 peers: PeerView | None = None):
         self.bus, self.storage, self.metrics, self.capacity = bus, storage, metrics, capacity
-        self.simulators: set[str] = set()
-        self.lock = threading.Lock()
+        self.peers = peers or PeerView(bus, ("simulator",), reconcile_s=0)
         self.missing_since: dict[str, float] = {}
         self.held: dict[str, set[str]] = {}        # simulator -> run ids it reported holding
         self.sticky: dict[str, str] = {}           # run -> simulator that got an unanswered start
         self.thread = threading.Thread(target=self.loop, name="dispatcher", daemon=True)
-        bus.watch_alive("simulator", self._track)
-
-    def _track(self, replica: str, up: bool) -> None:
-        with self.lock:
-            (self.simulators.add if up else self.simulators.discard)(replica)
 
     def start(self) -> None:
         self.thread.start()
@@ -52,8 +48,7 @@ class Dispatcher:
             self.bus.stop.wait(TICK_S)
 
     def dispatch(self) -> None:
-        with self.lock:
-            sims = sorted(self.simulators)
+        sims = self.peers.alive("simulator")
         if not sims:
             return
         load = {s: 0 for s in sims}
@@ -115,8 +110,7 @@ class Dispatcher:
 
     def requeue_stale(self) -> None:
         now = time.time()
-        with self.lock:
-            alive = set(self.simulators)
+        alive = set(self.peers.alive("simulator"))
         stale = []
         running = self.storage.running()
         for gone in set(self.missing_since) - {r["id"] for r in running}:

@@ -148,3 +148,4 @@ class Health(BaseModel):
     status: Literal["ok", "degraded"]
     services: dict[str, list[str]]
     database: str
+    bus: str = "ok"      # "ok", or why the Zenoh router is out of reach

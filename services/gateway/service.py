@@ -3,36 +3,18 @@
 from __future__ import annotations
 
 import sqlite3
-import threading
-import time
 
 import uvicorn
 import zenoh
 
 from l2s.net.bus import Bus, SettingError, startup_failed
+from l2s.net.peers import PeerView
 from services.gateway.app import create_app
 from services.gateway.dispatch import Dispatcher
 from services.gateway.metrics import Metrics
+from services.gateway.routers.health import SERVICES
 from services.gateway.settings import Settings
 from services.gateway.storage import Storage
-
-
-class AliveCache:
-    """Liveliness answers for /healthz, refreshed at most once a second."""
-
-    def __init__(self, bus: Bus):
-        self.bus, self.cache, self.lock = bus, {}, threading.Lock()
-
-    def __call__(self, service: str) -> list[str]:
-        now = time.time()
-        with self.lock:
-            hit = self.cache.get(service)
-            if hit and now - hit[0] < 1.0:
-                return hit[1]
-        ids = self.bus.alive(service, timeout=0.5)
-        with self.lock:
-            self.cache[service] = (now, ids)
-        return ids
 
 
 def main() -> None:
@@ -46,8 +28,10 @@ def main() -> None:
     except (ValueError, OSError, zenoh.ZError) as exc:
         startup_failed("gateway", exc, bus)
     metrics = Metrics()
-    dispatcher = Dispatcher(bus, storage, metrics, settings.sim_capacity)
-    app = create_app(settings, storage, metrics, AliveCache(bus))
+    # one liveliness view for /healthz and the dispatcher (docs/services.md, l2s/net/peers.py)
+    peers = PeerView(bus, SERVICES)
+    dispatcher = Dispatcher(bus, storage, metrics, settings.sim_capacity, peers=peers)
+    app = create_app(settings, storage, metrics, peers.alive, bus_status=bus.bus_problem)
     dispatcher.start()
     bus.announce()
     bus.log("listening", url=f"http://{settings.host}:{settings.port}", db=settings.db_path)

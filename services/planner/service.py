@@ -19,6 +19,7 @@ import numpy as np
 
 from l2s.net import messages, wire
 from l2s.net.bus import Bus, env_number, run_keys, run_service, sim_keys
+from l2s.net.peers import StallClock
 from l2s.core.geometry import RoadBounds, reference_path
 from l2s.core.setting import SettingError, needs_goal
 from l2s.planner.config import PlannerConfig
@@ -45,6 +46,7 @@ class PlannerService:
         self.rngs: dict[str, np.random.Generator] = {}
         self.pending: dict[tuple[str, int], dict] = {}
         self.events: queue.Queue = queue.Queue()
+        self.clock = StallClock()
         keys = run_keys()
         bus.subscribe(keys["scene"], self._mine(lambda m: self.events.put(("scene", m))), "scene")
         bus.subscribe(keys["observation"], self._mine(lambda m: self.events.put(("obs", _stamp(m)))),
@@ -118,6 +120,9 @@ class PlannerService:
                     self.bus.forget_publishers(f"l2s/run/{run_id}/")
             except Exception as exc:
                 self.bus.log("worker_error", level="error", error=f"{type(exc).__name__}: {exc}")
+            stalled = self.clock.tick()      # our own stall is not the world model's delay
+            for slot in self.pending.values():
+                slot["deadline"] += stalled
             self._expire()
 
     def _on_observation(self, msg: dict) -> None:

@@ -4,8 +4,10 @@ Per run: the gateway's `start` query (addressed to this replica) creates the Epi
 service picks the least-loaded live planner replica, publishes the scene once and an
 observation every cycle, applies the plan that comes back and finally publishes the result.
 Results stay in an outbox until the gateway acknowledges them, so a gateway restart loses
-nothing. A run whose planner sends nothing for PLAN_TIMEOUT seconds, or an RL run without a
-live world model, ends with outcome `error` and a reason; other runs carry on.
+nothing. A run that has not started waits up to PEER_WAIT seconds for a planner (and, RL, a
+world model) to be alive; a run whose planner sends nothing for PLAN_TIMEOUT seconds of this
+process's own running time ends with outcome `error` and a reason naming the peer; other
+runs carry on.
 """
 from __future__ import annotations
 
@@ -20,6 +22,7 @@ from l2s.core.outcomes import ERROR
 from l2s.core.setting import needs_goal, parse_setting
 from l2s.net import messages
 from l2s.net.bus import Bus, env_number, run_keys, run_service, sim_keys
+from l2s.net.peers import PeerView, StallClock
 from l2s.planner.config import PlannerConfig
 from l2s.sim.commonroad_io import load_commonroad_bytes
 from l2s.sim.commonroad_verdict import commonroad_fields
@@ -29,6 +32,7 @@ from l2s.sim.metrics import error_summary
 
 PLAN_TIMEOUT = 3.0          # s; L2S_PLAN_TIMEOUT overrides
 CONCURRENCY = 8             # runs at a time; L2S_SIM_CONCURRENCY overrides
+PEER_WAIT = 10.0            # s a run not yet started waits for its peers; L2S_PEER_WAIT overrides
 OUTBOX_REPLY_MAX = 20
 
 
@@ -44,6 +48,7 @@ class Run:
     deadline: float = 0.0
     plan_queued: int = -1            # cycle whose plan has arrived and waits for the worker
     sent_at: float = 0.0
+    wait_until: float = 0.0          # built, waiting for a live planner / world model until then
     started_at: float = field(default_factory=time.time)
     reward: float = 0.0
 
@@ -142,32 +147,22 @@ def result_body(run: Run, simulator: str, reason: str = "",
 
 
 class SimulatorService:
-    def __init__(self, bus: Bus, concurrency: int = CONCURRENCY, plan_timeout: float = PLAN_TIMEOUT):
+    def __init__(self, bus: Bus, concurrency: int = CONCURRENCY, plan_timeout: float = PLAN_TIMEOUT,
+                 peer_wait: float = PEER_WAIT, peers: PeerView | None = None):
         self.bus, self.concurrency, self.plan_timeout = bus, concurrency, plan_timeout
+        self.peer_wait = peer_wait
         self.runs: dict[str, Run] = {}
         self.outbox: dict[str, dict] = {}
         self.lock = threading.Lock()
         self.events: queue.Queue = queue.Queue()
-        self.planners: set[str] = set()
-        self.world_models: set[str] = set()
+        self.peers = peers or PeerView(bus, ("planner", "world_model"))
+        self.clock = StallClock()
         me = sim_keys(bus.replica)
         bus.queryable(me["start"], self.on_start)
         bus.queryable(me["results"], self.on_results)
         bus.queryable(me["ack"], self.on_ack)
         bus.queryable(me["scene"] + "/*", self.on_scene)
         bus.subscribe(run_keys()["plan"], self.on_plan, expect="plan")
-        bus.watch_alive("planner", lambda r, up: self._track(self.planners, r, up))
-        bus.watch_alive("world_model", lambda r, up: self._track(self.world_models, r, up))
-
-    def _refresh(self, group: set, service: str) -> set:
-        ids = set(self.bus.alive(service, timeout=0.5))
-        with self.lock:
-            group.update(ids)
-        return ids
-
-    def _track(self, group: set, replica: str, up: bool) -> None:
-        with self.lock:
-            (group.add if up else group.discard)(replica)
 
     # ---------------------------------------------------------------- queries
     def on_start(self, _key, msg) -> bytes:
@@ -245,7 +240,23 @@ class SimulatorService:
                 run = self.runs.get(str(run_id))
                 if run is not None:
                     self._end(run, f"simulator error: {type(exc).__name__}: {exc}")
+            self._shift_deadlines(self.clock.tick())
+            self._start_waiting()
             self._check_deadlines()
+
+    def _shift_deadlines(self, stalled: float) -> None:
+        """Deadlines count this process's running time: after a stall (SIGSTOP, a starved
+        machine) every run gets back the time it lost, so a planner is not blamed for it."""
+        if not stalled:
+            return
+        with self.lock:
+            runs = list(self.runs.values())
+        for run in runs:
+            if run.deadline:
+                run.deadline += stalled
+            if run.wait_until:
+                run.wait_until += stalled
+        self.bus.log("stalled", level="warning", seconds=round(stalled, 2), runs=len(runs))
 
     def _begin(self, run_id: str) -> None:
         run = self.runs.get(run_id)
@@ -259,26 +270,50 @@ class SimulatorService:
                                                           replan_steps=run.replan_steps))
         except Exception as exc:
             return self._end(run, f"scenario: {exc}")
+        run.wait_until = time.time() + self.peer_wait
+        self._try_start(run)
+
+    def _missing_peer(self, run: Run) -> str | None:
+        if not self.peers.alive("planner"):
+            return "planner"
+        if needs_goal(run.setting) and not self.peers.alive("world_model"):
+            return "world_model"
+        return None
+
+    def _start_waiting(self) -> None:
         with self.lock:
-            planners = sorted(self.planners)
-            have_wm = bool(self.world_models)
+            waiting = [r for r in self.runs.values() if r.wait_until]
+        for run in waiting:
+            self._try_start(run)
+
+    def _try_start(self, run: Run) -> None:
+        """Start a built run once its peers are alive; until `wait_until` it waits (a peer
+        restarting or stalled for a moment costs no run that has not started), then it
+        fails naming the missing peer. Liveliness is asked directly before failing (events
+        can lag a peer that has just started)."""
+        missing = self._missing_peer(run)
+        if missing is not None and time.time() < run.wait_until:
+            return
+        for service in ("planner", "world_model"):
+            if missing == service:
+                self.peers.reconcile(service)
+                missing = self._missing_peer(run)
+        run.wait_until = 0.0
+        waited = f" (waited {self.peer_wait:.1f} s)"
+        if missing == "world_model":
+            return self._end(run, "world_model unavailable: RL settings need a live world_model"
+                             + waited)
+        if missing == "planner":
+            return self._end(run, "no planner available" + waited)
+        planners = self.peers.alive("planner")
+        with self.lock:
             others = [r.planner for r in self.runs.values()]
-        # liveliness events can lag a freshly started peer: ask before failing the run
-        if not planners:
-            planners = sorted(self._refresh(self.planners, "planner"))
-        wants_goal = needs_goal(run.setting)
-        if wants_goal and not have_wm:
-            have_wm = bool(self._refresh(self.world_models, "world_model"))
-        if wants_goal and not have_wm:
-            return self._end(run, "world_model unavailable: RL settings need a live world_model")
-        if not planners:
-            return self._end(run, "no planner available")
         load = {p: 0 for p in planners}
         for p in others:
             if p in load:
                 load[p] += 1
         run.planner = min(planners, key=lambda p: (load[p], p))
-        self.bus.publish(run_keys(run_id)["scene"], scene_message(run, self.bus.replica))
+        self.bus.publish(run_keys(run.run_id)["scene"], scene_message(run, self.bus.replica))
         self._send_observation(run)
 
     def _send_observation(self, run: Run) -> None:
@@ -339,6 +374,7 @@ def main() -> None:
         set_planner_threads(env_number("L2S_PLANNER_THREADS", 1, int, minimum=1))
         settings.update(
             concurrency=env_number("L2S_SIM_CONCURRENCY", CONCURRENCY, int, minimum=1),
-            plan_timeout=env_number("L2S_PLAN_TIMEOUT", PLAN_TIMEOUT, minimum=0.01))
+            plan_timeout=env_number("L2S_PLAN_TIMEOUT", PLAN_TIMEOUT, minimum=0.01),
+            peer_wait=env_number("L2S_PEER_WAIT", PEER_WAIT, minimum=0.0))
 
     run_service("simulator", lambda bus: SimulatorService(bus, **settings), prepare)
