@@ -32,29 +32,39 @@ def _at_least(name: str, value, minimum) -> None:
 
 
 def planner_threads() -> None:
-    """In-process planning uses all cores unless $L2S_PLANNER_THREADS says otherwise (`train`
-    and the env/stack benches set 1 themselves). Called once a command has imported what it
-    runs: numba's pool, started before torch is loaded, competed with torch's threads (the
-    world-model bench's batch-64 latency tripled)."""
+    """In-process planning and inference are serial unless $L2S_PLANNER_THREADS /
+    $L2S_TORCH_THREADS ask for more (docs/planner.md, "Threads": a spinning pool loses to
+    the serial path on a machine whose cores are taken). Called once a command has imported
+    what it runs: numba's pool, started before torch is loaded, competed with torch's
+    threads (the world-model bench's batch-64 latency tripled)."""
     from l2s.planner.buffers import set_planner_threads
 
     set_planner_threads()
+    if "torch" in sys.modules:
+        from l2s.world_model.device import set_torch_threads
+
+        set_torch_threads()
 
 
 def cmd_bench(args) -> int:
     for name, value, minimum in (("--reps", args.reps, 1), ("--warmup", args.warmup, 0),
                                  ("--steps", args.steps, 1), ("--n", args.n, 1)):
         _at_least(name, value, minimum)
+    _at_least("--busy", args.busy, 0)
+    if args.threads is not None:
+        _at_least("--threads", args.threads, 1)
+        os.environ["L2S_PLANNER_THREADS"] = os.environ["L2S_TORCH_THREADS"] = str(args.threads)
     if args.what == "world-model":
         from l2s.tools import bench_world_model as report
 
         planner_threads()
-        report.main(args.json, args.checkpoint, args.n if args.n != 300 else 40, args.device)
+        report.main(args.json, args.checkpoint, args.n if args.n != 300 else 40, args.device,
+                    busy=args.busy)
         return 0
     if args.what == "stack":
         from l2s.tools import bench_stack
 
-        bench_stack.main(args.json, args.setting, args.n, args.checkpoint)
+        bench_stack.main(args.json, args.setting, args.n, args.checkpoint, busy=args.busy)
         return 0
     if args.what == "env":
         from l2s.tools import bench_env
@@ -65,10 +75,13 @@ def cmd_bench(args) -> int:
         from l2s.tools import bench_planner as bench
 
         planner_threads()
-        res = bench.main(args.json, args.reps, args.warmup)
+        res = bench.main(args.json, args.reps, args.warmup, busy=args.busy)
         print(json.dumps(res["scenes"]["straight4"] if "straight4" in res["scenes"] else res,
                          indent=1))
         print(json.dumps(res["ratios"]))
+        if args.busy:
+            print(json.dumps({**res["busy"], "load_average": [res["load_average_before"],
+                                                              res["load_average_after"]]}))
         return 0
     raise CliError(f"unknown benchmark {args.what!r}")
 
@@ -334,6 +347,12 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--n", type=int, default=300, help="stack: suite size")
     b.add_argument("--checkpoint", default=DEFAULT_CHECKPOINT)
     b.add_argument("--device", default=None, help="world-model: cpu or cuda")
+    b.add_argument("--busy", type=int, default=0,
+                   help="planner, world-model, stack: also measure with N busy processes "
+                        "(started and killed by the bench), idle and busy side by side")
+    b.add_argument("--threads", type=int, default=None,
+                   help="planner/torch threads of the measured process (default: "
+                        "$L2S_PLANNER_THREADS / $L2S_TORCH_THREADS, else 1)")
     b.set_defaults(func=cmd_bench)
 
     def scenario_args(q, with_suite=True):

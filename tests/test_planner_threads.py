@@ -1,7 +1,8 @@
 """The planner's thread count is set by each entry point at start-up, never by an import:
-services plan with 1 thread ($L2S_PLANNER_THREADS), the command line with every core unless
-$L2S_PLANNER_THREADS says otherwise (DEVELOPERS.md). Checked in a fresh interpreter that may
-use two threads, with the count read inside Planner.plan."""
+serial everywhere (services, the command line, evaluation) unless $L2S_PLANNER_THREADS asks
+for more, and then on numba's non-spinning `workqueue` layer (docs/planner.md, "Threads").
+Checked in a fresh interpreter that may use two threads, with the count read inside
+Planner.plan."""
 import json
 import os
 import subprocess
@@ -45,6 +46,8 @@ service("simulator", "simulator")
 os.environ["L2S_PLANNER_THREADS"] = "2"
 service("planner_env_2", "planner")
 service("simulator_env_2", "simulator")
+cli("plan_env_2", "plan", "--setting", "B800")
+report["layer"] = numba.threading_layer()
 print(json.dumps(report))
 """
 
@@ -59,11 +62,10 @@ def probe(**env) -> dict:
 
 
 def test_imports_leave_the_thread_count_and_entry_points_set_it():
-    report = probe(L2S_PLANNER_THREADS="1")
-    assert report["after_import"] == 2            # $L2S_PLANNER_THREADS=1 is not read on import
-    assert report["plan"] == [1] and report["eval"] == [1]     # the command line reads it
     report = probe()
-    assert report["after_import"] == 2
-    assert report["plan"] == [2] and report["eval"] == [2]     # every core by default
-    assert report["planner"] == 1 and report["simulator"] == 1  # services: 1 by default
-    assert report["planner_env_2"] == 2 and report["simulator_env_2"] == 2
+    assert report["after_import"] == 2            # an import sets nothing
+    assert report["plan"] == [1] and report["eval"] == [1]     # the command line: serial
+    assert report["planner"] == 1 and report["simulator"] == 1  # services: serial
+    assert report["planner_env_2"] == 2 and report["simulator_env_2"] == 2   # opted in
+    assert report["plan_env_2"] == [2]
+    assert report["layer"] == "workqueue"        # more threads sleep instead of spinning

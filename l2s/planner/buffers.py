@@ -25,13 +25,29 @@ def pick(serial, parallel, n: int):
 
 
 def set_planner_threads(n: int | None = None) -> int:
-    """Threads for the parallel kernels: `n`, else $L2S_PLANNER_THREADS, else all cores.
-    Several busy processes on one small machine should each use 1 (numba's pool spins).
-    Called by each entry point at start-up (services, the command line, training), never on
-    import; numba's setting is per thread, so call it from the thread that plans."""
+    """Threads for the parallel kernels: `n`, else $L2S_PLANNER_THREADS, else 1 (serial).
+
+    Serial by default everywhere (command line, services, evaluation, training): on a machine
+    whose cores are taken, numba's default OpenMP pool spins while it waits and a cycle took
+    9-24 ms instead of 1.6 ms serial (docs/planner.md, "Threads"). More threads are opt-in;
+    the pool runs on numba's `workqueue` layer, whose workers sleep instead of spinning
+    (unless $NUMBA_THREADING_LAYER chooses one). Called by each entry point at start-up,
+    never on import; numba's setting is per thread, so call it from the thread that plans."""
     if n is None:
         raw = os.environ.get("L2S_PLANNER_THREADS", "").strip()   # services check it properly
-        n = (int(raw) if raw.isdigit() else 0) or numba.config.NUMBA_NUM_THREADS
+        n = int(raw) if raw.isdigit() and int(raw) > 0 else 1
     n = max(1, min(int(n), numba.config.NUMBA_NUM_THREADS))
+    if not os.environ.get("NUMBA_THREADING_LAYER"):
+        # read once, when the first parallel kernel starts the pool (one may run with one
+        # thread before a later call asks for more): choose before any of them
+        numba.config.THREADING_LAYER = "workqueue"
     numba.set_num_threads(n)
     return n
+
+
+def threading_layer() -> str:
+    """The layer numba's pool runs on (the configured one before the first parallel call)."""
+    try:
+        return numba.threading_layer()
+    except ValueError:
+        return f"{numba.config.THREADING_LAYER} (not started)"

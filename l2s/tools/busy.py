@@ -2,14 +2,21 @@
 taken by other work, in one run.
 
 Each busy process is a plain Python spin loop in its own interpreter, so it competes for a
-core exactly as another user's job would. They are bounded twice: the bench stops them
-(SIGKILL) when its measurement ends, and each one also exits by itself after `max_s`
-seconds, so a bench that is killed leaves nothing spinning for long.
+core as another user's job would. They are bounded twice: the bench kills them when its
+measurement ends, and each also exits by itself after `max_s` seconds, so a bench that is
+itself killed leaves nothing spinning for long. Between the busy blocks they are stopped
+(SIGSTOP), so idle and busy blocks can alternate: on a shared machine whose other load
+changes from minute to minute, interleaved blocks see the same background, and the ratio
+of the two medians measures the busy processes, not the minute. Each runs in a session of
+its own, as another user's job (another terminal, another service) does: with the kernel's
+autogroup scheduling (on by default, /proc/sys/kernel/sched_autogroup_enabled) CPU time is
+shared between sessions first, so children of the bench's own session would compete only
+with the bench and be an unrealistically harsh load.
 """
 from __future__ import annotations
 
-import contextlib
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -17,26 +24,49 @@ import time
 SPIN = "import time\nend = time.monotonic() + {max_s}\nwhile time.monotonic() < end:\n    pass\n"
 
 
-@contextlib.contextmanager
-def busy(n: int, max_s: float = 600.0):
-    """`n` spinning processes for the duration of the block (none when n is 0)."""
-    procs = [subprocess.Popen([sys.executable, "-c", SPIN.format(max_s=float(max_s))],
-                              stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                              stderr=subprocess.DEVNULL) for _ in range(max(0, int(n)))]
-    try:
-        if procs:
-            time.sleep(0.3)              # let them get going before the measurement starts
-        yield [p.pid for p in procs]
-    finally:
-        for p in procs:
+class Busy:
+    def __init__(self, n: int, max_s: float = 900.0):
+        self.n, self.max_s = max(0, int(n)), float(max_s)
+        self.procs: list[subprocess.Popen] = []
+        self.running = False
+
+    def __enter__(self) -> "Busy":
+        self.procs = [subprocess.Popen([sys.executable, "-c", SPIN.format(max_s=self.max_s)],
+                                       stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                       stderr=subprocess.DEVNULL, start_new_session=True)
+                      for _ in range(self.n)]
+        self.running = True
+        self.pause()
+        return self
+
+    def _signal(self, sig) -> None:
+        for p in self.procs:
             if p.poll() is None:
-                p.kill()
+                p.send_signal(sig)
+
+    def pause(self) -> None:
+        if self.running:
+            self._signal(signal.SIGSTOP)
+            self.running = False
+
+    def resume(self) -> None:
+        """Busy from here on (a moment for the spinners to be scheduled first)."""
+        if not self.running and self.procs:
+            self._signal(signal.SIGCONT)
+            self.running = True
+            time.sleep(0.05)
+
+    def __exit__(self, *_exc) -> None:
+        for p in self.procs:
+            if p.poll() is None:
+                p.kill()                 # SIGKILL works on a stopped process too
             p.wait()
+        self.procs = []
 
 
 def load_average() -> list[float] | None:
-    """The 1, 5 and 15 minute load averages (recorded beside every number the benches report,
-    since a shared machine's other work changes them)."""
+    """The 1, 5 and 15 minute load averages, recorded beside every number the benches report
+    (a shared machine's other work changes them)."""
     try:
         return [round(v, 2) for v in os.getloadavg()]
     except OSError:

@@ -22,3 +22,17 @@ def select_device(name: str | None) -> torch.device:
 
 def to_torch(batch: dict[str, np.ndarray], device) -> dict[str, torch.Tensor]:
     return {k: torch.as_tensor(v, device=device) for k, v in batch.items()}
+
+
+def set_torch_threads(n: int | None = None) -> int:
+    """Torch's intra-op threads for inference: `n`, else $L2S_TORCH_THREADS, else 1. One
+    observation (or a batch of a few dozen) is too small to split, and a second thread's
+    OpenMP pool spins on a machine whose cores are taken (docs/planner.md, "Threads").
+    Training sets its own count (all cores: a dedicated job)."""
+    if n is None:
+        import os
+
+        raw = os.environ.get("L2S_TORCH_THREADS", "").strip()
+        n = int(raw) if raw.isdigit() and int(raw) > 0 else 1
+    torch.set_num_threads(max(1, int(n)))
+    return torch.get_num_threads()

@@ -14,13 +14,13 @@ import queue
 import time
 
 import numpy as np
-import torch
 
 from l2s.core.observation_spec import OBS_KEYS
 from l2s.core.setting import needs_goal
 from l2s.net import messages
 from l2s.net.bus import Bus, env_number, run_keys, run_service
 from l2s.world_model.checkpoints import DEFAULT_CHECKPOINT
+from l2s.world_model.device import set_torch_threads
 from l2s.world_model.inference import BatchProposer
 
 MAX_BATCH = 64
@@ -107,5 +107,4 @@ def main() -> None:
                 lambda bus: WorldModelService(bus, os.environ.get("L2S_CHECKPOINT",
                                                                   DEFAULT_CHECKPOINT),
                                               os.environ.get("L2S_DEVICE") or None),
-                lambda: torch.set_num_threads(env_number("L2S_TORCH_THREADS", 1, int,
-                                                         minimum=1)))
+                lambda: set_torch_threads(env_number("L2S_TORCH_THREADS", 1, int, minimum=1)))
