@@ -17,7 +17,9 @@ import numba
 import l2s.planner.planner as P
 from l2s.cli import main
 
-report = {"after_import": numba.get_num_threads()}
+import numba.np.ufunc.parallel as pool
+
+report = {"after_import": pool._is_initialized}    # asking for the count would start the pool
 seen = []
 plan = P.Planner.plan
 P.Planner.plan = lambda self, *a, **k: seen.append(numba.get_num_threads()) or plan(self, *a, **k)
@@ -63,7 +65,7 @@ def probe(**env) -> dict:
 
 def test_imports_leave_the_thread_count_and_entry_points_set_it():
     report = probe()
-    assert report["after_import"] == 2            # an import sets nothing
+    assert report["after_import"] is False        # an import starts no thread pool
     assert report["plan"] == [1] and report["eval"] == [1]     # the command line: serial
     assert report["planner"] == 1 and report["simulator"] == 1  # services: serial
     assert report["planner_env_2"] == 2 and report["simulator_env_2"] == 2   # opted in
