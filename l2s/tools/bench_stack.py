@@ -8,6 +8,11 @@
 2. Throughput: an n-scenario suite through the same stack (the simulator runs up to 8 runs
    concurrently), wall time from POST /suites to done, and its per-cycle loop times.
 3. The same n scenarios in-process (`l2s eval`), wall time.
+
+`busy` > 0 (`l2s bench stack --busy N`): each latency scenario is driven twice, idle and then
+with N other processes spinning (l2s.tools.busy; paused between), and the busy loop times
+are reported beside the idle ones (`latency_busy_ms`, `busy_over_idle`), with the load
+average before and after.
 """
 from __future__ import annotations
 
@@ -25,6 +30,7 @@ import numpy as np
 from l2s.core.setting import needs_goal
 from l2s.net.stack import Stack
 from l2s.core.results import write_json
+from l2s.tools.busy import Busy, load_average, ratio
 from l2s.world_model.checkpoints import DEFAULT_CHECKPOINT
 
 
@@ -68,8 +74,27 @@ def _wait(http: httpx.Client, url: str, suite_id: str, progress) -> dict:
         time.sleep(2.0)
 
 
+def _drive_one(http: httpx.Client, url: str, setting: str, seed: int, index: int) -> str:
+    r = http.post(f"{url}/scenarios", json={"setting": setting, "scenario": {
+        "suite": "test", "seed": seed + 1000, "index": index}}).json()
+    while http.get(f"{url}/runs/{r['run_id']}").json()["status"] in ("queued", "running"):
+        time.sleep(0.05)
+    return r["run_id"]
+
+
+def _latency(http: httpx.Client, url: str, ids: list[str]) -> dict:
+    cycles = _cycles(http, url, ids)
+    if not cycles:
+        runs = [http.get(f"{url}/runs/{i}").json() for i in ids]
+        raise RuntimeError("bench stack: no cycle was driven; runs ended as "
+                           f"{[(r['outcome'], r['reason']) for r in runs]}")
+    out = _stats([c["loop_ms"] for c in cycles])
+    out["breakdown_median_ms"] = _breakdown(cycles)
+    return out
+
+
 def run(setting: str = "RL2", n: int = 300, seed: int = 0, latency_runs: int = 20,
-        checkpoint: str = DEFAULT_CHECKPOINT, progress=print) -> dict:
+        checkpoint: str = DEFAULT_CHECKPOINT, progress=print, busy: int = 0) -> dict:
     tmp = Path(tempfile.mkdtemp(prefix="l2s-bench-"))
     stack = Stack(zenoh_port=_port(), http_port=_port(), db_path=str(tmp / "bench.db"),
                   log_dir=str(tmp / "logs"), checkpoint=checkpoint,
@@ -77,24 +102,28 @@ def run(setting: str = "RL2", n: int = 300, seed: int = 0, latency_runs: int = 2
     # one client for the whole benchmark: a new httpx client per request builds an SSL context
     # (~10 ms of CPU), which at 20 polls/s would load the cores the services are measured on
     http = httpx.Client(timeout=60.0)
+    busy_out = None
     try:
         stack.wait_ready(timeout=180)
         url = stack.url
-        progress(f"stack up at {url}; latency: {latency_runs} runs one at a time")
-        ids = []
-        for i in range(latency_runs):
-            r = http.post(f"{url}/scenarios", json={"setting": setting, "scenario": {
-                "suite": "test", "seed": seed + 1000, "index": i}}).json()
-            while http.get(f"{url}/runs/{r['run_id']}").json()["status"] in ("queued", "running"):
-                time.sleep(0.05)
-            ids.append(r["run_id"])
-        cycles = _cycles(http, url, ids)
-        if not cycles:
-            runs = [http.get(f"{url}/runs/{i}").json() for i in ids]
-            raise RuntimeError("bench stack: no cycle was driven; runs ended as "
-                               f"{[(r['outcome'], r['reason']) for r in runs]}")
-        latency = _stats([c["loop_ms"] for c in cycles])
-        latency["breakdown_median_ms"] = _breakdown(cycles)
+        progress(f"stack up at {url}; latency: {latency_runs} runs one at a time"
+                 + (f", each idle and with {busy} busy processes" if busy else ""))
+        ids, busy_ids, load_before = [], [], load_average()
+        with Busy(busy) as spinners:
+            for i in range(latency_runs):
+                ids.append(_drive_one(http, url, setting, seed, i))
+                if busy:
+                    spinners.resume()
+                    busy_ids.append(_drive_one(http, url, setting, seed, i))
+                    spinners.pause()
+        latency = _latency(http, url, ids)
+        if busy:
+            loaded = _latency(http, url, busy_ids)
+            busy_out = {"processes": busy, "latency_busy_ms": loaded,
+                        "busy_over_idle": {k: ratio(loaded[k], latency[k])
+                                           for k in ("median", "p95", "p99")},
+                        "load_average": [load_before, load_average()]}
+            progress(f"busy latency {loaded}")
         progress(f"latency {latency}; suite of {n}")
         t0 = time.time()
         r = http.post(f"{url}/suites", json={"settings": [setting], "suite": "test", "n": n,
@@ -128,16 +157,18 @@ def run(setting: str = "RL2", n: int = 300, seed: int = 0, latency_runs: int = 2
     return {
         "setting": setting, "n": n, "seed": seed, "cpus": os.cpu_count(),
         "latency_one_run_at_a_time_ms": latency,
+        **({"busy": busy_out} if busy_out else {}),
         "stack": {"wall_s": round(wall, 2), "loop_ms": suite_loop,
                   "success_rate": row.get("success_rate"), "progress": st["progress"]},
         "in_process": {"wall_s": round(wall_in, 2), "success_rate": res["success_rate"]},
         "stack_over_in_process_wall": round(wall / wall_in, 2),
-        "targets": {"latency_median_ms": 5.0, "latency_p99_ms": 15.0},
+        "targets": {"latency_median_ms": 5.0, "latency_p99_ms": 15.0,
+                    "busy_median_over_idle_max": 3.0, "busy_p99_ms": 25.0},
     }
 
 
-def main(json_path: str | None, setting: str, n: int, checkpoint: str) -> dict:
-    res = run(setting, n, checkpoint=checkpoint,
+def main(json_path: str | None, setting: str, n: int, checkpoint: str, busy: int = 0) -> dict:
+    res = run(setting, n, checkpoint=checkpoint, busy=busy,
               progress=lambda m: print(m, file=sys.stderr, flush=True))
     if json_path:
         write_json(json_path, res)

@@ -1,7 +1,9 @@
 """`l2s bench world-model`: inference latency and set-autoencoder quality of a checkpoint.
 
 Latency: BatchProposer.propose for batch 1 and batch 64 (distinct runs, steady state),
-median over repetitions, with torch's default threads. Reconstruction: held-out observations
+median over repetitions, with 1 torch thread (the services' and the command line's default)
+and with all cores; `busy` > 0 adds the 1-thread figures with N other processes spinning, in
+blocks alternating with idle ones (l2s.tools.busy), and their ratio to idle. Reconstruction: held-out observations
 (`val` suite, driven by B125) filtered through the world model; the decoders' cardinality
 accuracy (argmax = true size) for both sets and the per-feature RMSE of present elements
 (canonical order), plus the ego vector's per-feature RMSE. Units are the observation's
@@ -24,6 +26,7 @@ from l2s.world_model.inference import OBS_KEYS, BatchProposer
 from l2s.world_model.rssm import RSSM
 from l2s.world_model.sets import SORT_KEYS, canonical_order
 from l2s.core.results import write_json
+from l2s.tools.busy import Busy, load_average, ratio
 
 
 def held_out_sequences(n_scenarios: int, seed: int = 0, max_len: int = 120):
@@ -82,15 +85,45 @@ def reconstruction(proposer: BatchProposer, sequences) -> dict:
     return out
 
 
-def latency(proposer: BatchProposer, obs: dict, reps: int = 300) -> dict:
+def latency(proposer: BatchProposer, obs: dict, reps: int = 300, busy: int = 0) -> dict:
     """Per batch size, with 1 torch thread (what the service uses) and with all cores."""
+    import os
+
     out = {}
-    cores = torch.get_num_threads()
-    for threads in sorted({1, cores}):
+    for threads in sorted({1, os.cpu_count() or 1}):
         torch.set_num_threads(threads)
         out[f"threads_{threads}"] = _latency(proposer, obs, reps)
-    torch.set_num_threads(cores)
+    torch.set_num_threads(1)
+    if busy:
+        out["threads_1_busy"] = _busy_latency(proposer, obs, reps, busy)
     out["targets"] = {"batch_1_median_ms": 1.5, "batch_64_over_batch_1_below": 8.0}
+    return out
+
+
+def _busy_latency(proposer: BatchProposer, obs: dict, reps: int, busy: int,
+                  blocks: int = 10) -> dict:
+    """Batch-1 and batch-64 latency idle and busy, from alternating blocks."""
+    one = {k: obs[k][0] for k in OBS_KEYS}
+    out = {"processes": busy, "load_average_before": load_average()}
+    with Busy(busy) as spinners:
+        for b in (1, 64):
+            ids, items = [f"r{i}" for i in range(b)], [one] * b
+            proposer.propose(ids, items, [True] * b)
+            times = {False: [], True: []}
+            per = max(3, (reps if b == 1 else max(reps // 4, 30)) // blocks)
+            for _ in range(blocks):
+                for on in (False, True):
+                    spinners.resume() if on else spinners.pause()
+                    for _ in range(per):
+                        t0 = time.perf_counter()
+                        proposer.propose(ids, items, [False] * b)
+                        times[on].append((time.perf_counter() - t0) * 1e3)
+            idle, loaded = float(np.median(times[False])), float(np.median(times[True]))
+            out[f"batch_{b}_ms"] = {"idle_median": round(idle, 4),
+                                    "busy_median": round(loaded, 4),
+                                    "busy_p95": round(float(np.percentile(times[True], 95)), 4),
+                                    "busy_over_idle": ratio(loaded, idle)}
+    out["load_average_after"] = load_average()
     return out
 
 
@@ -114,12 +147,13 @@ def _latency(proposer: BatchProposer, obs: dict, reps: int) -> dict:
     return res
 
 
-def main(json_path: str | None, checkpoint: str, n: int, device: str | None) -> dict:
+def main(json_path: str | None, checkpoint: str, n: int, device: str | None,
+         busy: int = 0) -> dict:
     proposer = BatchProposer(checkpoint, device)
     print(f"collecting held-out observations from {n} val scenarios", file=sys.stderr)
     seqs = held_out_sequences(n)
     out = {"checkpoint": proposer.checkpoint_id, "device": str(proposer.device),
-           "latency": latency(proposer, seqs[0][0]), "reconstruction": reconstruction(proposer, seqs),
+           "latency": latency(proposer, seqs[0][0], busy=busy), "reconstruction": reconstruction(proposer, seqs),
            "parameters": int(sum(p.numel() for p in proposer.wm.parameters())
                              + sum(p.numel() for p in proposer.ac.parameters()))}
     if json_path:
