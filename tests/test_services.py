@@ -56,6 +56,31 @@ def wait_suite(url, suite_id, timeout=240.0) -> dict:
     raise TimeoutError(f"suite {suite_id} not done after {timeout} s")
 
 
+def until(condition, timeout=60.0, what="condition", every=0.1):
+    """Wait for `condition()` to be truthy (its value is returned), at most `timeout` s."""
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        value = condition()
+        if value:
+            return value
+        time.sleep(every)
+    raise TimeoutError(f"{what} not reached in {timeout} s")
+
+
+def wait_health(url, want, timeout=30.0) -> dict:
+    """Poll /healthz until `want(health)` holds: a deadline on the condition, not a sleep."""
+    deadline, health = time.time() + timeout, None
+    while time.time() < deadline:
+        try:
+            health = httpx.get(f"{url}/healthz", timeout=5).json()
+            if want(health):
+                return health
+        except httpx.HTTPError:
+            pass
+        time.sleep(0.1)
+    raise TimeoutError(f"/healthz never satisfied the condition in {timeout} s; last: {health}")
+
+
 def submit(url, setting, index, suite="test", seed=0) -> str:
     r = httpx.post(f"{url}/scenarios", json={"setting": setting, "scenario": {
         "suite": suite, "seed": seed, "index": index}}, timeout=30)
@@ -165,9 +190,11 @@ def test_malformed_messages_are_logged_and_dropped(stack):
         assert bus.query(sim_keys("sim0")["ack"], wire.encode("goal", {}), timeout=3) == []
     finally:
         bus.close()
-    time.sleep(1.0)
-    health = httpx.get(f"{stack.url}/healthz").json()
-    assert all(health["services"][s] for s in ("simulator", "planner", "world_model", "gateway"))
+    # no process died of the junk, and every one is (still, or again after a busy moment)
+    # listed: a deadline on that condition, not one look after a fixed second
+    assert all(proc.poll() is None for proc in stack.procs.values())
+    wait_health(stack.url, lambda h: h["status"] == "ok" and all(
+        h["services"][s] for s in ("simulator", "planner", "world_model", "gateway")))
     assert wait_run(stack.url, submit(stack.url, "B125", 5))["outcome"] == "success"
     logs = "".join(p.read_text() for p in Path(stack.log_dir).glob("*.log"))
     assert "dropped_message" in logs and "Traceback" not in logs
@@ -175,10 +202,11 @@ def test_malformed_messages_are_logged_and_dropped(stack):
 
 def test_world_model_down_fails_rl_runs_clearly_and_spares_b_runs(stack):
     stack.kill("wm0", signal.SIGTERM)
-    time.sleep(1.5)
-    rl = wait_run(stack.url, submit(stack.url, "RL2", 6))
+    wait_health(stack.url, lambda h: not h["services"]["world_model"])
+    rl = wait_run(stack.url, submit(stack.url, "RL2", 6))     # after L2S_PEER_WAIT (10 s)
     assert rl["status"] == "failed" and rl["outcome"] == "error"
-    assert "world_model unavailable" in rl["reason"]
+    assert rl["reason"] == ("world_model unavailable: RL settings need a live world_model "
+                            "(waited 10.0 s)")
     assert wait_run(stack.url, submit(stack.url, "B125", 6))["outcome"] == "success"
     stack.spawn("world_model", "wm0")
     stack.wait_ready(timeout=120)
@@ -212,8 +240,8 @@ def test_gateway_restart_during_a_suite_loses_no_accepted_run(stack):
     r = httpx.post(f"{stack.url}/suites", json={"settings": ["B125"], "suite": "test", "n": 20,
                                                 "seed": 5}, timeout=30)
     suite_id = r.json()["suite_id"]
-    while httpx.get(f"{stack.url}/suites/{suite_id}").json()["progress"].get("finished", 0) < 2:
-        time.sleep(0.1)
+    until(lambda: httpx.get(f"{stack.url}/suites/{suite_id}").json()["progress"].get(
+        "finished", 0) >= 2, what="two finished runs")
     stack.kill("gw0", signal.SIGKILL)
     time.sleep(2.0)                  # results produced meanwhile wait in the simulator outbox
     stack.spawn("gateway", "gw0")
@@ -227,9 +255,9 @@ def test_simulator_restart_leaves_no_run_hanging(stack):
     r = httpx.post(f"{stack.url}/suites", json={"settings": ["B125"], "suite": "test", "n": 12,
                                                 "seed": 11}, timeout=30)
     suite_id = r.json()["suite_id"]
-    while not httpx.get(f"{stack.url}/runs", params={"suite_id": suite_id,
-                                                     "status": "running"}).json():
-        time.sleep(0.05)
+    until(lambda: httpx.get(f"{stack.url}/runs", params={"suite_id": suite_id,
+                                                         "status": "running"}).json(),
+          what="a running run", every=0.05)
     stack.kill("sim0", signal.SIGKILL)         # same replica id comes back with no runs
     stack.spawn("simulator", "sim0")
     st = wait_suite(stack.url, suite_id, timeout=180)

@@ -105,10 +105,21 @@ class Stack:
     def start(self) -> "Stack":
         _require_free(self.http_port, "gateway (HTTP)")
         _require_free(self.zenoh_port, "Zenoh router")
-        self.router = open_router([f"tcp/127.0.0.1:{self.zenoh_port}"])
+        self.start_router()
         for service, replica in self.replicas():
             self.spawn(service, replica)
         return self
+
+    def start_router(self) -> None:
+        """The Zenoh router, in this process (also to bring it back after `stop_router`)."""
+        if self.router is None:
+            self.router = open_router([f"tcp/127.0.0.1:{self.zenoh_port}"])
+
+    def stop_router(self) -> None:
+        """A router outage (drills, the soak): the services must notice and recover."""
+        if self.router is not None:
+            self.router.close()
+            self.router = None
 
     def spawn(self, service: str, replica: str) -> subprocess.Popen:
         log = open(Path(self.log_dir) / f"{replica}.log", "ab")
@@ -167,9 +178,7 @@ class Stack:
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()
-        if self.router is not None:
-            self.router.close()
-            self.router = None
+        self.stop_router()
 
 
 def run_until_interrupted(stack: Stack) -> int:

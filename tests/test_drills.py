@@ -1,0 +1,123 @@
+"""Fault drills over real processes (docs/services.md, "Behaviour under faults"): liveliness
+that tells the truth, stalls and restarts that cost no run that had not started, a router
+outage reported and survived. Every wait is a deadline on a condition; the only fixed
+sleeps are the faults themselves (a stall lasts 10 s)."""
+import signal
+import time
+
+import httpx
+import pytest
+from test_services import make_stack, submit, until, wait_health, wait_run, wait_suite
+
+from l2s.tools.busy import Busy
+
+pytestmark = pytest.mark.integration
+SERVICES = ("simulator", "planner", "world_model", "gateway")
+EXPECTED = {"simulator": ["sim0"], "planner": ["plan0"], "world_model": ["wm0"],
+            "gateway": ["gw0"]}
+
+
+@pytest.fixture(scope="module")
+def stack(tmp_path_factory):
+    st = make_stack(tmp_path_factory.mktemp("drills")).start()
+    try:
+        st.wait_ready(timeout=120)
+        yield st
+    finally:
+        st.stop()
+
+
+def runs_of(url, suite_id):
+    return httpx.get(f"{url}/runs", params={"suite_id": suite_id, "limit": 1000},
+                     timeout=10).json()
+
+
+def test_healthz_is_right_in_100_of_100_polls_on_an_idle_stack(stack):
+    wait_health(stack.url, lambda h: h["services"] == EXPECTED)
+    wrong = []
+    with httpx.Client(timeout=5) as http:
+        for _ in range(100):
+            h = http.get(f"{stack.url}/healthz").json()
+            if h["status"] != "ok" or h["services"] != EXPECTED or h["bus"] != "ok":
+                wrong.append(h)
+            time.sleep(0.02)
+    assert wrong == []
+
+
+def test_a_planner_restarted_within_3_s_costs_no_run_that_had_not_started(stack):
+    wait_health(stack.url, lambda h: h["status"] == "ok")
+    r = httpx.post(f"{stack.url}/suites", json={"settings": ["B125"], "suite": "test", "n": 30,
+                                                "seed": 21}, timeout=30)
+    suite_id = r.json()["suite_id"]
+    until(lambda: sum(x["status"] == "finished" for x in runs_of(stack.url, suite_id)) >= 2,
+          what="two finished runs")
+    # every run that can be in flight is one the gateway has handed to the simulator
+    handed = {x["id"] for x in runs_of(stack.url, suite_id) if x["status"] == "running"}
+    down = time.time()
+    stack.kill("plan0", signal.SIGKILL)
+    stack.spawn("planner", "plan0")
+    wait_health(stack.url, lambda h: h["services"]["planner"] == ["plan0"], timeout=60)
+    st = wait_suite(stack.url, suite_id)
+    runs = runs_of(stack.url, suite_id)
+    failed = [x for x in runs if x["status"] == "failed"]
+    assert len(runs) == 30 and st["total"] == 30
+    assert {x["id"] for x in failed} <= handed, "a run that had not started failed"
+    for x in failed:                       # in flight when the planner died: it is named
+        assert "planner plan0" in httpx.get(f"{stack.url}/runs/{x['id']}").json()["reason"]
+    finished = [x for x in runs if x["status"] == "finished"]
+    assert any(x["finished_at"] > down + 3 for x in finished)   # work went on after it
+
+
+def test_a_frozen_simulator_that_wakes_blames_no_planner(stack):
+    """SIGSTOP the simulator mid-suite for 5 s: its plan deadlines count its own running
+    time, so no run fails with `no plan from planner` when it wakes."""
+    wait_health(stack.url, lambda h: h["status"] == "ok")
+    r = httpx.post(f"{stack.url}/suites", json={"settings": ["B125"], "suite": "test", "n": 12,
+                                                "seed": 23}, timeout=30)
+    suite_id = r.json()["suite_id"]
+    until(lambda: any(x["status"] == "running" for x in runs_of(stack.url, suite_id)),
+          what="a running run", every=0.05)
+    stack.procs["sim0"].send_signal(signal.SIGSTOP)
+    time.sleep(5.0)                                   # the fault: a 5 s freeze
+    stack.procs["sim0"].send_signal(signal.SIGCONT)
+    st = wait_suite(stack.url, suite_id)
+    reasons = [httpx.get(f"{stack.url}/runs/{x['id']}").json()["reason"]
+               for x in runs_of(stack.url, suite_id) if x["status"] == "failed"]
+    assert st["progress"] == {"finished": 12}, reasons
+
+
+def test_a_world_model_stalled_10_s_under_load_serves_rl_runs_again_within_10_s(stack):
+    wait_health(stack.url, lambda h: h["status"] == "ok")
+    assert wait_run(stack.url, submit(stack.url, "RL2", 11))["status"] == "finished"
+    with Busy(2) as spinners:
+        spinners.resume()                             # both cores taken by other work
+        stack.procs["wm0"].send_signal(signal.SIGSTOP)
+        time.sleep(10.0)                              # the fault: a 10 s stall
+        stack.procs["wm0"].send_signal(signal.SIGCONT)
+        woke = time.time()
+        outcomes = []
+        while True:                                   # one RL run after another
+            submitted = time.time() - woke
+            run = wait_run(stack.url, submit(stack.url, "RL2", 12 + len(outcomes)), timeout=90)
+            outcomes.append((round(submitted, 1), run["status"], run["reason"]))
+            if run["status"] == "finished" or submitted > 10.0:
+                break
+    assert outcomes[-1][1] == "finished" and outcomes[-1][0] <= 10.0, outcomes
+    for i in range(2):                                # and it stays usable, no restart
+        assert wait_run(stack.url, submit(stack.url, "RL2", 30 + i))["status"] == "finished"
+    assert stack.procs["wm0"].poll() is None
+
+
+def test_a_router_outage_is_degraded_within_5_s_and_the_stack_recovers(stack):
+    wait_health(stack.url, lambda h: h["status"] == "ok")
+    stack.stop_router()
+    gone = time.time()
+    try:
+        h = wait_health(stack.url, lambda h: h["status"] == "degraded", timeout=5.0)
+        assert h["bus"].startswith("no router connected")
+        assert time.time() - gone <= 5.0
+    finally:
+        stack.start_router()
+    wait_health(stack.url, lambda h: h["status"] == "ok" and h["services"] == EXPECTED,
+                timeout=60)
+    assert wait_run(stack.url, submit(stack.url, "RL2", 40))["status"] == "finished"
