@@ -164,9 +164,25 @@ def test_token_protects_every_write(tmp_path):
 
 def test_health_and_metrics_without_a_bus(client):
     h = client.get("/healthz").json()
-    assert h["status"] == "degraded" and h["database"] == "ok"
+    assert h["status"] == "degraded" and h["database"] == "ok" and h["bus"] == "no bus attached"
     m = client.get("/metrics")
     assert m.status_code == 200 and "l2s_queue_depth" in m.text
+
+
+def test_health_is_degraded_when_the_bus_has_no_router(tmp_path):
+    """Every service listed, but the router out of reach: degraded, with the reason."""
+    s = Settings(db_path=str(tmp_path / "h.db"))
+    storage = Storage(s.db_path)
+    state = {"bus": None}
+    app = create_app(s, storage, Metrics(), alive=lambda service: [f"{service}0"],
+                     bus_status=lambda: state["bus"])
+    c = TestClient(app)
+    assert c.get("/healthz").json()["status"] == "ok"
+    state["bus"] = "no router connected (tcp/127.0.0.1:7447)"
+    h = c.get("/healthz").json()
+    assert h["status"] == "degraded" and h["bus"] == state["bus"]
+    assert h["services"]["planner"] == ["planner0"]
+    storage.close()
 
 
 def test_openapi_documents_errors(client):

@@ -35,3 +35,16 @@ def test_cli_errors_are_one_line_not_tracebacks():
     proc = subprocess.run([sys.executable, "-m", "l2s.cli", "plan", "--setting", "RL",
                            "--goal", "9,1,1"], capture_output=True, text=True)
     assert proc.returncode == 2 and "goal.d" in proc.stderr
+
+
+def test_bench_planner_busy_reports_idle_and_busy_side_by_side():
+    from l2s.tools.bench_planner import run
+
+    res = run(reps=4, warmup=1, scenes=("straight4",), settings=("B125", "RL"), busy=1)
+    for row in res["scenes"]["straight4"].values():
+        assert row["busy_median_ms"] > 0 and row["median_ms"] > 0
+        assert row["busy_over_idle"] == round(row["busy_median_ms"] / row["median_ms"], 2)
+    assert res["busy"]["processes"] == 1 and res["run"]["busy"] == 1
+    assert res["busy"]["worst_busy_over_idle"] == max(
+        r["busy_over_idle"] for r in res["scenes"]["straight4"].values())
+    assert len(res["load_average_before"]) == 3 and len(res["load_average_after"]) == 3
