@@ -66,6 +66,13 @@ def cmd_bench(args) -> int:
 
         bench_stack.main(args.json, args.setting, args.n, args.checkpoint, busy=args.busy)
         return 0
+    if args.what == "soak":
+        from l2s.tools import bench_soak
+
+        _at_least("--concurrency", args.concurrency, 1)
+        res = bench_soak.main(args.json, args.n if args.n != 300 else 1000, args.concurrency,
+                              args.checkpoint)
+        return 0 if res["ok"] else 1
     if args.what == "env":
         from l2s.tools import bench_env
 
@@ -338,13 +345,15 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     b = sub.add_parser("bench", help="benchmarks with JSON output")
-    b.add_argument("what", choices=["planner", "env", "stack", "world-model"])
+    b.add_argument("what", choices=["planner", "env", "stack", "world-model", "soak"])
     b.add_argument("--json", help="write the full result here")
     b.add_argument("--reps", type=int, default=200, help="planner: repetitions per setting")
     b.add_argument("--warmup", type=int, default=20)
     b.add_argument("--setting", default="RL", help="env: the planner setting")
     b.add_argument("--steps", type=int, default=5000, help="env: timed steps")
-    b.add_argument("--n", type=int, default=300, help="stack: suite size")
+    b.add_argument("--n", type=int, default=300,
+                   help="stack: suite size; soak: runs (default 1000)")
+    b.add_argument("--concurrency", type=int, default=8, help="soak: clients submitting runs")
     b.add_argument("--checkpoint", default=DEFAULT_CHECKPOINT)
     b.add_argument("--device", default=None, help="world-model: cpu or cuda")
     b.add_argument("--busy", type=int, default=0,
