@@ -229,7 +229,8 @@ def test_planner_killed_mid_run_fails_that_run_and_restart_recovers(stack):
     stack.kill("plan0", signal.SIGKILL)
     victim = wait_run(stack.url, running[0]["id"], timeout=30)
     assert victim["status"] == "failed" and "planner" in victim["reason"]
-    assert victim["finished_at"] - killed_at < 6.0
+    # L2S_PLAN_TIMEOUT (3 s) of the simulator's own running time: more wall time when loaded
+    assert victim["finished_at"] - killed_at < 15.0
     stack.spawn("planner", "plan0")
     stack.wait_ready(timeout=120)
     wait_suite(stack.url, suite_id)

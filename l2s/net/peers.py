@@ -4,11 +4,13 @@ to wait for one that is missing.
 The view is built from liveliness *subscribers* (history on): the router and the peers push
 every token's declaration and withdrawal (a process that exits, is killed, or stops answering
 for a lease loses its token), so the view follows the processes by itself, also after a stall
-or a router outage, with no polling. A liveliness *get* is no snapshot to trust: with Zenoh
-1.10 it completes when every face has sent its final answer, and on a loaded machine (or
-just a busy one) that answer can come before the token replies of some peers, so a get returned
-in ~1 ms without replicas that were up, in about a third of the gateway's polls on an idle
-local stack. Gets are used here only to add: every `RECONCILE_S` one get per service adds
+or a router outage, with no polling. A liveliness *get* is no snapshot to trust: on an idle
+local stack (Zenoh 1.10.2) gets returned in ~1 ms without replicas that were up, in 9 of 160
+from a peer-mode session, 2 of 160 from a client and 14 of 30 of the gateway's /healthz
+polls (once without the gateway's own token), while a subscriber in the same process saw
+every replica every time; where inside Zenoh the get ends early was not pinned down (it
+ends when every face has sent its final answer, which can evidently precede token replies).
+Gets are used here only to add: every `RECONCILE_S` one get per service adds
 replicas the events may have missed. Such an addition is provisional: it lapses unless a get
 sees the replica again within `SOFT_TTL_S` (an event confirms or withdraws it for good), and a
 replica withdrawn after that get started is not revived by it.
@@ -31,7 +33,6 @@ class PeerView:
         self.alive_sets: dict[str, set[str]] = {s: set() for s in self.services}
         self.withdrawn_at: dict[tuple[str, str], float] = {}
         self.soft: dict[tuple[str, str], float] = {}     # added by a get: last time seen
-        self.listeners: list[Callable[[str, str, bool], None]] = []
         for service in self.services:
             bus.watch_alive(service, lambda r, up, s=service: self._event(s, r, up))
         self.reconcile_s = reconcile_s
@@ -50,11 +51,6 @@ class PeerView:
                 self.alive_sets[service].discard(replica)
                 self.withdrawn_at[(service, replica)] = time.monotonic()
             self.cond.notify_all()
-        for fn in self.listeners:
-            fn(service, replica, up)
-
-    def add_listener(self, fn: Callable[[str, str, bool], None]) -> None:
-        self.listeners.append(fn)
 
     def alive(self, service: str) -> list[str]:
         with self.cond:
