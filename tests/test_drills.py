@@ -121,3 +121,13 @@ def test_a_router_outage_is_degraded_within_5_s_and_the_stack_recovers(stack):
     wait_health(stack.url, lambda h: h["status"] == "ok" and h["services"] == EXPECTED,
                 timeout=60)
     assert wait_run(stack.url, submit(stack.url, "RL2", 40))["status"] == "finished"
+
+
+def test_the_soak_bench_counts_every_run_and_reads_each_services_memory():
+    from l2s.tools.bench_soak import run
+
+    res = run(n=4, concurrency=2, progress=lambda _m: None)
+    assert (res["accepted"], res["lost"], res["stuck"], res["duplicated"]) == (4, 0, 0, 0)
+    assert res["finished"] + res["failed"] == 4 and res["ok"] is True
+    assert set(res["memory_mib"]) == {"sim0", "plan0", "wm0", "gw0"}
+    assert all(m["start"] > 0 and m["end"] > 0 for m in res["memory_mib"].values())

@@ -77,7 +77,7 @@ def run(n: int = 1000, concurrency: int = 8, seed: int = 0, checkpoint: str = DE
                 left, k = left - size, k + 1
             for sid in suites:
                 accepted += [x["id"] for x in http.get(f"{url}/runs", params={
-                    "suite_id": sid, "limit": 100000}).json()]
+                    "suite_id": sid, "limit": 1000}).json()]
         singles = iter(range(n - n_suite))
 
         def client(worker: int) -> None:
