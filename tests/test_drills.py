@@ -61,9 +61,11 @@ def test_a_planner_restarted_within_3_s_costs_no_run_that_had_not_started(stack)
     runs = runs_of(stack.url, suite_id)
     failed = [x for x in runs if x["status"] == "failed"]
     assert len(runs) == 30 and st["total"] == 30
-    assert {x["id"] for x in failed} <= handed, "a run that had not started failed"
-    for x in failed:                       # in flight when the planner died: it is named
-        assert "planner plan0" in httpx.get(f"{stack.url}/runs/{x['id']}").json()["reason"]
+    reasons = {x["id"]: httpx.get(f"{stack.url}/runs/{x['id']}").json()["reason"] for x in failed}
+    late = {i: r for i, r in reasons.items() if i not in handed}
+    assert not late, f"runs that had not started failed: {late}"
+    for reason in reasons.values():        # in flight when the planner died: it is named
+        assert "planner plan0" in reason, reasons
     finished = [x for x in runs if x["status"] == "finished"]
     assert any(x["finished_at"] > down + 3 for x in finished)   # work went on after it
 

@@ -203,10 +203,10 @@ def test_malformed_messages_are_logged_and_dropped(stack):
 def test_world_model_down_fails_rl_runs_clearly_and_spares_b_runs(stack):
     stack.kill("wm0", signal.SIGTERM)
     wait_health(stack.url, lambda h: not h["services"]["world_model"])
-    rl = wait_run(stack.url, submit(stack.url, "RL2", 6))     # after L2S_PEER_WAIT (10 s)
+    rl = wait_run(stack.url, submit(stack.url, "RL2", 6))     # after L2S_PEER_WAIT (30 s)
     assert rl["status"] == "failed" and rl["outcome"] == "error"
     assert rl["reason"] == ("world_model unavailable: RL settings need a live world_model "
-                            "(waited 10.0 s)")
+                            "(waited 30.0 s)")
     assert wait_run(stack.url, submit(stack.url, "B125", 6))["outcome"] == "success"
     stack.spawn("world_model", "wm0")
     stack.wait_ready(timeout=120)

@@ -32,7 +32,8 @@ from l2s.sim.metrics import error_summary
 
 PLAN_TIMEOUT = 3.0          # s; L2S_PLAN_TIMEOUT overrides
 CONCURRENCY = 8             # runs at a time; L2S_SIM_CONCURRENCY overrides
-PEER_WAIT = 10.0            # s a run not yet started waits for its peers; L2S_PEER_WAIT overrides
+PEER_WAIT = 30.0            # s a run not yet started waits for its peers; L2S_PEER_WAIT overrides
+# (30 s: a planner restarted on a machine with load average ~11 took over 10 s to be back)
 OUTBOX_REPLY_MAX = 20
 
 
