@@ -19,7 +19,11 @@ EXPECTED = {"simulator": ["sim0"], "planner": ["plan0"], "world_model": ["wm0"],
 
 @pytest.fixture(scope="module")
 def stack(tmp_path_factory):
-    st = make_stack(tmp_path_factory.mktemp("drills")).start()
+    # L2S_PEER_WAIT bounds how long a restart may take; the drill restarts at once, but
+    # starting a process on a machine as loaded as CI can be (load average 12-15 on 2 cores)
+    # took 25-50 s, so the drill's bound is larger than the 30 s default
+    st = make_stack(tmp_path_factory.mktemp("drills"),
+                    extra_env={"L2S_PEER_WAIT": "120"}).start()
     try:
         st.wait_ready(timeout=120)
         yield st
