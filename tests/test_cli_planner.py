@@ -18,7 +18,11 @@ def test_bench_planner_json_shape(tmp_path):
     assert sum(row[k] for k in ("feasible", "invalid", "kinematic", "boundary", "obstacle")) == 800
     assert [res["scenes"]["straight4"][s]["candidates"] for s in ("RL", "RL1", "RL2", "RL3")] == \
         [1, 27, 125, 343]
-    assert res["ratios"]["frenetix_800_over_l2s_B800"][0] > 1
+    # the ratio's arithmetic, not a speed: a wall-clock comparison fails on a loaded machine
+    b800 = res["scenes"]["straight4"]["B800"]["median_ms"]
+    assert res["ratios"]["frenetix_800_over_l2s_B800"] == [round(v / b800, 1)
+                                                           for v in res["reference"][
+                                                               "frenetix_0.4.0_ms_2_cores"]["800"]]
 
 
 def test_plan_writes_png(tmp_path):
@@ -64,3 +68,16 @@ def test_the_cycle_picture_is_cropped_to_the_scene_with_the_legend_off_the_drawi
     x0, x1 = ax.get_xlim()
     assert x1 - x0 < 80                                         # the candidates' reach, not the road's
     plt.close(fig)
+
+
+def test_bench_planner_busy_reports_idle_and_busy_side_by_side():
+    from l2s.tools.bench_planner import run
+
+    res = run(reps=4, warmup=1, scenes=("straight4",), settings=("B125", "RL"), busy=1)
+    for row in res["scenes"]["straight4"].values():
+        assert row["busy_median_ms"] > 0 and row["median_ms"] > 0
+        assert row["busy_over_idle"] == round(row["busy_median_ms"] / row["median_ms"], 2)
+    assert res["busy"]["processes"] == 1 and res["run"]["busy"] == 1
+    assert res["busy"]["worst_busy_over_idle"] == max(
+        r["busy_over_idle"] for r in res["scenes"]["straight4"].values())
+    assert len(res["load_average_before"]) == 3 and len(res["load_average_after"]) == 3

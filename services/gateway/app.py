@@ -20,13 +20,15 @@ from services.gateway.storage import Storage
 
 
 def create_app(settings: Settings, storage: Storage, metrics: Metrics, alive=None,
-               live=None) -> FastAPI:
+               live=None, bus_status=None) -> FastAPI:
     """`alive(service) -> [replica ids]` comes from the Zenoh bus (None: no bus attached);
-    `live` is the viewer's LiveHub on that bus (None: the viewer replays stored runs only)."""
+    `live` is the viewer's LiveHub on that bus (None: the viewer replays stored runs only);
+    `bus_status() -> None | reason` says whether the bus itself is reachable."""
     app = FastAPI(title="l2s gateway", version="1",
                   description="Submit scenarios and suites, query runs and metrics.")
     app.state.settings, app.state.storage, app.state.metrics = settings, storage, metrics
     app.state.alive, app.state.live, app.state.scenes = alive, live, ui.SceneCache()
+    app.state.bus_status = bus_status
     app.add_exception_handler(RequestValidationError, on_invalid)
     for module in (scenarios, suites, runs, health, ui):   # the order of the OpenAPI paths
         app.include_router(module.router)

@@ -19,6 +19,7 @@ import numpy as np
 
 from l2s.net import messages, wire
 from l2s.net.bus import Bus, env_number, run_keys, run_service, sim_keys
+from l2s.net.peers import StallClock
 from l2s.core.geometry import RoadBounds, reference_path
 from l2s.core.setting import SettingError, needs_goal, parse_setting
 from l2s.planner.config import PlannerConfig
@@ -48,6 +49,8 @@ class PlannerService:
         self.pending: dict[tuple[str, int], dict] = {}
         self.keep: set[str] = set()      # runs whose scene asked for their candidate sets
         self.events: queue.Queue = queue.Queue()
+        self.clock = StallClock()
+        self.warm_up()
         keys = run_keys()
         bus.subscribe(keys["scene"], self._mine(lambda m: self.events.put(("scene", m))), "scene")
         bus.subscribe(keys["observation"], self._mine(lambda m: self.events.put(("obs", _stamp(m)))),
@@ -55,6 +58,16 @@ class PlannerService:
         bus.subscribe(keys["goal"], self._mine(lambda m: self.events.put(("goal", _stamp(m)))),
                       "goal")
         bus.subscribe(keys["result"], lambda _k, m: self.events.put(("done", m)), "result")
+
+    def warm_up(self) -> None:
+        """Plan once before the liveliness token is declared: the first plan of a fresh
+        process loads (or compiles) the numba kernels, which took over the simulator's plan
+        timeout on a busy machine; a planner that is listed must answer in time."""
+        from l2s.planner.scenes import BENCH_GOAL, scene
+
+        problem = scene("straight4")
+        self.planner.plan(problem, "B125")
+        self.planner.plan(problem, "RL1", BENCH_GOAL)
 
     def _mine(self, put):
         def handler(_key, msg):
@@ -124,6 +137,9 @@ class PlannerService:
                     self.bus.forget_publishers(f"l2s/run/{run_id}/")
             except Exception as exc:
                 self.bus.log("worker_error", level="error", error=f"{type(exc).__name__}: {exc}")
+            stalled = self.clock.tick()      # our own stall is not the world model's delay
+            for slot in self.pending.values():
+                slot["deadline"] += stalled
             self._expire()
 
     def _on_observation(self, msg: dict) -> None:
