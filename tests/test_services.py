@@ -217,17 +217,24 @@ def test_planner_killed_mid_run_fails_that_run_and_restart_recovers(stack):
     r = httpx.post(f"{stack.url}/suites", json={"settings": ["B800"], "suite": "test", "n": 16,
                                                 "seed": 3}, timeout=30)
     suite_id = r.json()["suite_id"]
-    deadline = time.time() + 60
-    while time.time() < deadline:
-        running = httpx.get(f"{stack.url}/runs", params={"suite_id": suite_id,
-                                                         "status": "running"}).json()
-        if running:
-            break
-        time.sleep(0.05)
-    assert running, "no run got going"
-    killed_at = time.time()
-    stack.kill("plan0", signal.SIGKILL)
-    victim = wait_run(stack.url, running[0]["id"], timeout=30)
+    # the victim is the run whose plans are arriving, early in its drive (a run the simulator
+    # accepted but has not begun waits for a planner instead: test_drills.py)
+    planned: list[str] = []
+
+    def on_plan(_key, msg):
+        if 2 <= int(msg["cycle"]) <= 20:
+            planned.append(str(msg["run_id"]))
+
+    bus = Bus("tester", BusSettings(connect=[f"tcp/127.0.0.1:{stack.zenoh_port}"]), replica="t1")
+    try:
+        bus.subscribe(run_keys()["plan"], on_plan, "plan")
+        until(lambda: planned, timeout=60, what="a run in flight")
+        killed_at = time.time()
+        stack.kill("plan0", signal.SIGKILL)
+        in_flight = planned[-1]
+    finally:
+        bus.close()
+    victim = wait_run(stack.url, in_flight, timeout=30)
     assert victim["status"] == "failed" and "planner" in victim["reason"]
     # L2S_PLAN_TIMEOUT (3 s) of the simulator's own running time: more wall time when loaded
     assert victim["finished_at"] - killed_at < 15.0

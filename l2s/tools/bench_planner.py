@@ -30,7 +30,7 @@ from l2s.core.results import write_json
 from l2s.planner.buffers import threading_layer
 from l2s.tools.busy import Busy, load_average, ratio
 
-SETTINGS = ("B800", "B125", "RL", "RL1", "RL2", "RL3")
+SETTINGS = ("B800", "B125", "RL", "RL1", "RL2", "RL3", "RLA")
 # Frenetix 0.4.0 on a 2-core machine, the reference docs/planner.md compares with ("Measured")
 FRENETIX_MS = {"800": [48.0, 113.0], "125": [7.0, 15.0]}
 
