@@ -24,7 +24,7 @@ from l2s.sim.commonroad_verdict import commonroad_fields
 from l2s.sim.episode import Episode, EpisodeConfig
 from l2s.sim.metrics import REFUSED, aggregate
 from l2s.sim.scenario import Scenario, ScenarioError
-from l2s.core.results import write_json
+from l2s.core.results import read_jsonl, write_json
 
 class GoalProposer(Protocol):
     """What RL settings need: a fresh recurrent state per episode, one goal per cycle."""
@@ -86,15 +86,9 @@ def evaluate(scenarios: Iterable[Callable[[], Scenario]] | list[Scenario], confi
     key = config_key(config.setting, source, config, proposer_id)
     done: dict[str, dict] = {}
     jsonl = f"{json_path}.episodes.jsonl" if json_path else None
-    if jsonl and os.path.exists(jsonl):
-        with open(jsonl) as fh:
-            for line in fh:
-                try:
-                    row = json.loads(line)
-                except json.JSONDecodeError:
-                    continue      # a line cut by an interrupted run
-                if row.get("key") == key:
-                    done[row["scenario_key"]] = row["summary"]
+    for row in read_jsonl(jsonl):
+        if row.get("key") == key:
+            done[row["scenario_key"]] = row["summary"]
     items = list(scenarios)
     details: list[dict] = []
     planner_configs: dict[str, dict] = {}     # what the episodes really planned with

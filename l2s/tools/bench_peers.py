@@ -27,7 +27,7 @@ import time
 
 import numpy as np
 
-from l2s.core.results import write_json
+from l2s.core.results import read_jsonl, write_json
 
 DEFAULT_SETTINGS = ("B800", "RL2", "RLA")
 
@@ -264,15 +264,7 @@ def run(files: list[str], settings: list[str], peer_name: str = "reactive",
     config_dicts = {s: EpisodeConfig(setting=s, replan_steps=replan_steps).validate()
                     for s in settings}
     jsonl = f"{json_path}.rows.jsonl" if json_path else None
-    done: dict[str, dict] = {}
-    if jsonl and os.path.exists(jsonl):
-        with open(jsonl) as fh:
-            for line in fh:
-                try:
-                    rec = json.loads(line)
-                except json.JSONDecodeError:
-                    continue      # a line cut by an interrupted run
-                done[rec["key"]] = rec["row"]
+    done: dict[str, dict] = {rec["key"]: rec["row"] for rec in read_jsonl(jsonl)}
     load_start = os.getloadavg()
     t_start = time.time()
     warm_up(settings, proposers)
