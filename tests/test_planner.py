@@ -258,3 +258,21 @@ def test_an_adaptive_run_that_finds_nothing_falls_back_to_uniform():
     res = Planner().plan(prob, "RLA", goal=[0.0, 14.0, 1.5])
     assert res.stats.layer == 3 and res.stats.candidates == 343
     assert res.stats.fallback in ("uniform", "brake")
+
+
+@pytest.mark.parametrize("setting, marked", [("B125", False), ("RL2", True), ("RLA", True)])
+def test_the_viewers_candidate_message_marks_the_proposal_in_both_rl_kinds(setting, marked):
+    from l2s.net import messages, wire
+    from services.planner.service import candidate_message
+
+    goal = np.array([0.0, 10.0, 1.5]) if marked else None
+    result = Planner().plan(problem(), setting, goal=goal, keep_candidates=True)
+    msg = messages.read_candidates(wire.decode(candidate_message("r", 0, "plan0", setting, result)))
+    assert ("proposal" in msg) == marked
+    if marked:                   # the marked row is the agent's proposal itself
+        assert np.allclose(result.goals[msg["proposal"]], goal)
+        assert len(msg["xy"]) == len(result.goals)
+    chosen = messages.candidate_metres(msg, "chosen")   # 7 poses: every 5th and the last
+    assert chosen.shape == (7, 2)
+    assert np.allclose(chosen[-1], (result.trajectory["x"][-1], result.trajectory["y"][-1]),
+                       atol=0.1)

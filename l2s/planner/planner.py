@@ -88,6 +88,16 @@ class Evaluation:
             cost=np.concatenate([p.cost for p in parts]))
 
 
+# what a viewer draws of a trajectory: every 5th of the 31 poses and the last (7 poses, 0.5 s
+# apart; the quintic polynomials are smooth at that spacing)
+VIEW_STRIDE = 5
+
+
+def view_steps(n_steps: int, stride: int = VIEW_STRIDE) -> list[int]:
+    """The step indices a downsampled drawing keeps: every `stride`-th and the last."""
+    return sorted(set(range(0, n_steps, max(int(stride), 1))) | {n_steps - 1})
+
+
 @dataclass
 class PlanResult:
     trajectory: dict[str, np.ndarray]
@@ -96,15 +106,15 @@ class PlanResult:
     classes: np.ndarray
     candidate_xy: tuple[np.ndarray, np.ndarray] | None = None
 
-    def candidate_poses(self, stride: int = 5) -> np.ndarray:
+    def candidate_poses(self, stride: int = VIEW_STRIDE) -> np.ndarray:
         """The kept candidates (plan(keep_candidates=True)) as (N, P, 2) x, y of every
-        `stride`-th step and the last one: what a viewer draws, at a fraction of the size
-        (5: 7 of 31 poses, 0.5 s apart; the polynomials are smooth at that spacing)."""
+        `stride`-th step and the last one: what a viewer draws, at a fraction of the size."""
         if self.candidate_xy is None:
             raise ValueError("plan(..., keep_candidates=True) keeps the candidates")
         xs, ys = self.candidate_xy
-        steps = sorted(set(range(0, xs.shape[1], max(int(stride), 1))) | {xs.shape[1] - 1})
+        steps = view_steps(xs.shape[1], stride)
         return np.stack([xs[:, steps], ys[:, steps]], axis=-1)
+
 
 
 class Planner:

@@ -24,12 +24,11 @@ from l2s.core.geometry import RoadBounds, reference_path
 from l2s.core.setting import SettingError, needs_goal, parse_setting
 from l2s.planner.config import PlannerConfig
 from l2s.planner.footprint import footprint_trajectory
-from l2s.planner.planner import Planner
+from l2s.planner.planner import Planner, view_steps
 from l2s.planner.problem import FrenetState, Obstacles, PlanningProblem
 
 GOAL_TIMEOUT = 1.5          # s; L2S_GOAL_TIMEOUT overrides
 SCENE_CACHE = 256
-CANDIDATE_STRIDE = 5       # every 5th of the 31 poses (and the last) of each candidate
 TRAJ_KEYS = ("t", "s", "s_dot", "s_ddot", "d", "d_dot", "d_ddot", "x", "y", "psi", "v", "a",
              "kappa")
 
@@ -222,12 +221,15 @@ def candidate_message(run_id: str, cycle: int, planner: str, setting: str, resul
     candidates are; a KS run plans the rear axle, so its plan is moved the same way)."""
     traj = result.trajectory if vehicle is None else footprint_trajectory(result.trajectory,
                                                                           vehicle)
-    chosen = np.stack([traj["x"], traj["y"]], axis=-1)[::CANDIDATE_STRIDE]
-    proposal = 0 if parse_setting(setting).kind == "neighbourhood" else None
+    steps = view_steps(len(traj["x"]))
+    chosen = np.stack([traj["x"][steps], traj["y"][steps]], axis=-1)
+    # row 0 is the agent's proposal in both RL kinds (the neighbourhood's zero offset, and
+    # the adaptive setting's first layer, the proposal alone)
+    proposal = 0 if parse_setting(setting).needs_goal else None
     return messages.candidates(
         run_id=run_id, cycle=cycle, planner=planner, setting=setting,
         origin=(float(traj["x"][0]), float(traj["y"][0])),
-        xy=result.candidate_poses(CANDIDATE_STRIDE), classes=result.classes, chosen=chosen,
+        xy=result.candidate_poses(), classes=result.classes, chosen=chosen,
         proposal=proposal, fallback=result.stats.fallback)
 
 
