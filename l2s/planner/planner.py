@@ -15,7 +15,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from l2s.core.action import validate_goal
 from l2s.core.outcomes import CANDIDATE_CLASSES, FEASIBLE, OBSTACLE
 from l2s.core.setting import parse_setting
 from l2s.planner import checks
@@ -27,8 +26,8 @@ from l2s.planner.cost import TERMS, cost_terms, total_cost
 from l2s.planner.footprint import footprint_trajectory, to_footprint_centres
 from l2s.planner.generation import generate, time_grid, trajectory
 from l2s.planner.problem import PlanningProblem
-from l2s.planner.sampling import (adaptive_layer_goals, clamp_proposal_speed, sample_goals,
-                                  uniform_goals)
+from l2s.planner.sampling import (adaptive_layer_goals, clamp_proposal_speed, required_proposal,
+                                  sample_goals, uniform_goals)
 
 
 @dataclass
@@ -176,9 +175,7 @@ class Planner:
         time while nothing evaluated so far is feasible (each goal evaluated once). Returns
         everything evaluated, the choice (None: no ring had a feasible candidate) and the
         layer reached."""
-        g = validate_goal(goal) if goal is not None else None
-        if g is None:
-            sample_goals(setting, None)           # the setting's own error
+        g = required_proposal(setting, goal)
         parts: list[Evaluation] = []
         chosen, traj, layer = None, None, 0
         for layer in range(parse_setting(setting).size + 1):

@@ -104,13 +104,18 @@ def sample_goals(name: str, goal=None, rng: np.random.Generator | None = None) -
     if setting.kind == "random":
         rng = rng if rng is not None else np.random.default_rng(0)
         return (ACTION_LOW + rng.random(3) * (ACTION_HIGH - ACTION_LOW))[None, :]
-    if goal is None:
-        raise SettingError(f"setting {name!r} needs a goal proposal g = (d, s_dot, tau)")
-    g = validate_goal(goal)
+    g = required_proposal(name, goal)
     if setting.kind == "adaptive":      # every goal it may reach, ring by ring (the planner
         # evaluates them one ring at a time: Planner.plan)
         return np.concatenate([adaptive_layer_goals(g, j) for j in range(setting.size + 1)])
     return np.clip(g + neighbourhood_offsets(setting.size), ACTION_LOW, ACTION_HIGH)
+
+
+def required_proposal(name: str, goal) -> np.ndarray:
+    """The agent's goal for a setting that plans around one, validated; SettingError if absent."""
+    if goal is None:
+        raise SettingError(f"setting {name!r} needs a goal proposal g = (d, s_dot, tau)")
+    return validate_goal(goal)
 
 
 def adaptive_layer_goals(goal: np.ndarray, layer: int) -> np.ndarray:
