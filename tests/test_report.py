@@ -96,7 +96,8 @@ def test_every_number_on_the_page_is_the_jsons(inputs, made):
     seen = {(src, key) for src, key, *_ in cells}
     for s in SETTINGS:
         for key in ("success_rate", "success_rate_no_fallback", "collision_rate",
-                    "outcome_shares.feasible", "runtime_ms.median", "samples_per_cycle"):
+                    "outcome_shares.feasible", "runtime_ms.median", "samples_per_cycle",
+                    "run.loadavg_start", "run.loadavg_end"):
             assert (f"eval_{s}.json", key) in seen, (s, key)
     assert ("pool_B125.json", "commonroad.cr_success_rate") in seen
     assert ("bench_planner.json", "scenes.straight4.B800.median_ms") in seen
@@ -153,3 +154,12 @@ def test_bad_input_is_one_line_naming_the_option(tmp_path, capsys):
     (tmp_path / "broken.json").write_text("{")
     assert main(["report", "--from", str(tmp_path), "--out", str(tmp_path / "o")]) == 2
     assert "broken.json" in capsys.readouterr().err
+
+
+def test_an_eval_written_before_loads_were_recorded_gets_empty_load_cells():
+    doc = {"run": {"source": "suite:test:3:0"}}
+    inp = R.Inputs()
+    inp.files[id(doc)] = "eval_B800.json"
+    assert R.cell(inp, doc, "run.loadavg_start", "load", optional=True) == "<td>&ndash;</td>"
+    doc["run"]["loadavg_start"] = [3.25, 2.0, 1.0]
+    assert ">3.2</td>" in R.cell(inp, doc, "run.loadavg_start", "load", optional=True)

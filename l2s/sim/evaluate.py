@@ -73,6 +73,14 @@ def refused_row(name: str, setting: str, exc: ScenarioError) -> dict:
             "reason": reason, "refusal": refusal.split(" (")[0][:120]}
 
 
+def _loadavg() -> list[float] | None:
+    """The 1-, 5- and 15-minute load averages (None where the platform has none)."""
+    try:
+        return [round(v, 2) for v in os.getloadavg()]
+    except OSError:
+        return None
+
+
 def evaluate(scenarios: Iterable[Callable[[], Scenario]] | list[Scenario], config: EpisodeConfig,
              source: str, json_path: str | None = None, proposer: GoalProposer | None = None,
              proposer_id: str = "", progress: bool = True, total: int | None = None,
@@ -93,6 +101,7 @@ def evaluate(scenarios: Iterable[Callable[[], Scenario]] | list[Scenario], confi
     details: list[dict] = []
     planner_configs: dict[str, dict] = {}     # what the episodes really planned with
     t0 = time.time()
+    load_start = _loadavg()
     bar = tqdm(total=total or len(items), desc=f"eval {config.setting}", file=sys.stderr,
                disable=not progress, unit="ep")
     if jsonl:     # the episode log sits beside the JSON, whose folder may not exist yet
@@ -132,7 +141,10 @@ def evaluate(scenarios: Iterable[Callable[[], Scenario]] | list[Scenario], confi
     result["run"] = {"source": source, "key": key, "wall_s": round(time.time() - t0, 2),
                      "config": asdict(config), "proposer": proposer_id,
                      "planner_configs": list(planner_configs.values()),
-                     "python": sys.version.split()[0], "platform": platform.platform()}
+                     "python": sys.version.split()[0], "platform": platform.platform(),
+                     # the per-cycle runtimes are only an idle figure where these are low
+                     "cpus": os.cpu_count(), "loadavg_start": load_start,
+                     "loadavg_end": _loadavg()}
     if json_path:
         write_json(json_path, result)
     return result

@@ -444,8 +444,14 @@ def _get(doc: dict, key: str):
     return doc
 
 
-def cell(inp: Inputs, doc: dict, key: str, kind: str = "pct") -> str:
-    """A table cell with a value from an input file, naming the file and key it came from."""
+def cell(inp: Inputs, doc: dict, key: str, kind: str = "pct", optional: bool = False) -> str:
+    """A table cell with a value from an input file, naming the file and key it came from
+    (`optional`: a key older files lack gets an empty cell that names nothing)."""
+    if optional:
+        try:
+            _get(doc, key)
+        except (KeyError, TypeError):
+            return "<td>&ndash;</td>"
     value = _get(doc, key)
     text = fmt(value, kind)
     return (f'<td data-src="{html.escape(inp.name(doc))}" data-key="{html.escape(key)}" '
@@ -461,6 +467,8 @@ def fmt(value, kind: str) -> str:
         return f"{value:.3f}"
     if kind == "num":
         return f"{value:.1f}"
+    if kind == "load":               # the 1-minute load average, of a [1, 5, 15] list
+        return "&ndash;" if not value else f"{value[0]:.1f}"
     return html.escape(str(value))
 
 
@@ -530,16 +538,22 @@ def build_html(inp: Inputs, figures: dict, pictures: dict, pool_figs: dict, note
         h.append("<h2>Runtime per planning cycle</h2>")
         h.append(f'<img src="{figures["runtime"]}" alt="runtime per cycle">')
         h.append("<table id=runtime><tr><th>setting</th><th>median [ms]</th><th>mean [ms]</th>"
-                 "<th>p95 [ms]</th><th>paper median [ms]</th><th>paper mean [ms]</th></tr>")
+                 "<th>p95 [ms]</th><th>paper median [ms]</th><th>paper mean [ms]</th>"
+                 "<th>load avg at start</th><th>at end</th></tr>")
         for s, doc in e.items():
             pm = PAPER_RUNTIME.get(s, (None, None))
             h.append(f"<tr data-setting={s}><td>{s}</td>" + cell(inp, doc, "runtime_ms.median",
                                                                    "ms")
                      + cell(inp, doc, "runtime_ms.mean", "ms") + cell(inp, doc, "runtime_ms.p95",
                                                                       "ms")
-                     + paper(pm[0], "ms") + paper(pm[1], "ms") + "</tr>")
+                     + paper(pm[0], "ms") + paper(pm[1], "ms")
+                     + cell(inp, doc, "run.loadavg_start", "load", optional=True)
+                     + cell(inp, doc, "run.loadavg_end", "load", optional=True) + "</tr>")
         h.append(f"</table><p class=muted>The paper's world model adds {PAPER_WORLD_MODEL_MS} ms "
-                 "per cycle, not in these times (nor is l2s's).</p>")
+                 "per cycle, not in these times (nor is l2s's). The load averages (1 minute, "
+                 "as `l2s eval` recorded them; &ndash;: not recorded) say whether a time is an "
+                 "idle figure: on a machine with other work, compare settings within one "
+                 "eval, or use the planner bench below.</p>")
     if inp.bench:
         h.append("<h2>Planner bench (fixed scenes)</h2><table id=bench><tr><th>scene</th>"
                  "<th>setting</th><th>candidates</th><th>feasible</th><th>median [ms]</th>"
