@@ -201,9 +201,13 @@ def test_world_model_service_refuses_a_misshapen_observation_alone():
         def __getattr__(self, _name):
             return lambda *a, **k: None
 
-    svc = WorldModelService(QuietBus(), DEFAULT_CHECKPOINT, "cpu")
+    class LiveSim:
+        alive = staticmethod(lambda _service: ["s0"])
+
+    svc = WorldModelService(QuietBus(), DEFAULT_CHECKPOINT, "cpu", peers=LiveSim())
     good = {k: np.zeros(*FIELDS[k]) for k in OBS_KEYS}
     msg = lambda obs: {"run_id": "r", "cycle": 0, "setting": "RL2", "planner": "p",  # noqa: E731
+                       "simulator": "s0",
                        "is_first": True, "obs": obs}
     with pytest.raises(wire.WireError, match="obstacles has shape"):
         svc.on_observation("k", msg({**good, "obstacles": np.zeros((3, 2))}))

@@ -7,7 +7,10 @@ Settings come from environment variables (one place, documented in docs/services
   L2S_ZENOH_LISTEN   comma-separated endpoints (default none)
   L2S_REPLICA        replica id of this process (default <hostname>-<pid>)
   L2S_LOG_LEVEL      debug | info (default) | warning | error
-Multicast scouting is always off: peers are found through the explicit endpoints.
+  L2S_ZENOH_USER     user name on an authenticated bus (docs/security.md; default none)
+  L2S_ZENOH_PASSWORD_FILE  a file holding that user's password (or L2S_ZENOH_PASSWORD itself)
+Multicast scouting is always off: peers are found through the explicit endpoints. The
+password is never logged nor shown in a settings' repr.
 """
 from __future__ import annotations
 
@@ -21,6 +24,7 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Callable
 
 import zenoh
@@ -58,10 +62,13 @@ def startup_failed(service: str, exc: BaseException, bus: "Bus | None" = None) -
     (its Zenoh session closed first, or the process would hang at exit)."""
     error = f"{type(exc).__name__}: {exc}"
     if isinstance(exc, zenoh.ZError):
+        user = os.environ.get("L2S_ZENOH_USER", "").strip()
         error = (f"cannot open a Zenoh session (L2S_ZENOH_MODE="
                  f"{os.environ.get('L2S_ZENOH_MODE', 'client')!r}, L2S_ZENOH_CONNECT="
-                 f"{os.environ.get('L2S_ZENOH_CONNECT', 'tcp/127.0.0.1:7447')!r}): "
-                 f"{str(exc).split(' at /')[0]}")
+                 f"{os.environ.get('L2S_ZENOH_CONNECT', 'tcp/127.0.0.1:7447')!r}"
+                 + (f", L2S_ZENOH_USER={user!r}: a router that refuses these credentials "
+                    "looks the same as no router" if user else "")
+                 + f"): {str(exc).split(' at /')[0]}")
     replica = bus.replica if bus is not None else os.environ.get("L2S_REPLICA", "-")
     Logger(service, replica)("startup_failed", level="error", error=error)
     if bus is not None:
@@ -74,6 +81,8 @@ class BusSettings:
     mode: str = "client"
     connect: list[str] = field(default_factory=lambda: ["tcp/127.0.0.1:7447"])
     listen: list[str] = field(default_factory=list)
+    user: str | None = None
+    password: str | None = field(default=None, repr=False)
 
     @staticmethod
     def from_env() -> "BusSettings":
@@ -81,9 +90,11 @@ class BusSettings:
         if mode not in ("client", "peer", "router"):
             raise SettingError(f"L2S_ZENOH_MODE={mode!r}: must be client, peer or router")
         split = lambda v: [e.strip() for e in v.split(",") if e.strip()]  # noqa: E731
+        user, password = credentials_from_env()
         return BusSettings(mode=mode,
                            connect=split(os.environ.get("L2S_ZENOH_CONNECT", "tcp/127.0.0.1:7447")),
-                           listen=split(os.environ.get("L2S_ZENOH_LISTEN", "")))
+                           listen=split(os.environ.get("L2S_ZENOH_LISTEN", "")),
+                           user=user, password=password)
 
     def config(self) -> zenoh.Config:
         c = zenoh.Config()
@@ -93,12 +104,45 @@ class BusSettings:
             c.insert_json5("connect/endpoints", json.dumps(self.connect))
         if self.listen:
             c.insert_json5("listen/endpoints", json.dumps(self.listen))
+        if self.user:
+            c.insert_json5("transport/auth/usrpwd",
+                           json.dumps({"user": self.user, "password": self.password or ""}))
         return c
 
 
-def open_router(listen: list[str]) -> zenoh.Session:
-    """A Python session in router mode: the local stack's hub (no router binary on PyPI)."""
-    return zenoh.open(BusSettings(mode="router", connect=[], listen=listen).config())
+def credentials_from_env() -> tuple[str | None, str | None]:
+    """(user, password) from L2S_ZENOH_USER and L2S_ZENOH_PASSWORD_FILE / L2S_ZENOH_PASSWORD;
+    (None, None) when no user is set (an open bus)."""
+    user = os.environ.get("L2S_ZENOH_USER", "").strip()
+    path = os.environ.get("L2S_ZENOH_PASSWORD_FILE", "").strip()
+    password = os.environ.get("L2S_ZENOH_PASSWORD", "")
+    if not user:
+        if path or password:
+            raise SettingError("L2S_ZENOH_PASSWORD(_FILE) is set but L2S_ZENOH_USER is not")
+        return None, None
+    if path:
+        try:
+            password = Path(path).read_text().strip()
+        except OSError as exc:
+            raise SettingError(f"L2S_ZENOH_PASSWORD_FILE={path!r}: cannot read it "
+                               f"({exc.strerror})") from None
+    if not password:
+        raise SettingError(f"L2S_ZENOH_USER={user!r}: no password (set "
+                           "L2S_ZENOH_PASSWORD_FILE or L2S_ZENOH_PASSWORD)")
+    return user, password
+
+
+def open_router(listen: list[str], users: list | None = None,
+                dictionary_file: str | None = None) -> zenoh.Session:
+    """A Python session in router mode: the local stack's hub (no router binary on PyPI).
+    With `users` (l2s.net.acl.User) the router authenticates every session against
+    `dictionary_file` and enforces the role table's access control (l2s/net/acl.py)."""
+    if not users:
+        return zenoh.open(BusSettings(mode="router", connect=[], listen=listen).config())
+    from l2s.net.acl import router_config
+
+    return zenoh.open(zenoh.Config.from_json5(json.dumps(
+        router_config(users, listen, dictionary_file))))
 
 
 def run_service(service: str, build: Callable[["Bus"], object],
@@ -156,7 +200,8 @@ class Bus:
         self._closed = False
         self.stop = threading.Event()
         self.token = None
-        self.log("started", mode=self.settings.mode, connect=self.settings.connect)
+        self.log("started", mode=self.settings.mode, connect=self.settings.connect,
+                 user=self.settings.user)
 
     def announce(self) -> None:
         """Declare the liveliness token: only once the service is subscribed and ready (a
@@ -189,13 +234,18 @@ class Bus:
         self._declared.append(self.session.declare_subscriber(key, on_sample))
 
     def queryable(self, key: str, handler: Callable[[str, dict | None], bytes]) -> None:
-        """handler(key, decoded payload or None) -> reply bytes; errors become error replies."""
+        """handler(key, decoded payload or None) -> reply bytes; errors become error replies.
+        A reply to a wildcard query (`l2s/sim/*/results`) carries this queryable's own key,
+        which names the replica: the router's access control lets a replica answer only under
+        its own keys, so the querier knows who answered (l2s/net/acl.py)."""
+        concrete = "*" not in key
+
         def on_query(query):
             key_expr = str(query.key_expr)
             try:
                 payload = query.payload.to_bytes() if query.payload is not None else b""
                 msg = wire.decode(payload) if payload else None
-                query.reply(query.key_expr, handler(key_expr, msg))
+                query.reply(key if concrete else query.key_expr, handler(key_expr, msg))
             except wire.WireError as exc:
                 self.log("dropped_query", level="warning", key=key_expr, reason=str(exc))
                 query.reply_err(str(exc).encode())
@@ -223,15 +273,17 @@ class Bus:
         for k in [k for k in self._publishers if k.startswith(prefix)]:
             self._publishers.pop(k).undeclare()
 
-    def query(self, key: str, payload: bytes | None = None, timeout: float = 2.0) -> list[bytes]:
-        """Replies' payloads (errors skipped, logged). No consolidation: a wildcard query
-        (the gateway polling `l2s/sim/*/results`) needs every replica's reply, and Zenoh's
-        default keeps one reply per key expression."""
+    def query(self, key: str, payload: bytes | None = None, timeout: float = 2.0,
+              keyed: bool = False) -> list:
+        """Replies' payloads (errors skipped, logged); `keyed`: (reply key, payload) pairs.
+        No consolidation: a wildcard query (the gateway polling `l2s/sim/*/results`) needs
+        every replica's reply, and Zenoh's default keeps one reply per key expression."""
         out = []
         for rep in self.session.get(key, payload=payload, timeout=timeout,
                                     consolidation=zenoh.ConsolidationMode.NONE):
             if rep.ok is not None:
-                out.append(rep.ok.payload.to_bytes())
+                data = rep.ok.payload.to_bytes()
+                out.append((str(rep.ok.key_expr), data) if keyed else data)
             else:
                 self.log("query_reply_error", level="warning", key=key,
                          error=rep.err.payload.to_bytes().decode(errors="replace"))

@@ -3,11 +3,19 @@
 `l2s up` (the README's `make up`) runs it until Ctrl-C; the integration tests use the same
 class to start, kill and restart services. Everything binds to 127.0.0.1; each child gets its
 settings through environment variables and logs to its own file under `log_dir`.
+
+`secure=True` (`l2s up --secure`): the router authenticates every session (user/password, one
+user per replica, fresh passwords per start, files readable by the owner only) and enforces
+the role table's access control (l2s/net/acl.py); the services then run in client mode, since
+direct peer links would bypass the router. docs/security.md.
 """
 from __future__ import annotations
 
 import json
 import os
+import secrets
+import shutil
+import tempfile
 import signal
 import socket
 import subprocess
@@ -17,6 +25,7 @@ import urllib.request
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from l2s.net import acl
 from l2s.net.bus import open_router
 
 SERVICES = ("simulator", "planner", "world_model", "gateway")
@@ -64,11 +73,30 @@ class Stack:
     api_token: str | None = None
     zenoh_mode: str = "peer"     # peers find each other through the router and connect directly
     extra_env: dict = field(default_factory=dict)
+    secure: bool = False         # authenticated, access-controlled bus (clients only)
+    tools: int = 1               # secure: read-only `tool` users tool0.. for the user's own sessions
 
     def __post_init__(self):
         self.router = None
         self.procs: dict[str, subprocess.Popen] = {}
         Path(self.log_dir).mkdir(parents=True, exist_ok=True)
+        self.users: dict[str, acl.User] = {}
+        self.bus_dir: Path | None = None
+        if self.secure:
+            self.zenoh_mode = "client"
+            names = self.replicas() + [("tool", f"tool{i}") for i in range(self.tools)]
+            self.users = {r: acl.User(r, s, r, secrets.token_urlsafe(24)) for s, r in names}
+
+    def credentials(self, name: str) -> tuple[str, str]:
+        """(user, password) of one of a secure stack's users (a replica id or tool0..)."""
+        u = self.users[name]
+        return u.name, u.password
+
+    def _write_bus_config(self) -> None:
+        if self.bus_dir is None:
+            self.bus_dir = Path(tempfile.mkdtemp(prefix="l2s-bus-"))
+            acl.write_bus_config(self.bus_dir, list(self.users.values()),
+                                 [f"tcp/127.0.0.1:{self.zenoh_port}"])
 
     @property
     def url(self) -> str:
@@ -85,6 +113,11 @@ class Stack:
             "L2S_PLANNER_THREADS": "1",
             "L2S_TORCH_THREADS": "1", "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1",
         })
+        for k in ("L2S_ZENOH_USER", "L2S_ZENOH_PASSWORD", "L2S_ZENOH_PASSWORD_FILE"):
+            env.pop(k, None)
+        if self.secure:
+            env["L2S_ZENOH_USER"] = replica
+            env["L2S_ZENOH_PASSWORD_FILE"] = str(self.bus_dir / f"{replica}.password")
         if self.checkpoint is not None:
             env["L2S_CHECKPOINT"] = self.checkpoint
         if self.api_token:
@@ -113,7 +146,13 @@ class Stack:
     def start_router(self) -> None:
         """The Zenoh router, in this process (also to bring it back after `stop_router`)."""
         if self.router is None:
-            self.router = open_router([f"tcp/127.0.0.1:{self.zenoh_port}"])
+            if self.secure:
+                self._write_bus_config()
+                self.router = open_router([f"tcp/127.0.0.1:{self.zenoh_port}"],
+                                          list(self.users.values()),
+                                          str(self.bus_dir / "users.txt"))
+            else:
+                self.router = open_router([f"tcp/127.0.0.1:{self.zenoh_port}"])
 
     def stop_router(self) -> None:
         """A router outage (drills, the soak): the services must notice and recover."""
@@ -179,6 +218,9 @@ class Stack:
                 proc.kill()
                 proc.wait()
         self.stop_router()
+        if self.bus_dir is not None:
+            shutil.rmtree(self.bus_dir, ignore_errors=True)
+            self.bus_dir = None
 
 
 def run_until_interrupted(stack: Stack) -> int:

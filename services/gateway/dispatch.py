@@ -6,6 +6,8 @@ busy replica is skipped, a rejection marks the run failed with the simulator's r
 whose simulator disappears for STALE_S seconds is queued again (the simulator deduplicates
 by run id if it was only slow). Collection: simulators' result outboxes are pulled and
 acknowledged only after the result is stored, so nothing is lost across gateway restarts.
+A result is stored only from the simulator the run was dispatched to, in an outbox answered
+under that simulator's own key (which the secure bus's access control binds to its user).
 """
 from __future__ import annotations
 
@@ -89,24 +91,41 @@ class Dispatcher:
                 self.metrics.runs.labels(outcome="rejected").inc()
 
     def collect(self) -> None:
-        for payload in self.bus.query(sim_keys("*")["results"], timeout=2.0):
+        owners = None
+        for key, payload in self.bus.query(sim_keys("*")["results"], timeout=2.0, keyed=True):
             try:
                 msg = messages.read_results(wire.decode(payload, "results"))
             except wire.WireError as exc:
                 self.bus.log("dropped_results", level="warning", reason=str(exc))
                 continue
-            self.held[str(msg.get("simulator"))] = {str(i) for i in msg.get("held", [])}
+            sim = str(msg.get("simulator"))
+            if key != sim_keys(sim)["results"]:     # on a secure bus only sim may answer there
+                self.bus.log("results_refused", level="warning", key=key, simulator=sim,
+                             reason="the outbox names another simulator than its key")
+                continue
+            self.held[sim] = {str(i) for i in msg.get("held", [])}
+            if owners is None:
+                owners = {r["id"]: r["simulator"] for r in self.storage.running()}
             stored = []
             for body in msg.get("results", []):
+                run_id = str(body.get("run_id"))
+                if str(body.get("simulator")) != sim or sim not in (owners.get(run_id),
+                                                                    self.sticky.get(run_id)):
+                    # only the simulator the run was dispatched to may end it; acked, so a
+                    # stale or forged result does not come back every poll
+                    self.bus.log("result_refused", level="warning", run_id=run_id,
+                                 simulator=sim, dispatched_to=owners.get(run_id))
+                    stored.append(run_id)
+                    continue
                 try:
                     if self.storage.store_result(body):
                         self.metrics.observe_result(body)
                 except Exception as exc:   # one bad result must not block the rest: log, ack
                     self.bus.log("result_unstorable", level="error", run_id=body.get("run_id"),
                                  error=f"{type(exc).__name__}: {exc}")
-                stored.append(str(body.get("run_id")))
+                stored.append(run_id)
             if stored:
-                self.bus.query(sim_keys(str(msg["simulator"]))["ack"],
+                self.bus.query(sim_keys(sim)["ack"],
                                messages.ack(run_ids=stored), timeout=2.0)
 
     def requeue_stale(self) -> None:

@@ -5,6 +5,10 @@ to MAX_BATCH) in one call, so latency at low load stays that of batch 1 and thro
 with load. The recurrent state of each run lives here (BatchProposer) and is dropped when the
 run's result is published. Device: $L2S_DEVICE (cpu | cuda; default cuda when present);
 checkpoint: $L2S_CHECKPOINT (default: the shipped one, found from the package).
+
+State is kept only for runs whose observations name a live simulator, and for at most
+$L2S_WM_MAX_RUNS runs (default 1024; the least recently observed is dropped beyond), so
+forged run ids cannot grow the process without bound.
 """
 from __future__ import annotations
 
@@ -19,11 +23,13 @@ from l2s.core.observation_spec import OBS_KEYS
 from l2s.core.setting import needs_goal
 from l2s.net import messages
 from l2s.net.bus import Bus, env_number, run_keys, run_service
+from l2s.net.peers import PeerView
 from l2s.world_model.checkpoints import DEFAULT_CHECKPOINT
 from l2s.world_model.device import set_torch_threads
 from l2s.world_model.inference import BatchProposer
 
 MAX_BATCH = 64
+MAX_RUNS = 1024
 
 
 class _RecentSet:
@@ -44,8 +50,13 @@ class _RecentSet:
 
 
 class WorldModelService:
-    def __init__(self, bus: Bus, checkpoint: str, device: str | None = None):
+    def __init__(self, bus: Bus, checkpoint: str, device: str | None = None,
+                 peers: PeerView | None = None, max_runs: int | None = None):
         self.bus = bus
+        self.peers = peers or PeerView(bus, ("simulator",))
+        self.max_runs = max_runs or env_number("L2S_WM_MAX_RUNS", MAX_RUNS, int, minimum=1)
+        self.live: collections.OrderedDict = collections.OrderedDict()   # run ids with state
+        self.refused: set = set()         # simulators named by refused observations (logged once)
         self.proposer = BatchProposer(checkpoint, device)
         self.proposer.warm_up()
         self.queue: queue.Queue = queue.Queue()
@@ -60,6 +71,13 @@ class WorldModelService:
     def on_observation(self, _key, msg: dict) -> None:
         # one malformed observation must not fail a whole batch: refused here, alone
         messages.read_observation_features(msg, self.obs_shapes)
+        sim = str(msg.get("simulator"))
+        if sim not in self.peers.alive("simulator"):
+            if sim not in self.refused and len(self.refused) < 64:
+                self.refused.add(sim)
+                self.bus.log("observation_refused", level="warning", simulator=sim,
+                             run_id=str(msg["run_id"]), reason="not a live simulator")
+            return
         if needs_goal(str(msg["setting"])) and str(msg["run_id"]) not in self.finished:
             msg["_received"] = time.time()
             self.queue.put(("obs", msg))
@@ -86,6 +104,7 @@ class WorldModelService:
                                  error=f"{type(exc).__name__}: {exc}")
             for run_id in done:          # after the batch, so no late observation revives it
                 self.proposer.drop(run_id)
+                self.live.pop(run_id, None)
                 self.finished.add(run_id)
                 self.bus.forget_publishers(f"l2s/run/{run_id}/")
 
@@ -95,6 +114,14 @@ class WorldModelService:
                                       [{k: np.asarray(m["obs"][k]) for k in OBS_KEYS} for m in batch],
                                       [bool(m["is_first"]) for m in batch])
         ms = (time.perf_counter() - t0) * 1e3
+        for msg in batch:
+            self.live[str(msg["run_id"])] = None
+            self.live.move_to_end(str(msg["run_id"]))
+        while len(self.live) > self.max_runs:
+            old, _ = self.live.popitem(last=False)
+            self.proposer.drop(old)
+            self.bus.log("run_state_dropped", level="warning", run_id=old,
+                         reason=f"more than L2S_WM_MAX_RUNS={self.max_runs} live runs")
         for msg, goal in zip(batch, goals):
             self.bus.publish(run_keys(str(msg["run_id"]))["goal"], messages.goal(
                 run_id=msg["run_id"], cycle=msg["cycle"], planner=msg["planner"], goal=goal,
