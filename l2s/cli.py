@@ -64,7 +64,8 @@ def cmd_bench(args) -> int:
     if args.what == "stack":
         from l2s.tools import bench_stack
 
-        bench_stack.main(args.json, args.setting, args.n, args.checkpoint, busy=args.busy)
+        bench_stack.main(args.json, args.setting, args.n, args.checkpoint, busy=args.busy,
+                         secure=args.secure)
         return 0
     if args.what == "soak":
         from l2s.tools import bench_soak
@@ -308,8 +309,26 @@ def cmd_up(args) -> int:
               "(RL settings will fail clearly)", file=sys.stderr)
     stack = Stack(zenoh_port=args.zenoh_port, http_port=args.port, db_path=args.db,
                   log_dir=args.logs, simulators=args.simulators, planners=args.planners,
-                  world_model=has_wm, checkpoint=args.checkpoint)
+                  world_model=has_wm, checkpoint=args.checkpoint,
+                  secure=args.secure)
     return run_until_interrupted(stack)
+
+
+def cmd_bus_config(args) -> int:
+    """Write a secure bus's router config, its user table and one password file per role,
+    for a router and services that run elsewhere (compose, Kubernetes: docs/security.md)."""
+    import secrets
+
+    from l2s.net import acl
+
+    roles = args.roles.split(",")
+    for role in roles:
+        if role not in acl.ROLES:
+            raise CliError(f"--roles: {role!r} is not one of {', '.join(acl.ROLES)}")
+    users = [acl.User(role, role, "*", secrets.token_urlsafe(24)) for role in roles]
+    files = acl.write_bus_config(args.out, users, args.listen.split(","), args.dictionary_path)
+    print(f"wrote {', '.join(sorted(str(f) for f in files.values()))}")
+    return 0
 
 
 def cmd_demo(args) -> int:
@@ -401,6 +420,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--busy", type=int, default=0,
                    help="planner, world-model, stack: also measure with N busy processes "
                         "(started and killed by the bench), idle and busy side by side")
+    b.add_argument("--secure", action="store_true",
+                   help="stack: latency through the authenticated bus beside the open one")
     b.add_argument("--threads", type=int, default=None,
                    help="planner/torch threads of the measured process (default: "
                         "$L2S_PLANNER_THREADS / $L2S_TORCH_THREADS, else 1)")
@@ -471,7 +492,20 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--simulators", type=int, default=1)
     up.add_argument("--planners", type=int, default=1)
     up.add_argument("--checkpoint", default=DEFAULT_CHECKPOINT)
+    up.add_argument("--secure", action="store_true",
+                    help="authenticated, access-controlled bus (docs/security.md)")
     up.set_defaults(func=cmd_up)
+
+    bc = sub.add_parser("bus-config", help="router config, users and passwords of a secure bus")
+    bc.add_argument("--out", required=True, help="folder for router.json5, users.txt and "
+                    "<user>.password (created, owner-only)")
+    bc.add_argument("--listen", default="tcp/0.0.0.0:7447", help="router endpoints, comma-separated")
+    bc.add_argument("--roles", default="simulator,planner,world_model,gateway,tool",
+                    help="one user per role, named after it (any replica)")
+    bc.add_argument("--dictionary-path", default=None, dest="dictionary_path",
+                    help="where users.txt is mounted in the router's container "
+                    "(default: its path here)")
+    bc.set_defaults(func=cmd_bus_config)
 
     rp = sub.add_parser("report", help="the paper's figures and an HTML page from eval/bench JSON")
     rp.add_argument("--from", required=True, dest="src",

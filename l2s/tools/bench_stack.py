@@ -13,6 +13,12 @@
 with N other processes spinning (l2s.tools.busy; paused between), and the busy loop times
 are reported beside the idle ones (`latency_busy_ms`, `busy_over_idle`), with the load
 average before and after.
+
+`l2s bench stack --secure`: the closed-loop latency through the authenticated,
+access-controlled bus (Stack(secure=True): user/password, router ACL, clients through the
+router) beside today's open peer-mode stack, both stacks up at once and the latency runs
+alternated between them (so a load that drifts on a shared machine falls on both alike);
+`latency_runs` each, no suite.
 """
 from __future__ import annotations
 
@@ -167,9 +173,45 @@ def run(setting: str = "RL2", n: int = 300, seed: int = 0, latency_runs: int = 2
     }
 
 
-def main(json_path: str | None, setting: str, n: int, checkpoint: str, busy: int = 0) -> dict:
-    res = run(setting, n, checkpoint=checkpoint, busy=busy,
-              progress=lambda m: print(m, file=sys.stderr, flush=True))
+def secure_vs_open(setting: str = "RL2", seed: int = 0, latency_runs: int = 20,
+                   checkpoint: str = DEFAULT_CHECKPOINT, progress=print) -> dict:
+    """Median / p95 / p99 loop_ms of the open (peer) and the secure (client, ACL) stack."""
+    tmp = Path(tempfile.mkdtemp(prefix="l2s-bench-secure-"))
+    stacks = {name: Stack(zenoh_port=_port(), http_port=_port(), db_path=str(tmp / f"{name}.db"),
+                          log_dir=str(tmp / f"logs-{name}"), checkpoint=checkpoint,
+                          world_model=needs_goal(setting), secure=name == "secure")
+              for name in ("open", "secure")}
+    http = httpx.Client(timeout=60.0)
+    ids: dict[str, list[str]] = {name: [] for name in stacks}
+    try:
+        for st in stacks.values():
+            st.start()
+        for st in stacks.values():
+            st.wait_ready(timeout=180)
+        progress(f"both stacks up; {latency_runs} {setting} runs each, alternated")
+        load_before = load_average()
+        for i in range(latency_runs):
+            for name, st in stacks.items():
+                ids[name].append(_drive_one(http, st.url, setting, seed, i))
+        out = {name: _latency(http, st.url, ids[name]) for name, st in stacks.items()}
+    finally:
+        http.close()
+        for st in stacks.values():
+            st.stop()
+    return {"setting": setting, "latency_runs": latency_runs, "cpus": os.cpu_count(),
+            "load_average": [load_before, load_average()],
+            "open_peer_ms": out["open"], "secure_client_ms": out["secure"],
+            "secure_over_open": {k: ratio(out["secure"][k], out["open"][k])
+                                 for k in ("median", "p95", "p99")}}
+
+
+def main(json_path: str | None, setting: str, n: int, checkpoint: str, busy: int = 0,
+         secure: bool = False) -> dict:
+    say = lambda m: print(m, file=sys.stderr, flush=True)  # noqa: E731
+    if secure:
+        res = secure_vs_open(setting, checkpoint=checkpoint, progress=say)
+    else:
+        res = run(setting, n, checkpoint=checkpoint, busy=busy, progress=say)
     if json_path:
         write_json(json_path, res)
     print(json.dumps(res, indent=1))
