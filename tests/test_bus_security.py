@@ -203,7 +203,45 @@ def test_a_result_from_a_simulator_the_run_was_not_dispatched_to_is_not_stored(s
     secure.wait_ready(timeout=120)
 
 
-def test_secure_flag_reaches_l2s_up_and_bus_config_cli(tmp_path):
+def test_l2s_up_secure_refuses_sessions_without_credentials(tmp_path):
+    """The entry point itself: `l2s up --secure` serves, a bare session is refused, Ctrl-C
+    stops it cleanly."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    from tests.test_services import CHECKPOINT, free_port
+
+    port, zport = free_port(), free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "l2s.cli", "up", "--secure", "--port",
+                             str(port), "--zenoh-port", str(zport), "--db", str(tmp_path / "x.db"),
+                             "--logs", str(tmp_path / "logs"), "--checkpoint", str(CHECKPOINT)],
+                            cwd=str(Path(__file__).resolve().parents[1]),
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env={k: v for k, v in os.environ.items() if not k.startswith("L2S_")})
+    try:
+        def up():
+            assert proc.poll() is None, proc.stdout.read()
+            try:
+                return httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=3).json()[
+                    "services"]["simulator"]
+            except (httpx.HTTPError, ValueError):
+                return None
+
+        until(up, timeout=240, what="l2s up --secure serving", every=0.5)
+        bare = BusSettings(connect=[f"tcp/127.0.0.1:{zport}"]).config()
+        with pytest.raises(zenoh.ZError):
+            zenoh.open(bare).close()
+        logs = "".join(p.read_text() for p in (tmp_path / "logs").glob("*.log"))
+        assert '"mode": "client"' in logs and '"user": "sim0"' in logs
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 0, out[-2000:]
+
+
+def test_bus_config_cli_writes_router_config_and_passwords(tmp_path):
     from l2s.cli import main
 
     out = tmp_path / "bus"
