@@ -252,3 +252,39 @@ def test_bus_config_cli_writes_router_config_and_passwords(tmp_path):
     assert users == {"simulator", "planner", "world_model", "gateway", "tool"}
     assert (out / "simulator.password").stat().st_mode & 0o077 == 0
     assert cfg["listen"]["endpoints"] == ["tcp/0.0.0.0:7447"]
+
+
+def test_world_model_keeps_state_only_for_live_simulators_runs_and_bounded():
+    """Observations naming no live simulator are refused; beyond max_runs the least recently
+    observed run's recurrent state is dropped (20,000 forged run ids cannot grow it)."""
+    import numpy as np
+
+    from l2s.core.observation_spec import OBS_KEYS
+    from l2s.world_model.checkpoints import DEFAULT_CHECKPOINT
+    from services.world_model.service import WorldModelService
+
+    class QuietBus:
+        replica = "wm-test"
+
+        def __getattr__(self, _name):
+            return lambda *a, **k: None
+
+    class Peers:
+        alive = staticmethod(lambda service: ["sim0"] if service == "simulator" else [])
+
+    svc = WorldModelService(QuietBus(), DEFAULT_CHECKPOINT, "cpu", peers=Peers(), max_runs=3)
+    obs = {k: svc.proposer.spec.zeros(k) for k in OBS_KEYS}
+
+    def msg(run_id, simulator="sim0"):
+        return {"run_id": run_id, "cycle": 0, "setting": "RL2", "planner": "p", "t": 0.0,
+                "simulator": simulator, "is_first": True, "obs": obs}
+
+    svc.on_observation("k", msg("forged", simulator="rogue"))
+    assert svc.queue.empty()
+    for i in range(6):
+        svc.on_observation("k", msg(f"r{i}"))
+    batch = [svc.queue.get_nowait()[1] for _ in range(6)]
+    svc._propose(batch[:4])
+    svc._propose(batch[4:])
+    assert set(svc.proposer.states) == {"r3", "r4", "r5"} == set(svc.live)
+    assert np.isfinite(svc.proposer.states["r5"]["h"].numpy()).all()
