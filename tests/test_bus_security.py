@@ -61,8 +61,9 @@ def test_router_config_follows_the_role_table(tmp_path):
     rules = {r["id"]: r for r in ac["rules"]}
     assert rules["sim0-ingress-declare_queryable"]["key_exprs"] == [
         "l2s/sim/sim0/ack", "l2s/sim/sim0/results", "l2s/sim/sim0/scene/*", "l2s/sim/sim0/start"]
-    assert rules["sim0-ingress-put"]["key_exprs"] == [
-        "l2s/run/*/observation", "l2s/run/*/result", "l2s/run/*/scene"]
+    assert rules["sim0-ingress-put"]["key_exprs"] == [       # the sender chunk is its own
+        "l2s/run/*/observation/sim0", "l2s/run/*/result/sim0", "l2s/run/*/scene/sim0"]
+    assert rules["sim0-ingress-declare_subscriber"]["key_exprs"] == ["l2s/run/*/plan/*"]
     tool_in = {r["messages"][0] for r in ac["rules"] if r["id"].startswith("t-ingress-")}
     assert tool_in == {"declare_subscriber"}           # read only
     assert files["dictionary"].read_text() == f"sim0:{'p' * 12}\nt:{'q' * 12}\n"
@@ -136,8 +137,11 @@ def test_wrong_roles_cannot_publish_plans_results_goals_nor_pose_as_simulator(se
         until(lambda: got.seen(f"{real}/plan"), timeout=60, what="the real run's plans")
         for u, kinds in forged.items():
             for kind in kinds:
-                forgers[u].put(run_keys(f"forged{u}")[kind], wire.encode(kind, {"run_id": "x"}))
-                forgers[u].put(run_keys(real)[kind], wire.encode(kind, {"run_id": real}))
+                for sender in (u, "sim0", "plan0", "wm0"):      # own name and others'
+                    forgers[u].put(run_keys(f"forged{u}", sender)[kind],
+                                   wire.encode(kind, {"run_id": "x"}))
+                    forgers[u].put(run_keys(real, sender)[kind],
+                                   wire.encode(kind, {"run_id": real}))
         done = wait_run(secure.url, real, timeout=120)
         assert done["status"] == "finished" and done["outcome"] != "error", done
         assert done["simulator"] in ("sim0", "sim1")
@@ -201,6 +205,48 @@ def test_a_result_from_a_simulator_the_run_was_not_dispatched_to_is_not_stored(s
     assert f'"event": "result_refused", "run_id": "{run_id}", "simulator": "sim1"' in gw
     secure.spawn("simulator", "sim1")
     secure.wait_ready(timeout=120)
+
+
+def test_another_simulators_run_can_be_neither_fed_nor_ended(secure):
+    """The per-run gap: a logged-in simulator publishes an observation and a result for a run
+    of the other simulator. Under the victim's sender name the router refuses them (the
+    listener never sees them); under its own name the planner and the world model refuse
+    them (first one wins), so the run keeps its state and finishes normally."""
+    got = Recorder()
+    listener = session(secure, *secure.credentials("tool1"))
+    try:
+        listener.declare_subscriber("l2s/run/**", got)
+        run_id = submit(secure.url, "RL2", 5)
+        until(lambda: got.seen(f"{run_id}/plan"), timeout=60, what="the run's first plans")
+        run = httpx.get(f"{secure.url}/runs/{run_id}", timeout=10).json()
+        victim = run["simulator"]
+        rogue_name = "sim1" if victim == "sim0" else "sim0"
+        rogue = session(secure, *secure.credentials(rogue_name))
+        try:
+            for sender, simulator in ((victim, victim), (rogue_name, victim),
+                                      (rogue_name, rogue_name)):
+                keys = run_keys(run_id, sender)
+                rogue.put(keys["observation"], wire.encode("observation", {
+                    "run_id": run_id, "planner": run["planner"], "simulator": simulator,
+                    "cycle": 1}))
+                rogue.put(keys["result"], messages.result(
+                    run_id=run_id, simulator=simulator, planner=run["planner"],
+                    setting="RL2", scenario="forged", outcome="collision", reason="forged",
+                    cycles=[], summary={}, trajectory={}, started_at=time.time(),
+                    finished_at=time.time()))
+        finally:
+            rogue.close()
+        done = wait_run(secure.url, run_id, timeout=180)
+    finally:
+        listener.close()
+    assert done["status"] == "finished" and done["outcome"] != "error", done
+    assert done["reason"] != "forged"
+    assert len(got.seen(f"{run_id}/result/{victim}")) == 1, "a forged result under the victim"
+    assert got.seen(f"{run_id}/result/{rogue_name}")       # the positive control: it went out
+    logs = {r: (Path(secure.log_dir) / f"{r}.log").read_text() for r in ("plan0", "wm0")}
+    for r in ("plan0", "wm0"):
+        assert f'"run_id": "{run_id}", "sender": "{rogue_name}"' in logs[r] or \
+            f'"simulator": "{rogue_name}", "run_id": "{run_id}"' in logs[r], r
 
 
 def test_l2s_up_secure_refuses_sessions_without_credentials(tmp_path):
@@ -279,12 +325,22 @@ def test_world_model_keeps_state_only_for_live_simulators_runs_and_bounded():
         return {"run_id": run_id, "cycle": 0, "setting": "RL2", "planner": "p", "t": 0.0,
                 "simulator": simulator, "is_first": True, "obs": obs}
 
-    svc.on_observation("k", msg("forged", simulator="rogue"))
+    def observe(m, sender=None):
+        svc.on_observation(run_keys(m["run_id"], sender or m["simulator"])["observation"], m)
+
+    observe(msg("forged", simulator="rogue"))
+    observe(msg("forged"), sender="rogue")          # the key's sender must be the simulator
     assert svc.queue.empty()
     for i in range(6):
-        svc.on_observation("k", msg(f"r{i}"))
+        observe(msg(f"r{i}"))
     batch = [svc.queue.get_nowait()[1] for _ in range(6)]
     svc._propose(batch[:4])
     svc._propose(batch[4:])
     assert set(svc.proposer.states) == {"r3", "r4", "r5"} == set(svc.live)
     assert np.isfinite(svc.proposer.states["r5"]["h"].numpy()).all()
+    # first one wins: another simulator can neither feed r5 nor end it
+    observe(msg("r5", simulator="sim1"))
+    svc.on_result(run_keys("r5", "sim1")["result"], {"run_id": "r5", "simulator": "sim1"})
+    assert svc.queue.empty()
+    svc.on_result(run_keys("r5", "sim0")["result"], {"run_id": "r5", "simulator": "sim0"})
+    assert svc.queue.get_nowait() == ("done", {"run_id": "r5", "simulator": "sim0"})

@@ -11,11 +11,13 @@ cannot drift from the roles: default deny, and for each user
   and which a client needs to see before it sends (write-side filtering).
 
 A user is bound to one role and, for the roles whose keys name their replica (a simulator's
-queryables `l2s/sim/<replica>/...`, every role's liveliness token), to one replica, or to any
-(`replica="*"`) where replicas are not known in advance (a compose scale-out). Per-run keys
-(`l2s/run/<id>/...`) cannot name the sender, so the services check that part themselves: the
-gateway stores a result only from the simulator the run was dispatched to, the world model
-keeps state only for runs whose observations name a live simulator.
+queryables `l2s/sim/<replica>/...`, the sender chunk of per-run keys
+`l2s/run/<id>/<topic>/<replica>`, every role's liveliness token), to one replica, or to any
+(`replica="*"`) where replicas are not known in advance (a compose scale-out). Which replica
+owns a run is the services' part: the gateway stores a result only from the simulator the
+run was dispatched to; the simulator applies plans only from the planner it assigned; the
+planner and the world model take a run's messages only from the simulator that sent its
+first one (first one wins), the world model only from live simulators.
 
 Access control holds only where every session goes through the router: services must run in
 client mode (peers open direct links the router never sees). `Stack(secure=True)` does so.
@@ -52,8 +54,10 @@ ROLES: dict[str, Role] = {
             "declare_queryable": (f"{_SIM}/start", f"{_SIM}/results", f"{_SIM}/ack",
                                   f"{_SIM}/scene/*"),
             "reply": (f"{_SIM}/start", f"{_SIM}/results", f"{_SIM}/ack", f"{_SIM}/scene/*"),
-            "put": (f"{_RUN}/scene", f"{_RUN}/observation", f"{_RUN}/result"),
-            "declare_subscriber": (f"{_RUN}/plan",),
+            # per-run puts carry the sender's replica as their last chunk (l2s.net.bus.run_keys)
+            "put": (f"{_RUN}/scene/{{replica}}", f"{_RUN}/observation/{{replica}}",
+                    f"{_RUN}/result/{{replica}}"),
+            "declare_subscriber": (f"{_RUN}/plan/*",),
             "liveliness_token": (f"{_ALIVE}/simulator/{{replica}}",),
         },
         receives={
@@ -61,39 +65,40 @@ ROLES: dict[str, Role] = {
             # under the replica's own keys, are what is bound to the replica
             "query": (f"{PREFIX}/sim/*/start", f"{PREFIX}/sim/*/results", f"{PREFIX}/sim/*/ack",
                       f"{PREFIX}/sim/*/scene/*"),
-            "put": (f"{_RUN}/plan",),
+            "put": (f"{_RUN}/plan/*",),
         }),
     "planner": Role(
         sends={
-            "put": (f"{_RUN}/plan", f"{_RUN}/candidates"),
-            "declare_subscriber": (f"{_RUN}/scene", f"{_RUN}/observation", f"{_RUN}/goal",
-                                   f"{_RUN}/result"),
+            "put": (f"{_RUN}/plan/{{replica}}", f"{_RUN}/candidates/{{replica}}"),
+            "declare_subscriber": (f"{_RUN}/scene/*", f"{_RUN}/observation/*", f"{_RUN}/goal/*",
+                                   f"{_RUN}/result/*"),
             "query": (f"{PREFIX}/sim/*/scene/*",),
             "liveliness_token": (f"{_ALIVE}/planner/{{replica}}",),
         },
         receives={
-            "put": (f"{_RUN}/scene", f"{_RUN}/observation", f"{_RUN}/goal", f"{_RUN}/result"),
+            "put": (f"{_RUN}/scene/*", f"{_RUN}/observation/*", f"{_RUN}/goal/*",
+                    f"{_RUN}/result/*"),
             "reply": (f"{PREFIX}/sim/*/scene/*",),
         }),
     "world_model": Role(
         sends={
-            "put": (f"{_RUN}/goal",),
-            "declare_subscriber": (f"{_RUN}/observation", f"{_RUN}/result"),
+            "put": (f"{_RUN}/goal/{{replica}}",),
+            "declare_subscriber": (f"{_RUN}/observation/*", f"{_RUN}/result/*"),
             "liveliness_token": (f"{_ALIVE}/world_model/{{replica}}",),
         },
         receives={
-            "put": (f"{_RUN}/observation", f"{_RUN}/result"),
+            "put": (f"{_RUN}/observation/*", f"{_RUN}/result/*"),
         }),
     "gateway": Role(
         sends={
             "query": (f"{PREFIX}/sim/*/start", f"{PREFIX}/sim/*/results", f"{PREFIX}/sim/*/ack"),
-            "declare_subscriber": (f"{_RUN}/candidates", f"{_RUN}/plan", f"{_RUN}/result"),
+            "declare_subscriber": (f"{_RUN}/candidates/*", f"{_RUN}/plan/*", f"{_RUN}/result/*"),
             "liveliness_token": (f"{_ALIVE}/gateway/{{replica}}",),
         },
         receives={
             "reply": (f"{PREFIX}/sim/*/start", f"{PREFIX}/sim/*/results",
                       f"{PREFIX}/sim/*/ack"),
-            "put": (f"{_RUN}/candidates", f"{_RUN}/plan", f"{_RUN}/result"),
+            "put": (f"{_RUN}/candidates/*", f"{_RUN}/plan/*", f"{_RUN}/result/*"),
         }),
     # users' own subscribers (a notebook watching runs, l2s-healthcheck): read only
     "tool": Role(

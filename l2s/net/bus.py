@@ -347,11 +347,21 @@ class Bus:
         self.log("stopped")
 
 
-def run_keys(run_id: str = "*") -> dict[str, str]:
-    """Per-run topics (proto/topics.md)."""
+def run_keys(run_id: str = "*", sender: str = "*") -> dict[str, str]:
+    """Per-run topics (proto/topics.md): `l2s/run/<run>/<topic>/<sender>`. The last chunk is
+    the publishing replica, so on a secure bus the router binds it to the sender's user
+    (l2s/net/acl.py) and a subscriber knows who sent what; subscribe with `sender="*"`."""
     base = f"{PREFIX}/run/{run_id}"
-    return {k: f"{base}/{k}" for k in ("scene", "observation", "goal", "plan", "candidates",
-                                       "result")}
+    return {k: f"{base}/{k}/{sender}" for k in ("scene", "observation", "goal", "plan",
+                                                "candidates", "result")}
+
+
+def run_key_parts(key: str) -> tuple[str, str, str]:
+    """(run id, topic, sender) of a concrete per-run key; ValueError for any other key."""
+    parts = key.split("/")
+    if len(parts) != 5 or parts[:2] != [PREFIX, "run"] or "*" in key:
+        raise ValueError(f"not a per-run key: {key!r}")
+    return parts[2], parts[3], parts[4]
 
 
 def sim_keys(replica: str = "*") -> dict[str, str]:

@@ -18,7 +18,7 @@ import threading
 import numpy as np
 
 from l2s.net import messages, wire
-from l2s.net.bus import Bus, run_keys
+from l2s.net.bus import Bus, run_key_parts, run_keys
 from services.gateway.storage import Storage
 
 QUEUE_MAX = 2000
@@ -108,7 +108,7 @@ class LiveHub:
     # ------------------------------------------------------------ callbacks
     @staticmethod
     def _run_id(sample) -> str:
-        return str(sample.key_expr).split("/")[2]        # l2s/run/<run>/<topic>
+        return str(sample.key_expr).split("/")[2]        # l2s/run/<run>/<topic>/<sender>
 
     def _decode(self, sample, kind: str):
         try:
@@ -143,9 +143,19 @@ class LiveHub:
 
     def _on_result(self, sample) -> None:
         msg = self._decode(sample, "result")
-        if msg is not None:
-            self._send(self._run_id(sample), {"kind": "result", "outcome": msg.get("outcome"),
-                                              "reason": msg.get("reason")})
+        if msg is None:
+            return
+        try:      # only the run's own simulator ends its live feed (the key names the sender)
+            run_id, _topic, sender = run_key_parts(str(sample.key_expr))
+            run = self.storage.run(run_id)
+        except Exception as exc:
+            self.bus.log("result_event_dropped", level="warning", error=str(exc))
+            return
+        if run is None or run.get("simulator") != sender:
+            self.bus.log("result_event_refused", level="warning", run_id=run_id, sender=sender)
+            return
+        self._send(run_id, {"kind": "result", "outcome": msg.get("outcome"),
+                            "reason": msg.get("reason")})
 
     def close(self) -> None:
         with self.lock:

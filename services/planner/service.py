@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import queue
+import threading
 import time
 import zlib
 from collections import OrderedDict
@@ -18,7 +19,7 @@ from collections import OrderedDict
 import numpy as np
 
 from l2s.net import messages, wire
-from l2s.net.bus import Bus, env_number, run_keys, run_service, sim_keys
+from l2s.net.bus import Bus, env_number, run_key_parts, run_keys, run_service, sim_keys
 from l2s.net.peers import StallClock
 from l2s.core.geometry import RoadBounds, reference_path
 from l2s.core.setting import SettingError, needs_goal, parse_setting
@@ -29,6 +30,7 @@ from l2s.planner.problem import FrenetState, Obstacles, PlanningProblem
 
 GOAL_TIMEOUT = 1.5          # s; L2S_GOAL_TIMEOUT overrides
 SCENE_CACHE = 256
+OWNERS_MAX = 4096           # runs whose simulator this replica remembers (first one wins)
 TRAJ_KEYS = ("t", "s", "s_dot", "s_ddot", "d", "d_dot", "d_ddot", "x", "y", "psi", "v", "a",
              "kappa")
 
@@ -49,14 +51,22 @@ class PlannerService:
         self.keep: set[str] = set()      # runs whose scene asked for their candidate sets
         self.events: queue.Queue = queue.Queue()
         self.clock = StallClock()
+        # run id -> the simulator that sent its first scene or observation (first one wins): a
+        # simulator user cannot feed or end another simulator's runs (the key's sender chunk
+        # is bound to the publishing user on a secure bus, l2s/net/acl.py)
+        self.owners: OrderedDict[str, str] = OrderedDict()
+        self.owners_lock = threading.Lock()
+        self.refused: set = set()         # (run, sender) pairs refused (logged once each)
         self.warm_up()
         keys = run_keys()
-        bus.subscribe(keys["scene"], self._mine(lambda m: self.events.put(("scene", m))), "scene")
-        bus.subscribe(keys["observation"], self._mine(lambda m: self.events.put(("obs", _stamp(m)))),
+        bus.subscribe(keys["scene"], self._mine(lambda m: self.events.put(("scene", m)), True),
+                      "scene")
+        bus.subscribe(keys["observation"],
+                      self._mine(lambda m: self.events.put(("obs", _stamp(m))), True),
                       "observation")
         bus.subscribe(keys["goal"], self._mine(lambda m: self.events.put(("goal", _stamp(m)))),
                       "goal")
-        bus.subscribe(keys["result"], lambda _k, m: self.events.put(("done", m)), "result")
+        bus.subscribe(keys["result"], self._on_result, "result")
 
     def warm_up(self) -> None:
         """Plan once before the liveliness token is declared: the first plan of a fresh
@@ -68,12 +78,42 @@ class PlannerService:
         self.planner.plan(problem, "B125")
         self.planner.plan(problem, "RL1", BENCH_GOAL)
 
-    def _mine(self, put):
-        def handler(_key, msg):
+    def _mine(self, put, from_simulator: bool = False):
+        def handler(key, msg):
             wire.require(msg, "run_id", "planner")
-            if msg["planner"] == self.bus.replica:
-                put(msg)
+            if msg["planner"] != self.bus.replica:
+                return
+            run_id, _topic, sender = run_key_parts(key)
+            if run_id != str(msg["run_id"]):
+                raise wire.WireError(f"run_id {msg['run_id']!r} under another run's key {key}")
+            if from_simulator and not self._from_owner(run_id, sender, msg, claim=True):
+                return
+            put(msg)
         return handler
+
+    def _from_owner(self, run_id: str, sender: str, msg: dict, claim: bool) -> bool:
+        """Whether `sender` is the simulator of `run_id` (with `claim`: the first one to ask
+        becomes it); a refusal is logged. The message must name its sender as simulator."""
+        with self.owners_lock:
+            owner = self.owners.get(run_id)
+            if owner is None and claim and msg.get("simulator") == sender:
+                owner = self.owners[run_id] = sender
+                while len(self.owners) > OWNERS_MAX:
+                    self.owners.popitem(last=False)
+        if owner is not None and sender == owner == msg.get("simulator"):
+            return True
+        if len(self.refused) < 64 and (run_id, sender) not in self.refused:   # logged once
+            self.refused.add((run_id, sender))
+            self.bus.log("message_refused", level="warning", run_id=run_id, sender=sender,
+                         simulator=owner, reason="not from the run's simulator")
+        return False
+
+    def _on_result(self, key: str, msg: dict) -> None:
+        run_id, _topic, sender = run_key_parts(key)
+        messages.read_result(msg)
+        if run_id == str(msg["run_id"]) and run_id in self.owners and \
+                self._from_owner(run_id, sender, msg, claim=False):
+            self.events.put(("done", msg))
 
     # ----------------------------------------------------------------- scenes
     def _store_scene(self, msg: dict) -> None:
@@ -133,6 +173,8 @@ class PlannerService:
                     self.scenes.pop(run_id, None)
                     self.rngs.pop(run_id, None)
                     self.keep.discard(run_id)
+                    with self.owners_lock:
+                        self.owners.pop(run_id, None)
                     self.bus.forget_publishers(f"l2s/run/{run_id}/")
             except Exception as exc:
                 self.bus.log("worker_error", level="error", error=f"{type(exc).__name__}: {exc}")
@@ -199,17 +241,17 @@ class PlannerService:
                           goal_sent_at=goal_msg.get("sent_at"),
                           world_model_received_at=goal_msg.get("received_at"),
                           inference_ms=goal_msg.get("inference_ms"))
-        self.bus.publish(run_keys(run_id)["plan"], messages.plan(
+        self.bus.publish(run_keys(run_id, self.bus.replica)["plan"], messages.plan(
             run_id=run_id, cycle=msg["cycle"], planner=self.bus.replica, trajectory=traj,
             stats=result.stats.to_dict(), timing=timing))
         if keep:   # after the plan: the closed loop never waits for the viewer's copy
-            self.bus.publish(run_keys(run_id)["candidates"], candidate_message(
+            self.bus.publish(run_keys(run_id, self.bus.replica)["candidates"], candidate_message(
                 run_id, int(msg["cycle"]), self.bus.replica, str(msg["setting"]), result,
                 planner.config.vehicle))
 
     def _reply_error(self, msg: dict, error: str) -> None:
         self.bus.log("plan_error", level="warning", run_id=msg.get("run_id"), error=error)
-        self.bus.publish(run_keys(str(msg["run_id"]))["plan"], messages.plan(
+        self.bus.publish(run_keys(str(msg["run_id"]), self.bus.replica)["plan"], messages.plan(
             run_id=msg["run_id"], cycle=msg["cycle"], planner=self.bus.replica, error=error))
 
 

@@ -21,7 +21,7 @@ import numpy as np
 from l2s.core.outcomes import ERROR
 from l2s.core.setting import needs_goal, parse_setting
 from l2s.net import messages
-from l2s.net.bus import Bus, env_number, run_keys, run_service, sim_keys
+from l2s.net.bus import Bus, env_number, run_key_parts, run_keys, run_service, sim_keys
 from l2s.net.peers import PeerView, StallClock
 from l2s.planner.config import PlannerConfig
 from l2s.sim.commonroad_io import load_commonroad_bytes
@@ -219,10 +219,13 @@ class SimulatorService:
             raise ValueError(f"unknown run {run_id}")
         return scene_message(run, self.bus.replica)
 
-    def on_plan(self, _key, msg) -> None:
+    def on_plan(self, key, msg) -> None:
         messages.read_plan(msg)
         run = self.runs.get(str(msg["run_id"]))
-        if run is not None and msg["planner"] == run.planner:   # only the assigned planner
+        _run, _topic, sender = run_key_parts(key)
+        # only the assigned planner: the key's sender chunk is the one a secure bus's router
+        # binds to the publishing user (l2s/net/acl.py); the message's own field must agree
+        if run is not None and sender == msg["planner"] == run.planner and _run == run.run_id:
             run.plan_queued = int(msg["cycle"])   # arrived in time, even if the worker is busy
             self.events.put(("plan", msg))
 
@@ -318,13 +321,15 @@ class SimulatorService:
             if p in load:
                 load[p] += 1
         run.planner = min(planners, key=lambda p: (load[p], p))
-        self.bus.publish(run_keys(run.run_id)["scene"], scene_message(run, self.bus.replica))
+        self.bus.publish(run_keys(run.run_id, self.bus.replica)["scene"],
+                         scene_message(run, self.bus.replica))
         self._send_observation(run)
 
     def _send_observation(self, run: Run) -> None:
         run.sent_at = time.time()
         run.deadline = run.sent_at + self.plan_timeout
-        self.bus.publish(run_keys(run.run_id)["observation"], observation_message(run, self.bus.replica))
+        self.bus.publish(run_keys(run.run_id, self.bus.replica)["observation"],
+                         observation_message(run, self.bus.replica))
 
     def _on_plan(self, msg: dict) -> None:
         run = self.runs.get(str(msg["run_id"]))
@@ -364,7 +369,7 @@ class SimulatorService:
             self.runs.pop(run.run_id, None)
             self.outbox[run.run_id] = body
         run.deadline = 0.0
-        self.bus.publish(run_keys(run.run_id)["result"], messages.result(**body))
+        self.bus.publish(run_keys(run.run_id, self.bus.replica)["result"], messages.result(**body))
         self.bus.forget_publishers(f"l2s/run/{run.run_id}/")
         self.bus.log("run_finished", run_id=run.run_id, outcome=body["outcome"],
                      reason=body["reason"], cycles=len(body["cycles"]))

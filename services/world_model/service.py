@@ -15,6 +15,7 @@ from __future__ import annotations
 import collections
 import os
 import queue
+import threading
 import time
 
 import numpy as np
@@ -22,7 +23,7 @@ import numpy as np
 from l2s.core.observation_spec import OBS_KEYS
 from l2s.core.setting import needs_goal
 from l2s.net import messages
-from l2s.net.bus import Bus, env_number, run_keys, run_service
+from l2s.net.bus import Bus, env_number, run_key_parts, run_keys, run_service
 from l2s.net.peers import PeerView
 from l2s.world_model.checkpoints import DEFAULT_CHECKPOINT
 from l2s.world_model.device import set_torch_threads
@@ -56,31 +57,60 @@ class WorldModelService:
         self.peers = peers or PeerView(bus, ("simulator",))
         self.max_runs = max_runs or env_number("L2S_WM_MAX_RUNS", MAX_RUNS, int, minimum=1)
         self.live: collections.OrderedDict = collections.OrderedDict()   # run ids with state
-        self.refused: set = set()         # simulators named by refused observations (logged once)
+        self.refused: set = set()         # (sender, run) pairs refused (logged once each)
+        self.owners: collections.OrderedDict = collections.OrderedDict()   # run id -> simulator
+        self.owners_lock = threading.Lock()
         self.proposer = BatchProposer(checkpoint, device)
         self.proposer.warm_up()
         self.queue: queue.Queue = queue.Queue()
         self.finished = _RecentSet(4096)
         self.obs_shapes = self.proposer.spec.shapes()
         bus.subscribe(run_keys()["observation"], self.on_observation, "observation")
-        bus.subscribe(run_keys()["result"],
-                      lambda _k, m: self.queue.put(("done", messages.read_result(m))), "result")
+        bus.subscribe(run_keys()["result"], self.on_result, "result")
         bus.log("checkpoint_loaded", checkpoint=checkpoint, id=self.proposer.checkpoint_id,
                 device=str(self.proposer.device))
 
-    def on_observation(self, _key, msg: dict) -> None:
+    def on_observation(self, key: str, msg: dict) -> None:
         # one malformed observation must not fail a whole batch: refused here, alone
         messages.read_observation_features(msg, self.obs_shapes)
-        sim = str(msg.get("simulator"))
+        run_id, _topic, sim = run_key_parts(key)
+        # the key's sender chunk is bound to the publishing user on a secure bus
+        # (l2s/net/acl.py); the message must name the same simulator
+        if sim != str(msg.get("simulator")) or run_id != str(msg["run_id"]):
+            return self._refuse(sim, run_id, "sender, simulator or run id do not match")
         if sim not in self.peers.alive("simulator"):
-            if sim not in self.refused and len(self.refused) < 64:
-                self.refused.add(sim)
-                self.bus.log("observation_refused", level="warning", simulator=sim,
-                             run_id=str(msg["run_id"]), reason="not a live simulator")
+            return self._refuse(sim, run_id, "not a live simulator")
+        if not needs_goal(str(msg["setting"])) or run_id in self.finished:
             return
-        if needs_goal(str(msg["setting"])) and str(msg["run_id"]) not in self.finished:
-            msg["_received"] = time.time()
-            self.queue.put(("obs", msg))
+        with self.owners_lock:        # first one wins: another simulator cannot feed this run
+            owner = self.owners.setdefault(run_id, sim)
+            self.owners.move_to_end(run_id)
+            while len(self.owners) > 4 * self.max_runs:
+                self.owners.popitem(last=False)
+        if owner != sim:
+            return self._refuse(sim, run_id, f"run {run_id} is {owner}'s")
+        msg["_received"] = time.time()
+        self.queue.put(("obs", msg))
+
+    def on_result(self, key: str, msg: dict) -> None:
+        """Only the run's own simulator ends its state (a forged result would reset it)."""
+        run_id, _topic, sim = run_key_parts(key)
+        messages.read_result(msg)
+        with self.owners_lock:
+            owner = self.owners.get(run_id)
+        if owner is None:
+            return                    # no state held for it
+        if owner != sim or run_id != str(msg["run_id"]):
+            return self._refuse(sim, run_id, f"result for {owner}'s run")
+        with self.owners_lock:
+            self.owners.pop(run_id, None)
+        self.queue.put(("done", msg))
+
+    def _refuse(self, sim: str, run_id: str, reason: str) -> None:
+        if (sim, run_id) not in self.refused and len(self.refused) < 64:   # logged once each
+            self.refused.add((sim, run_id))
+            self.bus.log("observation_refused", level="warning", simulator=sim,
+                         run_id=run_id, reason=reason)
 
     def run_forever(self) -> None:
         while not self.bus.stop.is_set():
@@ -123,7 +153,7 @@ class WorldModelService:
             self.bus.log("run_state_dropped", level="warning", run_id=old,
                          reason=f"more than L2S_WM_MAX_RUNS={self.max_runs} live runs")
         for msg, goal in zip(batch, goals):
-            self.bus.publish(run_keys(str(msg["run_id"]))["goal"], messages.goal(
+            self.bus.publish(run_keys(str(msg["run_id"]), self.bus.replica)["goal"], messages.goal(
                 run_id=msg["run_id"], cycle=msg["cycle"], planner=msg["planner"], goal=goal,
                 checkpoint=self.proposer.checkpoint_id, batch=len(batch),
                 inference_ms=round(ms, 3), received_at=msg["_received"], sent_at=time.time()))
