@@ -326,7 +326,11 @@ def cmd_bus_config(args) -> int:
         if role not in acl.ROLES:
             raise CliError(f"--roles: {role!r} is not one of {', '.join(acl.ROLES)}")
     users = [acl.User(role, role, "*", secrets.token_urlsafe(24)) for role in roles]
-    files = acl.write_bus_config(args.out, users, args.listen.split(","), args.dictionary_path)
+    try:
+        files = acl.write_bus_config(args.out, users, args.listen.split(","),
+                                     args.dictionary_path)
+    except ValueError as exc:
+        raise CliError(f"--out {exc}") from None
     print(f"wrote {', '.join(sorted(str(f) for f in files.values()))}")
     return 0
 

@@ -70,6 +70,12 @@ def test_router_config_follows_the_role_table(tmp_path):
     for f in files.values():
         assert f.stat().st_mode & 0o077 == 0, f
     zenoh.Config.from_json5(files["router"].read_text())     # Zenoh accepts it
+    shared = tmp_path / "shared"
+    shared.mkdir(mode=0o755)
+    shared.chmod(0o1777)
+    with pytest.raises(ValueError, match="shared: exists and is not a folder only its owner"):
+        acl.write_bus_config(shared, users, ["tcp/0.0.0.0:7447"])
+    assert shared.stat().st_mode & 0o7777 == 0o1777 and not list(shared.iterdir())
     with pytest.raises(ValueError, match="role 'admin'"):
         acl.User("x", "admin", "*", "p" * 12)
     with pytest.raises(ValueError, match="password"):

@@ -190,8 +190,14 @@ def write_bus_config(out: str | Path, users: list[User], listen: list[str],
     dictionary) and one `<user>.password` per user, all readable by the owner only.
     `dictionary_path`: where users.txt will be inside the router's container (default: here)."""
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    out.chmod(0o700)
+    try:
+        out.mkdir(parents=True, mode=0o700)
+    except FileExistsError:
+        # never chmod a folder that was there (`--out /tmp` as root would lock everyone out)
+        mode = out.stat().st_mode
+        if not out.is_dir() or mode & 0o077:
+            raise ValueError(f"{out}: exists and is not a folder only its owner can use "
+                             f"(mode {mode & 0o7777:o}); give a new folder") from None
     files = {"dictionary": out / "users.txt", "router": out / "router.json5"}
     _private(files["dictionary"], dictionary(users))
     cfg = router_config(users, listen, dictionary_path or str(files["dictionary"].resolve()))
