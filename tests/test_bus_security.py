@@ -350,3 +350,27 @@ def test_world_model_keeps_state_only_for_live_simulators_runs_and_bounded():
     assert svc.queue.empty()
     svc.on_result(run_keys("r5", "sim0")["result"], {"run_id": "r5", "simulator": "sim0"})
     assert svc.queue.get_nowait() == ("done", {"run_id": "r5", "simulator": "sim0"})
+
+
+def test_simulator_applies_plans_only_under_its_assigned_planners_key():
+    """The `planner` field is the publisher's word; the key's sender chunk is the router's
+    (bound to the user on a secure bus): both must name the planner the run was given to."""
+    from services.simulator.service import Run, SimulatorService
+
+    class QuietBus:
+        replica = "sim-test"
+
+        def __getattr__(self, _name):
+            return lambda *a, **k: None
+
+    class Peers:
+        alive = staticmethod(lambda service: [])
+
+    svc = SimulatorService(QuietBus(), peers=Peers())
+    svc.runs["r1"] = Run("r1", None, "B125", planner="plan0")
+    plan = wire.decode(messages.plan(run_id="r1", cycle=3, planner="plan0", error="x"))
+    svc.on_plan(run_keys("r1", "plan1")["plan"], plan)        # plan1 writing plan0's name
+    svc.on_plan(run_keys("r2", "plan0")["plan"], plan)        # under another run's key
+    assert svc.events.empty() and svc.runs["r1"].plan_queued == -1
+    svc.on_plan(run_keys("r1", "plan0")["plan"], plan)
+    assert svc.events.get_nowait()[0] == "plan" and svc.runs["r1"].plan_queued == 3
