@@ -1,7 +1,8 @@
 """The planner service: plans every cycle of the runs assigned to this replica.
 
 It listens to all observations and goals but keeps only those whose `planner` field names
-this replica (the simulator assigns each run to exactly one). Uniform settings are planned
+this replica (the simulator assigns each run to exactly one), and a run's scene, observations
+and result only from the simulator that sent its first one (the key's sender chunk). Uniform settings are planned
 as soon as the observation arrives; RL settings wait for the world model's goal for the same
 cycle, at most GOAL_TIMEOUT seconds, then answer with an error the simulator turns into a
 failed run. The scene (Gamma, road bounds) comes once per run, or on demand from the
