@@ -86,18 +86,19 @@ def test_generated_scenarios_of_runs_and_suites_are_forwarded_as_stored(gateway)
 def test_rows_stored_before_the_wire_form_are_still_dispatched_and_shown(gateway):
     """Databases written by earlier gateways hold the HTTP request's scenario as JSON."""
     client, storage, dispatcher, bus = gateway
-    old = {"gen": {"suite": "test", "seed": 0, "index": 5},
-           "cr": {"commonroad_xml": "<commonRoad/>", "name": None}}
+    gen, cr = "0a" * 16, "0c" * 16           # run ids in the gateway's format
+    old = {gen: {"suite": "test", "seed": 0, "index": 5},
+           cr: {"commonroad_xml": "<commonRoad/>", "name": None}}
     with storage.lock:
         storage.db.executemany(
             "INSERT INTO runs (id, setting, scenario, status, created_at) VALUES"
             " (?, 'B125', ?, 'queued', 1.0)", [(k, json.dumps(v)) for k, v in old.items()])
     starts = dispatched(dispatcher, bus)
-    assert starts["gen"]["scenario"] == {"kind": "generated", "suite": "test", "seed": 0,
+    assert starts[gen]["scenario"] == {"kind": "generated", "suite": "test", "seed": 0,
                                          "index": 5}
-    assert starts["cr"]["scenario"] == {"kind": "commonroad", "xml": b"<commonRoad/>",
+    assert starts[cr]["scenario"] == {"kind": "commonroad", "xml": b"<commonRoad/>",
                                         "name": messages.UPLOAD_NAME}
-    assert client.get("/runs/cr").json()["scenario"] == {
+    assert client.get(f"/runs/{cr}").json()["scenario"] == {
         "kind": "commonroad", "name": messages.UPLOAD_NAME, "xml_bytes": 13}
 
 

@@ -89,7 +89,7 @@ def test_the_world_model_service_checks_arrivals_against_the_models_spec(tmp_pat
     torch.save({"wm": wm.state_dict(), "ac": ac.state_dict(), "config": TINY.to_dict(),
                 "observation": OTHER.to_dict(), "counters": {}}, tmp_path / "model.pt")
     svc = WorldModelService(QuietBus(), str(tmp_path), "cpu")
-    msg = lambda obs: {"run_id": "r", "cycle": 0, "setting": "RL2", "planner": "p",  # noqa: E731
+    msg = lambda obs: {"run_id": "0f" * 16, "cycle": 0, "setting": "RL2", "planner": "p",  # noqa: E731
                        "is_first": True, "obs": obs}
     with pytest.raises(wire.WireError, match=r"observation.obs.ego has shape \(14,\)"):
         svc.on_observation("k", msg({k: OBSERVATION.zeros(k) for k in OBS_KEYS}))

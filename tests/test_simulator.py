@@ -19,6 +19,8 @@ from l2s.sim.scenario import EgoStart, Goal, Obstacle, Scenario
 from l2s.planner.config import PlannerConfig
 from l2s.planner.planner import Planner
 
+R1 = "0123456789abcdef" * 2       # a run id in the gateway's format (32 lowercase hex)
+
 
 def straight_scenario(obstacles=(), lanes=1, width=3.5, goal=(80.0, 100.0), time_limit=20.0,
                       v0=10.0, desired=10.0, length=160.0):
@@ -260,16 +262,16 @@ def test_a_plan_queued_behind_a_busy_worker_is_not_a_missing_plan():
     from services.simulator.service import Run, SimulatorService
 
     svc = SimulatorService(_QuietBus(), plan_timeout=3.0)
-    run = Run("r1", Episode(generate_scenario("test", 0, 0), EpisodeConfig("B125")), "B125",
+    run = Run(R1, Episode(generate_scenario("test", 0, 0), EpisodeConfig("B125")), "B125",
               planner="p0", cycle=3, deadline=time.time() - 1.0)
-    svc.runs["r1"] = run
+    svc.runs[R1] = run
     run.plan_queued = 3                        # its plan arrived, the worker has not got to it
     svc._check_deadlines()
-    assert "r1" in svc.runs
+    assert R1 in svc.runs
     run.plan_queued = 2                        # only an older cycle's plan: really missing
     svc._check_deadlines()
-    assert "r1" not in svc.runs
-    assert "no plan from planner p0" in svc.outbox["r1"]["reason"]
+    assert R1 not in svc.runs
+    assert "no plan from planner p0" in svc.outbox[R1]["reason"]
 
 
 class _PeersBus(_QuietBus):
@@ -291,9 +293,9 @@ def _waiting_sim(found=None, peer_wait=10.0):
 
     bus = _PeersBus(found)
     svc = SimulatorService(bus, peer_wait=peer_wait)
-    svc.runs["r1"] = Run("r1", None, "RL2", {"kind": "generated", "suite": "test", "seed": 0,
+    svc.runs[R1] = Run(R1, None, "RL2", {"kind": "generated", "suite": "test", "seed": 0,
                                              "index": 1})
-    svc._begin("r1")
+    svc._begin(R1)
     return svc, bus
 
 
@@ -301,22 +303,22 @@ def test_a_run_not_yet_started_waits_for_its_peers_instead_of_failing():
     """No planner or world model alive when the run is built (a restart, a stall, a process
     that has just started): the run waits, and starts as soon as liveliness says they are up."""
     svc, bus = _waiting_sim()
-    assert "r1" in svc.runs and not svc.outbox and svc.runs["r1"].planner == ""
+    assert R1 in svc.runs and not svc.outbox and svc.runs[R1].planner == ""
     bus.watchers["planner"]("plan0", True)
     svc._start_waiting()
-    assert svc.runs["r1"].planner == "" and not svc.outbox       # RL2 needs a world model too
+    assert svc.runs[R1].planner == "" and not svc.outbox       # RL2 needs a world model too
     bus.watchers["world_model"]("wm0", True)
     svc._start_waiting()
-    assert svc.runs["r1"].planner == "plan0" and svc.runs["r1"].wait_until == 0.0
+    assert svc.runs[R1].planner == "plan0" and svc.runs[R1].wait_until == 0.0
 
 
 def test_a_waiting_run_asks_liveliness_and_fails_naming_the_missing_peer_at_its_deadline():
     svc, bus = _waiting_sim({"planner": ["plan0"]}, peer_wait=0.0)
-    assert "no planner" not in svc.outbox["r1"]["reason"]
-    assert svc.outbox["r1"]["reason"] == ("world_model unavailable: RL settings need a live "
+    assert "no planner" not in svc.outbox[R1]["reason"]
+    assert svc.outbox[R1]["reason"] == ("world_model unavailable: RL settings need a live "
                                           "world_model (waited 0.0 s)")
     svc, bus = _waiting_sim({"planner": ["plan0"], "world_model": ["wm0"]}, peer_wait=0.0)
-    assert not svc.outbox and svc.runs["r1"].planner == "plan0"   # the get found them
+    assert not svc.outbox and svc.runs[R1].planner == "plan0"   # the get found them
 
 
 def test_a_stalled_simulator_gives_its_runs_back_the_time_it_was_stopped():
@@ -327,10 +329,10 @@ def test_a_stalled_simulator_gives_its_runs_back_the_time_it_was_stopped():
     from services.simulator.service import Run, SimulatorService
 
     svc = SimulatorService(_PeersBus(), plan_timeout=3.0)
-    run = Run("r1", Episode(generate_scenario("test", 0, 0), EpisodeConfig("B125")), "B125",
+    run = Run(R1, Episode(generate_scenario("test", 0, 0), EpisodeConfig("B125")), "B125",
               planner="p0", cycle=3, deadline=time.time() + 1.0)
-    svc.runs["r1"] = run
+    svc.runs[R1] = run
     svc.clock.last -= 12.0                          # the process was stopped for 12 s
     svc._shift_deadlines(svc.clock.tick())
     svc._check_deadlines()
-    assert "r1" in svc.runs and run.deadline > time.time() + 10.0
+    assert R1 in svc.runs and run.deadline > time.time() + 10.0

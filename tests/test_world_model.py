@@ -203,7 +203,7 @@ def test_world_model_service_refuses_a_misshapen_observation_alone():
 
     svc = WorldModelService(QuietBus(), DEFAULT_CHECKPOINT, "cpu")
     good = {k: np.zeros(*FIELDS[k]) for k in OBS_KEYS}
-    msg = lambda obs: {"run_id": "r", "cycle": 0, "setting": "RL2", "planner": "p",  # noqa: E731
+    msg = lambda obs: {"run_id": "0f" * 16, "cycle": 0, "setting": "RL2", "planner": "p",  # noqa: E731
                        "is_first": True, "obs": obs}
     with pytest.raises(wire.WireError, match="obstacles has shape"):
         svc.on_observation("k", msg({**good, "obstacles": np.zeros((3, 2))}))

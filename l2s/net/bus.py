@@ -14,7 +14,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import re
 import signal
 import socket
 import sys
@@ -26,10 +25,10 @@ from typing import Callable
 import zenoh
 
 from l2s.net import wire
+from l2s.net.messages import REPLICA_RE, check_replica, check_run_id
 
 LEVELS = {"debug": 10, "info": 20, "warning": 30, "error": 40}
 PREFIX = "l2s"
-REPLICA_RE = re.compile(r"[A-Za-z0-9_.-]{1,64}")
 
 
 class SettingError(ValueError):
@@ -182,6 +181,8 @@ class Bus:
                 return
             try:
                 handler(key_expr, msg)
+            except wire.WireError as exc:      # a reader refused it (a bad run id, a field)
+                self.log("dropped_message", level="warning", key=key_expr, reason=str(exc))
             except Exception as exc:  # a bad message must not kill the subscriber
                 self.log("handler_error", level="error", key=key_expr,
                          error=f"{type(exc).__name__}: {exc}")
@@ -198,11 +199,11 @@ class Bus:
                 query.reply(query.key_expr, handler(key_expr, msg))
             except wire.WireError as exc:
                 self.log("dropped_query", level="warning", key=key_expr, reason=str(exc))
-                query.reply_err(str(exc).encode())
+                _reply_err(query, str(exc))
             except Exception as exc:
                 self.log("query_error", level="error", key=key_expr,
                          error=f"{type(exc).__name__}: {exc}")
-                query.reply_err(f"{type(exc).__name__}: {exc}".encode())
+                _reply_err(query, f"{type(exc).__name__}: {exc}")
 
         self._declared.append(self.session.declare_queryable(key, on_query))
 
@@ -295,14 +296,27 @@ class Bus:
         self.log("stopped")
 
 
+def _reply_err(query, text: str) -> None:
+    """An error reply that cannot raise in Zenoh's callback (the querier may be gone)."""
+    try:
+        query.reply_err(text[:2000].encode())
+    except Exception:
+        pass
+
+
 def run_keys(run_id: str = "*") -> dict[str, str]:
-    """Per-run topics (proto/topics.md)."""
+    """Per-run topics (proto/topics.md); `run_id` is checked (a run id or "*") before a
+    key is built from it (WireError otherwise)."""
+    if run_id != "*":
+        check_run_id(run_id)
     base = f"{PREFIX}/run/{run_id}"
     return {k: f"{base}/{k}" for k in ("scene", "observation", "goal", "plan", "candidates",
                                        "result")}
 
 
 def sim_keys(replica: str = "*") -> dict[str, str]:
+    if replica != "*":
+        check_replica(replica, "simulator")
     base = f"{PREFIX}/sim/{replica}"
     return {"start": f"{base}/start", "results": f"{base}/results", "ack": f"{base}/ack",
             "scene": f"{base}/scene"}

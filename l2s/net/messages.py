@@ -15,6 +15,8 @@ or the world model): the services turn their Run, Episode or result into the arg
 from __future__ import annotations
 
 import inspect
+import re
+import uuid
 from collections.abc import Callable, Mapping
 
 import numpy as np
@@ -28,7 +30,41 @@ UPLOAD_NAME = "upload.xml"          # a CommonRoad upload's label when the sende
 CANDIDATE_UNIT_M = 0.1              # candidate poses travel as int16 decimetres from `origin`
 CANDIDATE_MAX_M = 3000.0            # |offset| an int16 of decimetres can hold (clipped beyond)
 
+# Every id that becomes a key-expression chunk is checked against one of these before any
+# key is built from it: Zenoh refuses "", "a//b", "a#b", "a?b" as keys, and "*", "**" or
+# "x/y" would be wildcards or extra levels that address other runs' topics.
+RUN_ID_RE = re.compile(r"[0-9a-f]{32}")          # the gateway's ids: uuid4().hex
+REPLICA_RE = re.compile(r"[A-Za-z0-9_.-]{1,64}")   # a replica id (L2S_REPLICA)
+
 BUILDERS: dict[str, Callable[..., bytes]] = {}
+
+
+def new_run_id() -> str:
+    """A fresh run (or suite) id in the one format every service accepts."""
+    return uuid.uuid4().hex
+
+
+def _shown(value) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else f"{text[:37]}... ({len(text)} chars)"
+
+
+def check_run_id(value, where: str = "run_id") -> str:
+    """`value` if it is a run id in the gateway's format (32 lowercase hex digits), else
+    WireError naming `where`: the one check every handler applies before using an id."""
+    if not isinstance(value, str) or not RUN_ID_RE.fullmatch(value):
+        raise wire.WireError(f"{where} must be a run id (32 lowercase hex digits), "
+                             f"got {_shown(value)}")
+    return value
+
+
+def check_replica(value, where: str = "replica") -> str:
+    """`value` if it is a replica id (1-64 of letters, digits, '_', '.', '-'), else
+    WireError: a replica id is one chunk of the keys a service queries (l2s/sim/<id>/...)."""
+    if not isinstance(value, str) or not REPLICA_RE.fullmatch(value):
+        raise wire.WireError(f"{where} must be a replica id (1-64 letters, digits, '_', '.' "
+                             f"or '-'), got {_shown(value)}")
+    return value
 
 
 def _builder(fn: Callable[..., bytes]) -> Callable[..., bytes]:
@@ -268,6 +304,18 @@ def _text(msg, name, where):
     return _get(msg, name, lambda v: isinstance(v, str) and v != "", "a non-empty string", where)
 
 
+def _run_id(msg: Mapping, where: str) -> str:
+    if "run_id" not in msg:
+        raise wire.WireError(f"{where}.run_id is missing")
+    return check_run_id(msg["run_id"], f"{where}.run_id")
+
+
+def _replica(msg: Mapping, name: str, where: str) -> str:
+    if name not in msg:
+        raise wire.WireError(f"{where}.{name} is missing")
+    return check_replica(msg[name], f"{where}.{name}")
+
+
 def _array(msg: Mapping, name: str, where: str, shape: tuple | None = None) -> np.ndarray:
     """A numeric array field; shape entries of None match any length."""
     value = _get(msg, name, lambda v: isinstance(v, np.ndarray) and v.dtype.kind in "biuf",
@@ -288,16 +336,16 @@ def _expect(msg, kind: str) -> Mapping:
 
 def _header(msg: Mapping, where: str) -> None:
     """The fields that say which run, cycle and planner replica an in-run message is for."""
-    _text(msg, "run_id", where)
+    _run_id(msg, where)
     _get(msg, "cycle", _is_int, "an integer", where)
-    _text(msg, "planner", where)
+    _replica(msg, "planner", where)
 
 
 def read_start(msg) -> Mapping:
     """The simulator's view of a start query: the run id to answer and the fields it judges
     (setting, scenario, replan_steps); their values are the simulator's to accept or reject."""
     _expect(msg, "start")
-    _text(msg, "run_id", "start")
+    _run_id(msg, "start")
     for name in ("setting", "scenario"):
         if name not in msg:
             raise wire.WireError(f"start.{name} is missing")
@@ -313,7 +361,7 @@ def read_start_reply(msg: Mapping) -> Mapping:
 
 def read_scene(msg: Mapping) -> Mapping:
     """The planner's view: Gamma, the road bounds on its grid, the setting, the seed."""
-    _text(msg, "run_id", "scene")
+    _run_id(msg, "scene")
     _text(msg, "setting", "scene")
     _array(msg, "reference", "scene", (None, 2))
     _array(msg, "road_left", "scene", (None,))
@@ -330,7 +378,7 @@ def read_observation(msg: Mapping) -> Mapping:
     """The planner's view: the planning problem of this cycle."""
     _header(msg, "observation")
     _text(msg, "setting", "observation")
-    _text(msg, "simulator", "observation")
+    _replica(msg, "simulator", "observation")
     _array(msg, "ego_frenet", "observation", (6,))
     _get(msg, "desired_speed", _is_number, "a number", "observation")
     if msg.get("max_proposal_speed") is not None:
@@ -394,19 +442,23 @@ def candidate_metres(msg: Mapping, name: str = "xy") -> np.ndarray:
 
 def read_result(msg: Mapping) -> Mapping:
     """What the planner and the world model need of a result: which run's state to free."""
-    _text(msg, "run_id", "result")
+    _run_id(msg, "result")
     return msg
 
 
 def read_results(msg: Mapping) -> Mapping:
     """The gateway's view of an outbox; each result body is stored (or logged) on its own."""
-    _text(msg, "simulator", "results")
+    _replica(msg, "simulator", "results")
     items = _get(msg, "results", list, "a list", "results")
     if not all(isinstance(b, Mapping) for b in items):
         raise wire.WireError("results.results must hold maps")
+    for i, body in enumerate(items):
+        _run_id(body, f"results.results[{i}]")
     held = msg.get("held", [])
     if not isinstance(held, list):
         raise wire.WireError(f"results.held must be a list, got {type(held).__name__}")
+    for i, run_id in enumerate(held):
+        check_run_id(run_id, f"results.held[{i}]")
     return msg
 
 
@@ -414,4 +466,4 @@ def read_ack(msg) -> list[str]:
     """The run ids a gateway acknowledges."""
     _expect(msg, "ack")
     ids = _get(msg, "run_ids", list, "a list", "ack")
-    return [str(i) for i in ids]
+    return [check_run_id(i, f"ack.run_ids[{n}]") for n, i in enumerate(ids)]

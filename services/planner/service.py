@@ -57,7 +57,8 @@ class PlannerService:
                       "observation")
         bus.subscribe(keys["goal"], self._mine(lambda m: self.events.put(("goal", _stamp(m)))),
                       "goal")
-        bus.subscribe(keys["result"], lambda _k, m: self.events.put(("done", m)), "result")
+        bus.subscribe(keys["result"],
+                      lambda _k, m: self.events.put(("done", messages.read_result(m))), "result")
 
     def warm_up(self) -> None:
         """Plan once before the liveliness token is declared: the first plan of a fresh
@@ -72,6 +73,7 @@ class PlannerService:
     def _mine(self, put):
         def handler(_key, msg):
             wire.require(msg, "run_id", "planner")
+            messages.check_run_id(msg["run_id"], f"{msg.get('type')}.run_id")  # before any key
             if msg["planner"] == self.bus.replica:
                 put(msg)
         return handler
@@ -137,10 +139,13 @@ class PlannerService:
                     self.bus.forget_publishers(f"l2s/run/{run_id}/")
             except Exception as exc:
                 self.bus.log("worker_error", level="error", error=f"{type(exc).__name__}: {exc}")
-            stalled = self.clock.tick()      # our own stall is not the world model's delay
-            for slot in self.pending.values():
-                slot["deadline"] += stalled
-            self._expire()
+            try:
+                stalled = self.clock.tick()      # our own stall is not the world model's delay
+                for slot in self.pending.values():
+                    slot["deadline"] += stalled
+                self._expire()
+            except Exception as exc:             # never the end of the worker
+                self.bus.log("worker_error", level="error", error=f"{type(exc).__name__}: {exc}")
 
     def _on_observation(self, msg: dict) -> None:
         messages.read_observation(msg)
@@ -170,7 +175,7 @@ class PlannerService:
         for key in [k for k, s in self.pending.items() if s["deadline"] < now]:
             slot = self.pending.pop(key)
             if "obs" in slot:
-                self._reply_error(slot["obs"], f"no goal from world_model within "
+                self._reply_error_quietly(slot["obs"], f"no goal from world_model within "
                                                f"{self.goal_timeout:.1f} s (world_model unavailable)")
 
     def _plan(self, msg: dict, goal, goal_msg: dict | None = None) -> None:
@@ -192,7 +197,7 @@ class PlannerService:
             keep = run_id in self.keep
             result = planner.plan(problem, str(msg["setting"]), goal, rng, keep_candidates=keep)
         except (ValueError, RuntimeError) as exc:
-            return self._reply_error(msg, f"{type(exc).__name__}: {exc}")
+            return self._reply_error_quietly(msg, f"{type(exc).__name__}: {exc}")
         traj = {k: np.asarray(result.trajectory[k], float) for k in TRAJ_KEYS}
         timing = {"observation_received_at": msg["_received"], "sent_at": time.time()}
         if goal_msg is not None:
@@ -207,6 +212,13 @@ class PlannerService:
             self.bus.publish(run_keys(run_id)["candidates"], candidate_message(
                 run_id, int(msg["cycle"]), self.bus.replica, str(msg["setting"]), result,
                 planner.config.vehicle))
+
+    def _reply_error_quietly(self, msg: dict, error: str) -> None:
+        try:
+            self._reply_error(msg, error)
+        except Exception as exc:
+            self.bus.log("worker_error", level="error", run_id=msg.get("run_id"),
+                         error=f"{type(exc).__name__}: {exc}")
 
     def _reply_error(self, msg: dict, error: str) -> None:
         self.bus.log("plan_error", level="warning", run_id=msg.get("run_id"), error=error)

@@ -212,7 +212,7 @@ class SimulatorService:
         return messages.ack_reply(acked=len(ids))
 
     def on_scene(self, key, _msg) -> bytes:
-        run_id = key.rsplit("/", 1)[-1]
+        run_id = messages.check_run_id(key.rsplit("/", 1)[-1], "scene query's run id")
         with self.lock:
             run = self.runs.get(run_id)
         if run is None:
@@ -240,14 +240,29 @@ class SimulatorService:
                 elif kind == "plan":
                     self._on_plan(item)
             except Exception as exc:   # the run fails with the reason; the worker lives on
-                self.bus.log("worker_error", level="error", run_id=run_id,
-                             error=f"{type(exc).__name__}: {exc}")
-                run = self.runs.get(str(run_id))
-                if run is not None:
-                    self._end(run, f"simulator error: {type(exc).__name__}: {exc}")
-            self._shift_deadlines(self.clock.tick())
-            self._start_waiting()
-            self._check_deadlines()
+                self._fail(run_id, exc)
+            try:
+                self._shift_deadlines(self.clock.tick())
+                self._start_waiting()
+                self._check_deadlines()
+            except Exception as exc:   # never the end of the worker (and of every run)
+                self.bus.log("worker_error", level="error", error=f"{type(exc).__name__}: {exc}")
+
+    def _fail(self, run_id, exc: Exception) -> None:
+        """A run whose handling raised ends with the reason; if ending it raises too, it is
+        dropped with a log line, never re-raised (that would end the process)."""
+        self.bus.log("worker_error", level="error", run_id=run_id,
+                     error=f"{type(exc).__name__}: {exc}")
+        run = self.runs.get(str(run_id))
+        if run is None:
+            return
+        try:
+            self._end(run, f"simulator error: {type(exc).__name__}: {exc}")
+        except Exception as again:
+            with self.lock:
+                self.runs.pop(run.run_id, None)
+            self.bus.log("run_dropped", level="error", run_id=run.run_id,
+                         error=f"{type(again).__name__}: {again}")
 
     def _shift_deadlines(self, stalled: float) -> None:
         """Deadlines count this process's running time: after a stall (SIGSTOP, a starved
@@ -289,7 +304,10 @@ class SimulatorService:
         with self.lock:
             waiting = [r for r in self.runs.values() if r.wait_until]
         for run in waiting:
-            self._try_start(run)
+            try:
+                self._try_start(run)
+            except Exception as exc:   # this run fails, the others still start
+                self._fail(run.run_id, exc)
 
     def _try_start(self, run: Run) -> None:
         """Start a built run once its peers are alive; until `wait_until` it waits (a peer
@@ -353,13 +371,24 @@ class SimulatorService:
             # a plan waiting in the queue (the worker was busy, e.g. building a large
             # CommonRoad scenario) is not a missing plan
             if run.deadline and now > run.deadline and run.plan_queued != run.cycle:
-                self._end(run, f"no plan from planner {run.planner} within "
+                self._end_quietly(run, f"no plan from planner {run.planner} within "
                                f"{self.plan_timeout:.1f} s (planner unavailable)")
+
+    def _end_quietly(self, run: Run, error: str) -> None:
+        try:
+            self._end(run, error)
+        except Exception as exc:
+            self._fail(run.run_id, exc)
 
     def _end(self, run: Run, error: str | None) -> None:
         if error is not None and run.episode is not None:
             run.episode.abort(error)
-        body = result_body(run, self.bus.replica, error or "")
+        try:
+            body = result_body(run, self.bus.replica, error or "")
+        except Exception as exc:       # its summary cannot be made: an error result instead
+            run.episode = None
+            body = result_body(run, self.bus.replica,
+                               f"simulator error: {type(exc).__name__}: {exc}")
         with self.lock:
             self.runs.pop(run.run_id, None)
             self.outbox[run.run_id] = body

@@ -85,9 +85,13 @@ class WorldModelService:
                     self.bus.log("inference_error", level="error",
                                  error=f"{type(exc).__name__}: {exc}")
             for run_id in done:          # after the batch, so no late observation revives it
-                self.proposer.drop(run_id)
-                self.finished.add(run_id)
-                self.bus.forget_publishers(f"l2s/run/{run_id}/")
+                try:
+                    self.proposer.drop(run_id)
+                    self.finished.add(run_id)
+                    self.bus.forget_publishers(f"l2s/run/{run_id}/")
+                except Exception as exc:   # never the end of the worker
+                    self.bus.log("worker_error", level="error", run_id=run_id,
+                                 error=f"{type(exc).__name__}: {exc}")
 
     def _propose(self, batch: list[dict]) -> None:
         t0 = time.perf_counter()

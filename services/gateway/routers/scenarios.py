@@ -1,7 +1,6 @@
 """POST /scenarios: one run, stored with its scenario in the start message's form."""
 from __future__ import annotations
 
-import uuid
 
 from fastapi import APIRouter, HTTPException
 
@@ -19,7 +18,7 @@ router = APIRouter()
              **WRITE)
 def post_scenario(req: S.RunRequest, storage: StorageDep, metrics: MetricsDep) -> S.Accepted:
     scenario, name = wire_scenario(req.scenario)
-    run_id = uuid.uuid4().hex
+    run_id = messages.new_run_id()
     storage.add_runs([{"id": run_id, "setting": req.setting, "scenario": scenario,
                        "replan_steps": req.replan_steps, "scenario_name": name,
                        "keep_candidates": req.store_candidates}])

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import json
-import uuid
 
 from fastapi import APIRouter, HTTPException
 
@@ -18,8 +17,8 @@ router = APIRouter()
 @router.post("/suites", status_code=202, response_model=S.SuiteAccepted,
              summary="Submit a suite: every setting on n scenarios", **WRITE)
 def post_suite(req: S.SuiteRequest, storage: StorageDep, metrics: MetricsDep) -> S.SuiteAccepted:
-    suite_id = uuid.uuid4().hex
-    runs = [{"id": uuid.uuid4().hex, "suite_id": suite_id, "setting": s,
+    suite_id = messages.new_run_id()
+    runs = [{"id": messages.new_run_id(), "suite_id": suite_id, "setting": s,
              "scenario": messages.generated_scenario(suite=req.suite, seed=req.seed, index=i),
              "scenario_name": scenario_name(req.suite, req.seed, i),
              "keep_candidates": req.store_candidates}
