@@ -28,8 +28,11 @@ browser:
 test: install browser
 	$(BIN)/python -m pytest -q
 
+# L2S_API_TOKEN in the environment reaches the gateway (writes need it); UP_ARGS: more
+# `l2s up` options, e.g. make up UP_ARGS="--port 8080 --zenoh-port 7448"
+UP_ARGS ?=
 up: install
-	$(BIN)/l2s up
+	$(BIN)/l2s up $(UP_ARGS)
 
 bench: install
 	$(BIN)/l2s bench planner --json artifacts/bench_planner.json

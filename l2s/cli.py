@@ -308,7 +308,11 @@ def cmd_up(args) -> int:
               "(RL settings will fail clearly)", file=sys.stderr)
     stack = Stack(zenoh_port=args.zenoh_port, http_port=args.port, db_path=args.db,
                   log_dir=args.logs, simulators=args.simulators, planners=args.planners,
-                  world_model=has_wm, checkpoint=args.checkpoint)
+                  world_model=has_wm, checkpoint=args.checkpoint,
+                  # the stack hands children no ambient L2S_API_TOKEN: pass it on explicitly
+                  api_token=os.environ.get("L2S_API_TOKEN") or None)
+    if stack.api_token:
+        print("writes need Authorization: Bearer $L2S_API_TOKEN", file=sys.stderr)
     return run_until_interrupted(stack)
 
 

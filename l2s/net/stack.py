@@ -1,7 +1,8 @@
 """The local stack: a Zenoh router in this process and the four services as child processes.
 
-`l2s up` (the README's `make up`) runs it until Ctrl-C; the integration tests use the same
-class to start, kill and restart services. Everything binds to 127.0.0.1; each child gets its
+`l2s up` (the README's `make up`) runs it until Ctrl-C and restarts a child that dies, with
+backoff (`Stack.supervise`); the integration tests use the same class to start, kill and
+restart services themselves. Everything binds to 127.0.0.1; each child gets its
 settings through environment variables and logs to its own file under `log_dir`.
 """
 from __future__ import annotations
@@ -20,6 +21,9 @@ from pathlib import Path
 from l2s.net.bus import open_router
 
 SERVICES = ("simulator", "planner", "world_model", "gateway")
+RESTART_MIN_S = 1.0        # first restart of a child that died; doubles per quick death
+RESTART_MAX_S = 30.0       # longest wait between restarts
+STABLE_S = 60.0            # a child up this long has its backoff reset
 
 
 def _last_line(path: Path) -> str:
@@ -68,6 +72,10 @@ class Stack:
     def __post_init__(self):
         self.router = None
         self.procs: dict[str, subprocess.Popen] = {}
+        self.spawned_at: dict[str, float] = {}
+        self.deaths: dict[str, int] = {}          # quick deaths in a row (the backoff)
+        self.restart_due: dict[str, float] = {}   # replica -> when it is restarted
+        self.stopping = False
         Path(self.log_dir).mkdir(parents=True, exist_ok=True)
 
     @property
@@ -127,7 +135,45 @@ class Stack:
                                 stdout=log, stderr=subprocess.STDOUT,
                                 cwd=str(REPOSITORY))
         self.procs[replica] = proc
+        self.spawned_at[replica] = time.time()
         return proc
+
+    def supervise(self, say=print) -> list[str]:
+        """Restart children that exited on their own (`l2s up` calls this every tick): each
+        waits RESTART_MIN_S, doubled per death that came within STABLE_S of its start, at
+        most RESTART_MAX_S; each death and restart is said (stdout) and written to the
+        child's log. Returns the replicas restarted now. Tests that kill and respawn a
+        replica themselves do not call it."""
+        if self.stopping:
+            return []
+        now, restarted = time.time(), []
+        services = dict((r, s) for s, r in self.replicas())
+        for replica, proc in list(self.procs.items()):
+            if proc.poll() is None or replica not in services:
+                continue
+            if replica not in self.restart_due:
+                quick = now - self.spawned_at.get(replica, now) < STABLE_S
+                self.deaths[replica] = self.deaths.get(replica, 0) + 1 if quick else 1
+                delay = min(RESTART_MIN_S * 2 ** (self.deaths[replica] - 1), RESTART_MAX_S)
+                self.restart_due[replica] = now + delay
+                self._note(replica, f"{replica} exited with {proc.returncode}; restarting in "
+                                    f"{delay:.0f} s (death {self.deaths[replica]} in a row)", say)
+            elif now >= self.restart_due[replica]:
+                del self.restart_due[replica]
+                new = self.spawn(services[replica], replica)
+                self._note(replica, f"{replica} restarted (pid {new.pid})", say)
+                restarted.append(replica)
+        return restarted
+
+    def _note(self, replica: str, text: str, say) -> None:
+        say(f"supervisor: {text}")
+        row = {"ts": round(time.time(), 4), "level": "warning", "service": "supervisor",
+               "replica": replica, "event": "supervisor", "message": text}
+        try:
+            with open(Path(self.log_dir) / f"{replica}.log", "a") as log:
+                log.write(json.dumps(row) + "\n")
+        except OSError:
+            pass
 
     def kill(self, replica: str, sig: int = signal.SIGKILL) -> None:
         proc = self.procs.get(replica)
@@ -168,6 +214,7 @@ class Stack:
         raise TimeoutError(f"stack not ready after {timeout} s; last health: {last}")
 
     def stop(self) -> None:
+        self.stopping = True
         for proc in self.procs.values():
             if proc.poll() is None:
                 proc.send_signal(signal.SIGTERM)
@@ -194,7 +241,9 @@ def run_until_interrupted(stack: Stack) -> int:
         health = stack.wait_ready(timeout=180.0)
         print(f"l2s is up: {stack.url}  (API docs at {stack.url}/docs, Ctrl-C to stop)", flush=True)
         print(f"services: {json.dumps(health['services'])}", flush=True)
+        print("pids: " + json.dumps({r: p.pid for r, p in stack.procs.items()}), flush=True)
         while not stop["flag"]:
+            stack.supervise(lambda text: print(text, flush=True))   # a dead child comes back
             time.sleep(0.2)
     finally:
         print("stopping ...", flush=True)
