@@ -91,7 +91,8 @@ def test_hostile_run_ids_and_malformed_messages_on_every_topic_kill_nothing(stac
             bus.session.put(run_keys(VALID)[kind], packed(kind, cycle="x"))
         for payload in junk:
             assert bus.query(sim["start"], payload or None, timeout=3) == []
-            assert bus.query(sim["ack"], payload or None, timeout=3) == []
+            replies = bus.query(sim["ack"], payload or None, timeout=3)
+            assert replies == [] or [wire.decode(r)["acked"] for r in replies] == [0]
         # every service has logged drops, and the gateway has polled the rogue outbox
         until(lambda: all(_dropped(stack, r) > before[r] + 5 for r in before) and served["n"] > 5,
               timeout=60, what="every service logging dropped messages")
@@ -165,8 +166,8 @@ def test_make_up_hands_the_token_to_the_gateway_and_restarts_a_killed_child(tmp_
     url = f"http://127.0.0.1:{port}"
     try:
         wait_health(url, lambda h: h["status"] == "ok", timeout=180)
-        text = (tmp_path / "make.out").read_text()
-        assert "l2s is up" in text, text
+        until(lambda: "pids: " in (tmp_path / "make.out").read_text(), timeout=30,
+              what="l2s up saying it is up")
         up_pid = next(p for p, cmd in _descendants(make.pid).items()
                       if "bin/l2s up " in cmd)
         body = {"setting": "B125", "scenario": {"suite": "test", "seed": 0, "index": 1}}

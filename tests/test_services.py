@@ -182,8 +182,8 @@ def test_suite_completes_and_its_table_matches_the_stored_runs(stack):
 def test_malformed_messages_are_logged_and_dropped(stack):
     bus = Bus("tester", BusSettings(connect=[f"tcp/127.0.0.1:{stack.zenoh_port}"]), replica="t0")
     try:
-        for key in (run_keys("x")["observation"], run_keys("x")["plan"], run_keys("x")["goal"],
-                    run_keys("x")["scene"], run_keys("x")["result"]):
+        for key in (run_keys("0" * 32)["observation"], run_keys("0" * 32)["plan"], run_keys("0" * 32)["goal"],
+                    run_keys("0" * 32)["scene"], run_keys("0" * 32)["result"]):
             for junk in (b"\xc1\xc1", b"not msgpack at all", wire.encode("ack", {"run_ids": []})):
                 bus.session.put(key, junk)
         assert bus.query(sim_keys("sim0")["start"], b"\xc1garbage", timeout=3) == []
