@@ -80,6 +80,12 @@ def cmd_bench(args) -> int:
         return 0
     if args.what == "peers":
         return bench_peers(args)
+    if args.what == "upload":
+        from l2s.tools import bench_upload
+
+        _at_least("--obstacles", args.obstacles, 0)
+        bench_upload.main(args.json, args.obstacles)
+        return 0
     if args.what == "planner":
         from l2s.tools import bench_planner as bench
 
@@ -382,7 +388,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     b = sub.add_parser("bench", help="benchmarks with JSON output")
-    b.add_argument("what", choices=["planner", "env", "stack", "world-model", "peers", "soak"])
+    b.add_argument("what", choices=["planner", "env", "stack", "world-model", "peers", "soak",
+                                    "upload"])
     b.add_argument("--json", help="write the full result here")
     b.add_argument("--reps", type=int, default=200, help="planner: repetitions per setting")
     b.add_argument("--warmup", type=int, default=20)
@@ -391,6 +398,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--n", type=int, default=300,
                    help="stack: suite size; soak: runs (default 1000)")
     b.add_argument("--concurrency", type=int, default=8, help="soak: clients submitting runs")
+    b.add_argument("--obstacles", type=int, default=4000,
+                   help="upload: static obstacles added to the crowded document")
     b.add_argument("--checkpoint", default=DEFAULT_CHECKPOINT)
     b.add_argument("--device", default=None, help="world-model: cpu or cuda")
     b.add_argument("--scenario", help="peers: a CommonRoad FILE.xml or a folder of them")

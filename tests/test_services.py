@@ -182,8 +182,9 @@ def test_suite_completes_and_its_table_matches_the_stored_runs(stack):
 def test_malformed_messages_are_logged_and_dropped(stack):
     bus = Bus("tester", BusSettings(connect=[f"tcp/127.0.0.1:{stack.zenoh_port}"]), replica="t0")
     try:
-        for key in (run_keys("0" * 32)["observation"], run_keys("0" * 32)["plan"], run_keys("0" * 32)["goal"],
-                    run_keys("0" * 32)["scene"], run_keys("0" * 32)["result"]):
+        keys = run_keys("0" * 32)                 # a run id in the gateway's format
+        for key in (keys["observation"], keys["plan"], keys["goal"], keys["scene"],
+                    keys["result"]):
             for junk in (b"\xc1\xc1", b"not msgpack at all", wire.encode("ack", {"run_ids": []})):
                 bus.session.put(key, junk)
         assert bus.query(sim_keys("sim0")["start"], b"\xc1garbage", timeout=3) == []

@@ -18,7 +18,7 @@ import numpy as np
 
 from l2s.sim import commonroad_goal as crgoal
 from l2s.sim import commonroad_route as crroute
-from l2s.sim.commonroad_obstacles import obstacles_of
+from l2s.sim.commonroad_obstacles import check_finite, obstacles_of
 from l2s.sim.scenario import (CommonRoadSource, EgoStart, Lane, Scenario, ScenarioError,
                               drivable_bounds, gamma_path)
 from l2s.sim.speed_rule import DEFAULT_CRUISE, SpeedRule
@@ -146,16 +146,27 @@ def _gamma(net, ids: list[int], ego: EgoStart, live, survival: bool, name: str):
     return ids, path, s_end, ext, full
 
 
-def build_scenario(cr, pps, pid: int, name: str) -> Scenario:
-    """The Scenario of planning problem `pid` of the CommonRoad scenario `cr`."""
+def build_scenario(cr, pps, pid: int, name: str, tables: bool = True) -> Scenario:
+    """The Scenario of planning problem `pid` of the CommonRoad scenario `cr` (`tables`:
+    see Scenario.prepare)."""
     pp = pps.planning_problem_dict[pid]
     net = cr.lanelet_network
     dt = _time_step(cr, name)
     lanes = lanes_of(net)
     if not lanes:
         raise ScenarioError(f"{name}: no lanelets")
+    for ln in lanes:
+        for side in ("center", "left", "right"):
+            check_finite(f"{name}: lanelet {ln.id} {side} vertices", getattr(ln, side), ("x", "y"))
     t0 = int(pp.initial_state.time_step)
     ego = _ego_start(pp.initial_state, name)
+    check_finite(f"{name}: planning problem {pid} initial state",
+                 [ego.x, ego.y, ego.psi, ego.v, ego.a],
+                 ("x", "y", "orientation", "velocity", "acceleration"))
+    try:
+        obstacles = obstacles_of(cr, t0)       # checked here, before any geometry uses them
+    except ScenarioError as exc:
+        raise ScenarioError(f"{name}: {exc}") from None
     states = crgoal.goal_states(pp, net)
     live = [g for g in states if g.steps[1] > t0]
     if not live:
@@ -194,7 +205,7 @@ def build_scenario(cr, pps, pid: int, name: str) -> Scenario:
     s_ego = float(path.to_curvilinear(np.array([ego.x]), np.array([ego.y]))[0][0])
     sc = Scenario(
         name=str(cr.scenario_id), lanes=lanes, reference=poly,
-        obstacles=obstacles_of(cr, t0), ego=ego, goal=goal, time_limit=time_limit, dt=dt,
+        obstacles=obstacles, ego=ego, goal=goal, time_limit=time_limit, dt=dt,
         desired_speed=rule.cruise_at(s_ego), speed_rule=rule,
         meta={"source": "commonroad", "file": name, "route": ids,
               "goal_lanelets": sorted(target.lanelets), "goal_state": target.index,
@@ -204,7 +215,7 @@ def build_scenario(cr, pps, pid: int, name: str) -> Scenario:
         commonroad=CommonRoadSource(cr, pps, int(pid), t0), path=path,
         road=drivable_bounds(path, [road_area(lanes)], spacing=BOUNDS_SPACING_M))
     try:
-        return sc.prepare()        # the drivable bounds and the tables: fail here, not later
+        return sc.prepare(tables=tables)   # the drivable bounds and the tables: fail here, not later
     except ValueError as exc:
         raise ScenarioError(f"{name}: {exc}") from None
 

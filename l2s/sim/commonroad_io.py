@@ -90,13 +90,15 @@ def choose_problem(pps, planning_problem: int | None, name: str) -> int:
 
 
 def load_commonroad_bytes(data: bytes, name: str = "upload.xml",
-                          planning_problem: int | None = None) -> Scenario:
-    """The Scenario of one planning problem of a CommonRoad document (bytes)."""
+                          planning_problem: int | None = None, tables: bool = True) -> Scenario:
+    """The Scenario of one planning problem of a CommonRoad document (bytes); `tables=False`
+    checks everything but builds no per-step obstacle tables (the gateway's check)."""
     cr, pps = read_commonroad_bytes(data, name)
-    return scenario_of(cr, pps, planning_problem, name)
+    return scenario_of(cr, pps, planning_problem, name, tables)
 
 
-def scenario_of(cr, pps, planning_problem: int | None, name: str) -> Scenario:
+def scenario_of(cr, pps, planning_problem: int | None, name: str,
+                tables: bool = True) -> Scenario:
     """The Scenario of one planning problem of commonroad-io objects already read."""
     from l2s.sim.commonroad_import import build_scenario
 
@@ -104,7 +106,7 @@ def scenario_of(cr, pps, planning_problem: int | None, name: str) -> Scenario:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            return build_scenario(cr, pps, pid, name)
+            return build_scenario(cr, pps, pid, name, tables)
     except ScenarioError:
         raise
     except Exception as exc:  # geometry of odd maps: report, never a traceback
@@ -141,7 +143,7 @@ def export_commonroad(sc: Scenario, path: str) -> None:
         init = InitialState(time_step=ob.first_step, position=p0[:2].copy(), orientation=float(p0[2]),
                             velocity=float(ob.speed[0]), acceleration=0.0, yaw_rate=0.0,
                             slip_angle=0.0)
-        if ob.kind == "static":
+        if ob.kind == "static" or ob.static:
             cr.add_objects(StaticObstacle(ob.id, ObstacleType.PARKED_VEHICLE, shape, init))
             continue
         n = min(ob.poses.shape[0], sc.steps + 1)

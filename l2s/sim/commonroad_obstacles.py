@@ -18,7 +18,7 @@ import numpy as np
 
 from l2s.sim.scenario import Obstacle, ScenarioError
 
-STATIC_STEPS = 10000       # a static obstacle's poses: > MAX_TIME_LIMIT_S / dt + horizon
+COORD_MAX_M = 1e6          # |x|, |y| beyond this are not a road (1e300 overflows the tables)
 
 
 def shape_box(shape, heading: float) -> tuple[float, float, float, float, float]:
@@ -88,6 +88,19 @@ def _occupancies(o) -> list[tuple[int, object, object]]:
     return rows
 
 
+def check_finite(what: str, values, fields: tuple[str, ...], limit: float = COORD_MAX_M,
+                 steps=None) -> None:
+    """ScenarioError naming `what`, the field and (rows of a trajectory) the time step when a
+    value is NaN, infinite or beyond `limit` (metres; angles and speeds share the bound)."""
+    arr = np.asarray(values, float).reshape(-1, len(fields))
+    bad = ~np.isfinite(arr) | (np.abs(np.nan_to_num(arr, nan=0.0)) > limit)
+    if bad.any():
+        row, col = map(int, np.argwhere(bad)[0])
+        at = f" at time step {int(steps[row])}" if steps is not None else ""
+        raise ScenarioError(f"{what}: {fields[col]} = {arr[row, col]!r}{at} is not a finite "
+                            f"value within +-{limit:g}")
+
+
 def dynamic_obstacle(o, t0: int) -> Obstacle | None:
     """The l2s obstacle of a CommonRoad dynamic obstacle (None if it left before t0)."""
     rows = _occupancies(o)
@@ -95,17 +108,22 @@ def dynamic_obstacle(o, t0: int) -> Obstacle | None:
         return None
     boxes = np.array([shape_box(shape, _heading(st)) for _, shape, st in rows])
     speed = np.array([_speed(st) for _, _, st in rows])
+    check_finite(f"obstacle {o.obstacle_id}", np.column_stack([boxes, speed]),
+                 ("x", "y", "orientation", "length", "width", "velocity"),
+                 steps=[t for t, _, _ in rows])
     return Obstacle(id=int(o.obstacle_id), length=float(boxes[:, 3].max()),
                     width=float(boxes[:, 4].max()), poses=boxes[:, :3].copy(), speed=speed,
                     first_step=rows[0][0] - t0, kind=str(o.obstacle_type.value))
 
 
 def static_obstacle(o) -> Obstacle:
-    """A static obstacle: its occupancy at every step of the episode."""
-    x, y, psi, length, width = shape_box(o.occupancy_at_time(0).shape, _heading(o.initial_state))
+    """A static obstacle: one pose, present at every step of the episode."""
+    box = shape_box(o.occupancy_at_time(0).shape, _heading(o.initial_state))
+    check_finite(f"obstacle {o.obstacle_id}", box, ("x", "y", "orientation", "length", "width"))
+    x, y, psi, length, width = box
     return Obstacle(id=int(o.obstacle_id), length=length, width=width,
-                    poses=np.tile([x, y, psi], (STATIC_STEPS, 1)), speed=np.zeros(STATIC_STEPS),
-                    first_step=0, kind=str(o.obstacle_type.value))
+                    poses=np.array([[x, y, psi]]), speed=np.zeros(1), first_step=0,
+                    kind=str(o.obstacle_type.value), static=True)
 
 
 def obstacles_of(cr, t0: int) -> list[Obstacle]:

@@ -116,10 +116,12 @@ class Episode:
 
     # ----------------------------------------------------------- precompute
     def _precompute_obstacles(self):
+        """Each moving obstacle's (s, d), its rate and its heading relative to Gamma at
+        every step; each static obstacle's once (memory grows with moving obstacles x steps
+        and static obstacles, not static obstacles x steps)."""
         sc = self.scenario
-        k = len(sc.obstacles)
-        poses, present = sc._poses, sc._present
-        n = poses.shape[1]
+        poses, present = sc._dyn_poses, sc._dyn_present
+        k, n = poses.shape[:2]
         sd = np.full((k, n, 2), np.nan)
         if k:
             s, d = self.path.to_curvilinear(np.where(present, poses[..., 0], 0.0),
@@ -132,6 +134,22 @@ class Episode:
         theta = self.path.heading_at(np.nan_to_num(sd[..., 0]))
         self._obs_rel_heading = np.arctan2(np.sin(poses[..., 2] - theta),
                                            np.cos(poses[..., 2] - theta))
+        ps = sc._static_poses
+        self._static_sd = np.zeros((ps.shape[0], 2))
+        self._static_rel_heading = np.zeros(ps.shape[0])
+        if ps.shape[0]:
+            s, d = self.path.to_curvilinear(ps[:, 0], ps[:, 1])
+            self._static_sd = np.column_stack([s, d])
+            theta = self.path.heading_at(np.asarray(s, float))
+            self._static_rel_heading = np.arctan2(np.sin(ps[:, 2] - theta),
+                                                  np.cos(ps[:, 2] - theta))
+
+    def _obstacle_frenet(self, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(s, d), their rates and the relative heading of every obstacle at step i."""
+        sc = self.scenario
+        return (sc._merge(self._obs_sd[:, i], self._static_sd),
+                sc._merge(self._obs_sd_dot[:, i], 0.0),
+                sc._merge(self._obs_rel_heading[:, i], self._static_rel_heading))
 
     @property
     def t(self) -> float:
@@ -177,18 +195,18 @@ class Episode:
 
     def observation(self) -> dict[str, np.ndarray]:
         sc = self.scenario
-        i = min(self.step_index, sc._poses.shape[1] - 1)
-        fut = min(i + 15, sc._poses.shape[1] - 1)
+        i = min(self.step_index, sc._n - 1)
+        fut = min(i + 15, sc._n - 1)
         s = self.frenet[0]
         theta = float(self.path.heading_at(np.array([s]))[0])
         rel = float(np.arctan2(np.sin(self.cart["psi"] - theta), np.cos(self.cart["psi"] - theta)))
         ego = obsmod.ego_vector(self.frenet, self.path, self.road, self.goal, self.t,
                                 sc.time_limit, sc.desired_speed, rel)
-        present = sc._present[:, i] if len(sc.obstacles) else np.zeros(0, bool)
+        present = sc.obstacle_state(i)[2] if len(sc.obstacles) else np.zeros(0, bool)
+        sd, sd_dot, rel_heading = self._obstacle_frenet(i)
         obs, obs_mask = obsmod.obstacle_set(
-            s, self.frenet[1], np.nan_to_num(self._obs_sd[:, i]), self._obs_sd_dot[:, i],
-            self._obs_rel_heading[:, i], np.nan_to_num(self._obs_sd[:, fut]),
-            sc.obstacle_dims, present)
+            s, self.frenet[1], np.nan_to_num(sd), sd_dot, rel_heading,
+            np.nan_to_num(self._obstacle_frenet(fut)[0]), sc.obstacle_dims, present)
         lan, lan_mask = obsmod.lanelet_set(s, self.pieces)
         return {"ego": ego, "obstacles": obs, "obstacles_mask": obs_mask,
                 "lanelets": lan, "lanelets_mask": lan_mask}

@@ -23,6 +23,7 @@ from l2s.sim.speed_rule import SpeedRule
 
 
 DEFAULT_HORIZON = 3.0      # s, PlannerConfig's default (this module imports no planner)
+STATIC_LAST_STEP = 2 ** 62  # a static obstacle never leaves
 
 
 class ScenarioError(ValueError):
@@ -59,6 +60,8 @@ class Obstacle:
 
     poses: (n, 3) x, y, psi; speed: (n,). Before `first_step` and after the last sample the
     obstacle is absent (CommonRoad obstacles enter and leave); `present` says when it is in.
+    A `static` obstacle has one pose (and speed 0) and is present at every step: it is kept
+    once, not as a table of identical rows (a CommonRoad file may hold thousands).
     """
 
     id: int
@@ -68,10 +71,11 @@ class Obstacle:
     speed: np.ndarray
     first_step: int = 0
     kind: str = "car"
+    static: bool = False
 
     @property
     def last_step(self) -> int:
-        return self.first_step + self.poses.shape[0] - 1
+        return STATIC_LAST_STEP if self.static else self.first_step + self.poses.shape[0] - 1
 
 
 @dataclass(frozen=True)
@@ -135,55 +139,86 @@ class Scenario:
     path: ReferencePath | None = None
     road: RoadBounds | None = None
     steps: int = 0
-    _poses: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
+    _n: int = field(default=0, init=False, repr=False, compare=False)   # table length (steps)
 
     # ------------------------------------------------------------- prepare
-    def prepare(self, horizon: float = DEFAULT_HORIZON) -> "Scenario":
+    def prepare(self, horizon: float = DEFAULT_HORIZON, tables: bool = True) -> "Scenario":
         """Build Gamma and the drivable bounds (once) and the obstacle tables for the time
         limit plus `horizon`. Tables only grow: a longer horizon rebuilds them, a shorter one
-        keeps them, and the rows a shorter horizon reads are the same either way."""
+        keeps them, and the rows a shorter horizon reads are the same either way.
+        `tables=False`: everything but the tables (the gateway checks an upload that way;
+        the simulator builds them when it drives it)."""
         if self.path is None:
             self.path = gamma_path(self.name, self.reference)
         if self.road is None:
             self.road = drivable_bounds(self.path, [ln.polygon() for ln in self.lanes])
         self.steps = int(round(self.time_limit / self.dt))
         n = self.steps + int(round(horizon / self.dt)) + 1
-        if self._poses is None or self._poses.shape[1] < n:
+        if tables and self._n < n:
             self._build_tables(n)
         return self
 
     def _build_tables(self, n: int) -> None:
-        """Poses, presence and speed of every obstacle on steps 0..n-1 (absent ones parked)."""
-        k = len(self.obstacles)
-        self._poses = np.zeros((k, n, 3))
-        self._present = np.zeros((k, n), dtype=bool)
-        self._dims = np.array([[o.length, o.width] for o in self.obstacles]).reshape(k, 2)
-        self._speed = np.zeros((k, n))
-        for i, ob in enumerate(self.obstacles):
+        """Poses, presence and speed of every moving obstacle on steps 0..n-1 (absent ones
+        parked); static obstacles are one pose each (`_static_poses`), never a table."""
+        static = np.array([o.static for o in self.obstacles], bool)
+        self._dyn_idx, self._stat_idx = np.flatnonzero(~static), np.flatnonzero(static)
+        dyn = [self.obstacles[i] for i in self._dyn_idx]
+        k = len(dyn)
+        self._dyn_poses = np.zeros((k, n, 3))
+        self._dyn_present = np.zeros((k, n), dtype=bool)
+        self._dyn_speed = np.zeros((k, n))
+        self._static_poses = np.array([self.obstacles[i].poses[0] for i in self._stat_idx],
+                                      float).reshape(-1, 3)
+        self._dims = np.array([[o.length, o.width] for o in self.obstacles]).reshape(-1, 2)
+        for i, ob in enumerate(dyn):
             lo = min(max(ob.first_step, 0), n)
             hi = min(ob.last_step + 1, n)
             if hi > lo:
                 src = slice(lo - ob.first_step, hi - ob.first_step)
-                self._poses[i, lo:hi] = ob.poses[src]
-                self._speed[i, lo:hi] = ob.speed[src]
-                self._present[i, lo:hi] = True
+                self._dyn_poses[i, lo:hi] = ob.poses[src]
+                self._dyn_speed[i, lo:hi] = ob.speed[src]
+                self._dyn_present[i, lo:hi] = True
             # absent obstacles are parked far away so no check ever sees them
-            self._poses[i, ~self._present[i]] = (1e6, 1e6, 0.0)
-        self._poses[..., 2] = np.unwrap(self._poses[..., 2], axis=1)
+            self._dyn_poses[i, ~self._dyn_present[i]] = (1e6, 1e6, 0.0)
+        self._dyn_poses[..., 2] = np.unwrap(self._dyn_poses[..., 2], axis=1)
+        self._n = n
 
     @property
     def obstacle_dims(self) -> np.ndarray:
         return self._dims
 
+    def _merge(self, dyn: np.ndarray, static, fill=None) -> np.ndarray:
+        """Rows of every obstacle in scenario order from the moving ones' rows and a value
+        per static one (broadcast along the remaining axes)."""
+        if not self._stat_idx.size:
+            return dyn
+        out = np.empty((len(self.obstacles),) + dyn.shape[1:], dyn.dtype)
+        out[self._dyn_idx] = dyn
+        out[self._stat_idx] = static if fill is None else fill
+        return out
+
+    @property
+    def _poses(self) -> np.ndarray:
+        """(K, n, 3) poses of every obstacle at every step (static ones repeated: built on
+        demand; the episode reads windows and steps instead)."""
+        return self._merge(self._dyn_poses, self._static_poses[:, None, :])
+
+    @property
+    def _present(self) -> np.ndarray:
+        return self._merge(self._dyn_present, True)
+
     def obstacle_window(self, step: int, length: int) -> tuple[np.ndarray, np.ndarray]:
         """Poses (K, length, 3) from `step` on (the planner's prediction) and presence."""
-        n = self._poses.shape[1]
-        idx = np.minimum(np.arange(step, step + length), n - 1)
-        return self._poses[:, idx], self._present[:, idx]
+        idx = np.minimum(np.arange(step, step + length), self._n - 1)
+        return (self._merge(self._dyn_poses[:, idx], self._static_poses[:, None, :]),
+                self._merge(self._dyn_present[:, idx], True))
 
     def obstacle_state(self, step: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        step = min(step, self._poses.shape[1] - 1)
-        return self._poses[:, step], self._speed[:, step], self._present[:, step]
+        step = min(step, self._n - 1)
+        return (self._merge(self._dyn_poses[:, step], self._static_poses),
+                self._merge(self._dyn_speed[:, step], 0.0),
+                self._merge(self._dyn_present[:, step], True))
 
 
 def drivable_bounds(path: ReferencePath, polygons: list[Polygon], spacing: float = 1.0,

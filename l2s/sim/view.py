@@ -29,7 +29,8 @@ def goal_polygon(scenario: Scenario, points: int = 16) -> np.ndarray:
 
 def scene_view(scenario: Scenario, vehicle: Vehicle | None = None) -> dict:
     """The static scene and the obstacle tracks of one scenario; an obstacle's pose at
-    episode step k is poses[k - first_step] while 0 <= k - first_step < len(poses)."""
+    episode step k is poses[k - first_step] while 0 <= k - first_step < len(poses), a
+    static one's poses[0] at every step."""
     vehicle = vehicle or Vehicle()
     steps = int(round(scenario.time_limit / scenario.dt))
     lanes = [{"id": int(ln.id), "left": _xy(ln.left), "right": _xy(ln.right)}
@@ -41,7 +42,8 @@ def scene_view(scenario: Scenario, vehicle: Vehicle | None = None) -> dict:
             continue
         obstacles.append({"id": int(ob.id), "length": round(float(ob.length), 3),
                           "width": round(float(ob.width), 3), "first_step": int(ob.first_step),
-                          "poses": np.round(ob.poses[:keep], 3).tolist()})
+                          "poses": np.round(ob.poses[:keep], 3).tolist(),
+                          "static": bool(ob.static)})     # static: poses[0] at every step
     pts = [scenario.reference] + [ln.left for ln in scenario.lanes] + \
           [ln.right for ln in scenario.lanes]
     allxy = np.vstack([np.asarray(p, float).reshape(-1, 2) for p in pts])

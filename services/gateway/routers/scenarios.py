@@ -34,8 +34,8 @@ def wire_scenario(req: S.GeneratedScenario | S.CommonRoadScenario) -> tuple[dict
                 scenario_name(req.suite, req.seed, req.index))
     label = req.name or messages.UPLOAD_NAME
     xml = req.commonroad_xml.encode()
-    try:
-        sc = load_commonroad_bytes(xml, label)
+    try:   # checked as the simulator will build it, without its per-step obstacle tables
+        sc = load_commonroad_bytes(xml, label, tables=False)
     except ScenarioError as exc:
         raise HTTPException(422, f"scenario.commonroad_xml: {exc}") from None
     except Exception as exc:   # never a 500 for a document we cannot use

@@ -286,7 +286,7 @@ async function runPage() {
     const obs = $("#obstacles");
     obs.replaceChildren();
     for (const o of st.scene.obstacles) {
-      const i = step - o.first_step;
+      const i = o.static ? 0 : step - o.first_step;   // a static obstacle: one pose, always
       if (i < 0 || i >= o.poses.length) continue;
       const [x, y, psi] = o.poses[i];
       obs.appendChild(svg("polygon", {class: "obstacle", "data-id": o.id, points: boxPoints(x, y, psi, o.length, o.width),
