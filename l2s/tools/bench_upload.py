@@ -1,6 +1,8 @@
 """`l2s bench upload`: what a CommonRoad upload costs the processes of a running stack.
 
-One local stack (no world model; B125 runs); four cases in turn: the plain document once,
+One local stack (no world model; B125 runs); after a warm-up run of the plain document (the
+first upload imports commonroad-io and compiles kernels: not counted), four cases in turn:
+the plain document once,
 the same document with `extra` static obstacles once, then each three at once. For every
 case and process (gateway, simulator, planner) the resident memory is sampled every 20 ms
 from POST to the last run's end: `peak_mib` is the highest RSS minus the RSS just before
@@ -121,6 +123,8 @@ def run(extra: int = 4000, timeout: float = 600.0, progress=print) -> dict:
                     "planner": stack.procs["plan0"].pid}
             cases = {}
             with httpx.Client() as http:
+                progress("warm-up (imports, compiled kernels; not counted) ...")
+                warm = _case(http, stack.url, pids, plain, 1, timeout)
                 for name, xml, copies in (("plain_x1", plain, 1), (f"static{extra}_x1", crowded, 1),
                                           ("plain_x3", plain, 3), (f"static{extra}_x3", crowded, 3)):
                     progress(f"{name} ...")
@@ -136,7 +140,7 @@ def run(extra: int = 4000, timeout: float = 600.0, progress=print) -> dict:
                               for k in a["peak_mib"]}
     return {"extra_static_obstacles": extra, "document_bytes": {"plain": len(plain.encode()),
                                                                  "crowded": len(crowded.encode())},
-            "cases": cases, "crowded_minus_plain_peak_mib": over,
+            "warm_up": warm, "cases": cases, "crowded_minus_plain_peak_mib": over,
             "note": "RSS sampled every 20 ms; the machine may be busy (other processes)"}
 
 

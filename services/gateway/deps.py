@@ -9,14 +9,21 @@ from typing import Annotated
 
 from fastapi import Depends, HTTPException, Request
 
+from l2s.core.setting import parse_setting
 from services.gateway import schemas as S
 from services.gateway.metrics import Metrics
 from services.gateway.settings import Settings
 from services.gateway.storage import Storage
 
-ERRORS = {401: {"model": S.Error, "description": "missing or wrong bearer token"},
+ERRORS = {400: {"model": S.Error, "description": "the body is not JSON, or its "
+                                                 "Content-Length header is not a number"},
+          401: {"model": S.Error, "description": "missing or wrong bearer token"},
           413: {"model": S.Error, "description": "request body too large"},
-          422: {"model": S.Error, "description": "invalid request (the field is named)"}}
+          422: {"model": S.Error, "description": "invalid request, or over a quota "
+                                                 "(L2S_MAX_CANDIDATES, L2S_MAX_SUITE_N): "
+                                                 "the field and the limit are named"},
+          429: {"model": S.Error, "description": "the queue is full (L2S_MAX_QUEUED_RUNS): "
+                                                 "try again when runs have finished"}}
 NOT_FOUND = {404: {"model": S.Error, "description": "no such id"}}
 
 
@@ -61,6 +68,36 @@ async def require_token(request: Request, settings: SettingsDep) -> None:
                                                              settings.api_token.encode()):
         raise HTTPException(401, "missing or wrong bearer token (Authorization: Bearer ...)",
                             headers={"WWW-Authenticate": "Bearer"})
+
+
+def over_limit(loc: list, msg: str) -> HTTPException:
+    """A 422 in the validation errors' shape for a request over a configured quota."""
+    return HTTPException(422, [{"loc": loc, "msg": msg, "type": "limit"}])
+
+
+def check_candidates(settings: Settings, setting: str, loc: list) -> None:
+    n = parse_setting(setting).candidates
+    if n > settings.max_candidates:
+        raise over_limit(loc, f"setting {setting!r} plans {n} candidates a cycle; this gateway "
+                              f"allows at most {settings.max_candidates} (L2S_MAX_CANDIDATES)")
+
+
+def check_queue(settings: Settings, storage: Storage, adding: int) -> None:
+    """429 when `adding` more runs would queue more than L2S_MAX_QUEUED_RUNS."""
+    queued = storage.counts().get("queued", 0)
+    if queued + adding > settings.max_queued_runs:
+        raise HTTPException(429, f"{queued} runs are queued; {adding} more would exceed "
+                                 f"{settings.max_queued_runs} (L2S_MAX_QUEUED_RUNS)",
+                            headers={"Retry-After": "10"})
+
+
+async def single_query_values(request: Request) -> None:
+    """A query parameter given twice (`?offset=1&offset=2`) is a 422 naming it, not the
+    last value silently (every parameter of this API is a single value)."""
+    for name in set(request.query_params.keys()):
+        if len(request.query_params.getlist(name)) > 1:
+            raise HTTPException(422, [{"loc": ["query", name], "msg": f"{name} is given "
+                                       "more than once; give it once", "type": "repeated"}])
 
 
 # the keyword arguments of every write route: the token check and the errors it may answer

@@ -9,14 +9,18 @@ from l2s.sim.commonroad_io import load_commonroad_bytes
 from l2s.sim.generator import scenario_name
 from l2s.sim.scenario import ScenarioError
 from services.gateway import schemas as S
-from services.gateway.deps import WRITE, MetricsDep, StorageDep
+from services.gateway.deps import (WRITE, MetricsDep, SettingsDep, StorageDep,
+                                   check_candidates, check_queue)
 
 router = APIRouter()
 
 
 @router.post("/scenarios", status_code=202, response_model=S.Accepted, summary="Submit one run",
              **WRITE)
-def post_scenario(req: S.RunRequest, storage: StorageDep, metrics: MetricsDep) -> S.Accepted:
+def post_scenario(req: S.RunRequest, storage: StorageDep, metrics: MetricsDep,
+                  settings: SettingsDep) -> S.Accepted:
+    check_candidates(settings, req.setting, ["body", "setting"])
+    check_queue(settings, storage, 1)
     scenario, name = wire_scenario(req.scenario)
     run_id = messages.new_run_id()
     storage.add_runs([{"id": run_id, "setting": req.setting, "scenario": scenario,

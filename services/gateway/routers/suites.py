@@ -9,14 +9,23 @@ from l2s.net import messages
 from l2s.sim.metrics import aggregate, error_summary
 from l2s.sim.generator import scenario_name
 from services.gateway import schemas as S
-from services.gateway.deps import NOT_FOUND, WRITE, MetricsDep, StorageDep
+from services.gateway.deps import (NOT_FOUND, WRITE, MetricsDep, SettingsDep, StorageDep,
+                                   check_candidates, check_queue, over_limit)
 
 router = APIRouter()
 
 
 @router.post("/suites", status_code=202, response_model=S.SuiteAccepted,
              summary="Submit a suite: every setting on n scenarios", **WRITE)
-def post_suite(req: S.SuiteRequest, storage: StorageDep, metrics: MetricsDep) -> S.SuiteAccepted:
+def post_suite(req: S.SuiteRequest, storage: StorageDep, metrics: MetricsDep,
+               settings: SettingsDep) -> S.SuiteAccepted:
+    for i, setting in enumerate(req.settings):
+        check_candidates(settings, setting, ["body", "settings", i])
+    if req.n > settings.max_suite_n:
+        raise over_limit(["body", "n"], f"n={req.n}: a suite may have at most "
+                                        f"{settings.max_suite_n} scenarios a setting "
+                                        "(L2S_MAX_SUITE_N)")
+    check_queue(settings, storage, len(req.settings) * req.n)
     suite_id = messages.new_run_id()
     runs = [{"id": messages.new_run_id(), "suite_id": suite_id, "setting": s,
              "scenario": messages.generated_scenario(suite=req.suite, seed=req.seed, index=i),
