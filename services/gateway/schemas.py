@@ -3,12 +3,24 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, field_validator
+from pydantic import (BaseModel, BeforeValidator, ConfigDict, Discriminator, Field, StrictBool, Tag,
+                      field_validator)
 
 from l2s.core.setting import SettingError, parse_setting
 
 SUITES = ("train", "val", "test")
 MAX_XML_CHARS = 20_000_000
+
+
+def _no_bool(value):
+    """JSON true/false is not an integer (pydantic's lax mode would take it as 1/0); an
+    integral number such as 3.0 still is, as JSON Schema's `integer` says."""
+    if isinstance(value, bool):
+        raise ValueError("must be an integer, not a boolean")
+    return value
+
+
+Int = Annotated[int, BeforeValidator(_no_bool)]
 
 
 def _check_setting(name: str) -> str:
@@ -24,8 +36,8 @@ class GeneratedScenario(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
     suite: Literal["train", "val", "test"]
-    seed: int = Field(ge=0, le=2 ** 31 - 1)
-    index: int = Field(ge=0, le=99_999)
+    seed: Int = Field(ge=0, le=2 ** 31 - 1)
+    index: Int = Field(ge=0, le=99_999)
 
 
 class CommonRoadScenario(BaseModel):
@@ -54,8 +66,8 @@ class RunRequest(BaseModel):
     setting: str = Field(description="B800, B605, B236, B125, B1, random, RL, RL1, RL2, RL3, RLA (adaptive), B<n>",
                          max_length=16)
     scenario: ScenarioSpec
-    replan_steps: int = Field(default=1, ge=1, le=10)
-    store_candidates: bool = Field(
+    replan_steps: Int = Field(default=1, ge=1, le=10)
+    store_candidates: StrictBool = Field(
         default=False, description="store every cycle's candidate set for the viewer (/ui): "
                                    "~4 bytes a pose, 7 poses a candidate (B800: ~23 kB a cycle)")
 
@@ -67,11 +79,12 @@ class RunRequest(BaseModel):
 
 class SuiteRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    settings: list[str] = Field(min_length=1, max_length=10)
+    settings: list[str] = Field(min_length=1, max_length=10,
+                                json_schema_extra={"uniqueItems": True})
     suite: Literal["train", "val", "test"] = "test"
-    n: int = Field(ge=1, le=1000)
-    seed: int = Field(default=0, ge=0, le=2 ** 31 - 1)
-    store_candidates: bool = Field(
+    n: Int = Field(ge=1, le=1000)
+    seed: Int = Field(default=0, ge=0, le=2 ** 31 - 1)
+    store_candidates: StrictBool = Field(
         default=False, description="store every cycle's candidate set of every run of the "
                                    "suite for the viewer (/ui); see RunRequest")
 
