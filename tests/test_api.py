@@ -210,3 +210,68 @@ schema = _schema()
 def test_schemathesis_finds_no_server_error(case):
     response = case.call()
     assert response.status_code < 500, (case.method, case.path, response.text[:300])
+
+
+# --------------------------------------------------------------------------- quotas
+def test_quotas_are_4xx_naming_the_limit(tmp_path):
+    c, storage = make(tmp_path, max_candidates=2500, max_suite_n=5, max_queued_runs=6)
+    try:
+        r = c.post("/scenarios", json={**GOOD, "setting": "B2501"})
+        assert r.status_code == 422 and "L2S_MAX_CANDIDATES" in json.dumps(r.json())
+        assert r.json()["detail"][0]["loc"] == ["body", "setting"]
+        assert c.post("/scenarios", json={**GOOD, "setting": "RL6"}).status_code == 202  # 2197
+        r = c.post("/suites", json={"settings": ["B125", "B20000"], "n": 1})
+        assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "settings", 1]
+        r = c.post("/suites", json={"settings": ["B125"], "n": 6})
+        assert r.status_code == 422 and "L2S_MAX_SUITE_N" in r.json()["detail"][0]["msg"]
+        assert c.post("/suites", json={"settings": ["B125"], "n": 5}).status_code == 202
+        r = c.post("/suites", json={"settings": ["B125"], "n": 1})        # 6 queued already
+        assert r.status_code == 429 and "L2S_MAX_QUEUED_RUNS" in r.json()["detail"]
+        assert c.post("/scenarios", json=GOOD).status_code == 429
+        assert storage.counts() == {"queued": 6}                          # nothing half-added
+    finally:
+        storage.close()
+
+
+def test_quota_defaults_refuse_the_flood_of_the_issue(client):
+    """10 settings x n=1000 (10,000 runs) is over the default queue bound, B20000 over the
+    default candidate bound."""
+    settings = ["B1", "B2", "B3", "B4", "B5", "B6", "B7", "B8", "B9", "B10"]
+    assert client.post("/suites", json={"settings": settings, "n": 1000}).status_code == 429
+    assert client.post("/scenarios", json={**GOOD, "setting": "B20000"}).status_code == 422
+
+
+def test_a_repeated_query_value_and_an_unparsable_body_are_documented_errors(client):
+    r = client.get("/runs", params=[("offset", "1"), ("offset", "2")])
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["query", "offset"]
+    r = client.post("/scenarios", content=b"\xff{", headers={"content-type": "application/json"})
+    assert r.status_code == 400
+    spec = client.get("/openapi.json").json()
+    assert "400" in spec["paths"]["/scenarios"]["post"]["responses"]
+    setting = spec["components"]["schemas"]["RunRequest"]["properties"]["setting"]
+    assert "pattern" in setting and not __import__("re").match(setting["pattern"], "")
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "-inf", "1e300"])
+def test_non_finite_or_absurd_obstacle_coordinates_are_422_naming_the_obstacle(client, value):
+    from l2s.tools.bench_upload import FIRST_ID, documents
+
+    _, xml = documents(1)
+    bad = xml.replace("<x>-2000.0</x>", f"<x>{value}</x>", 1)
+    assert bad != xml
+    r = client.post("/scenarios", json={"setting": "B125", "scenario": {"commonroad_xml": bad}})
+    assert r.status_code == 422, r.text
+    assert f"obstacle {FIRST_ID}: x = " in r.json()["detail"], r.json()
+
+
+def test_a_non_finite_initial_state_is_422_naming_the_planning_problem(client):
+    from l2s.tools.bench_upload import documents
+
+    plain, _ = documents(0)
+    cut = plain.index("<planningProblem")
+    head, problem = plain[:cut], plain[cut:]
+    start = problem.index("<x>") + 3
+    bad = head + problem[:start] + "nan" + problem[problem.index("</x>", start):]
+    r = client.post("/scenarios", json={"setting": "B125", "scenario": {"commonroad_xml": bad}})
+    assert r.status_code == 422, r.text
+    assert "planning problem 1 initial state: x = nan" in r.json()["detail"], r.json()

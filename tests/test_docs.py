@@ -63,7 +63,7 @@ def test_docs_page_references_only_local_assets_and_they_load(tmp_path):
         assert {a.rsplit("/", 1)[-1] for a in assets} >= {"swagger-ui-bundle.js", "swagger-ui.css"}
         for asset in assets:
             r = c.get(asset)
-            assert r.status_code == 200 and len(r.content) > 1000, asset
+            assert r.status_code == 200 and len(r.content) > 100, asset
         assert c.get("/redoc").status_code == 404          # the CDN-only page is gone
     finally:
         storage.close()

@@ -97,7 +97,8 @@ def check_finite(what: str, values, fields: tuple[str, ...], limit: float = COOR
     if bad.any():
         row, col = map(int, np.argwhere(bad)[0])
         at = f" at time step {int(steps[row])}" if steps is not None else ""
-        raise ScenarioError(f"{what}: {fields[col]} = {arr[row, col]!r}{at} is not a finite "
+        value = float(arr[row, col])
+        raise ScenarioError(f"{what}: {fields[col]} = {value!r}{at} is not a finite "
                             f"value within +-{limit:g}")
 
 
