@@ -438,3 +438,39 @@ def test_pool_files_time_only_and_lane_change(shared_dir, cr_decides):
     us101 = load_commonroad(str(pool / POOL[1]))
     assert us101.meta["route"] == [16, 19] and us101.meta["lane_changes"] == 1
     assert us101.meta["goal_kind"] == "Rectangle"
+
+
+def test_static_obstacles_are_kept_once_and_drive_as_a_per_step_table_would():
+    """A static obstacle is one pose (4,000 of them are no 4,000 x steps tables), and the
+    episode sees it exactly as it saw the table of identical rows it replaces."""
+    import dataclasses
+
+    from l2s.sim.commonroad_io import load_commonroad_bytes
+    from l2s.sim.episode import Episode, EpisodeConfig
+    from l2s.tools.bench_upload import documents
+
+    plain, crowded = documents(4000)
+    big = load_commonroad_bytes(crowded.encode(), "crowded.xml")
+    assert sum(o.static for o in big.obstacles) == 4001
+    assert all(o.poses.shape == (1, 3) for o in big.obstacles if o.static)
+    assert big._dyn_poses.shape[0] == len(big.obstacles) - 4001
+    assert big._static_poses.shape == (4001, 3)
+
+    sc = load_commonroad_bytes(plain.encode(), "plain.xml")
+    n = sc._n
+    tabled = [dataclasses.replace(o, static=False, poses=np.tile(o.poses[0], (n, 1)),
+                                  speed=np.zeros(n)) if o.static else o for o in sc.obstacles]
+    ref = load_commonroad_bytes(plain.encode(), "plain.xml")
+    ref.obstacles = tabled
+    ref._n = 0
+    ref.prepare()
+    assert any(o.static for o in sc.obstacles) and not any(o.static for o in ref.obstacles)
+    a, b = Episode(sc, EpisodeConfig("B125")), Episode(ref, EpisodeConfig("B125"))
+    for step in (0, 7, 40):
+        a.step_index = b.step_index = step
+        for key, value in a.observation().items():
+            assert np.array_equal(value, b.observation()[key]), (step, key)
+        pa, pb = a.problem().obstacles, b.problem().obstacles
+        assert np.array_equal(pa.poses, pb.poses) and np.array_equal(pa.dims, pb.dims)
+        for x, y in zip(sc.obstacle_state(step), ref.obstacle_state(step)):
+            assert np.array_equal(x, y)
