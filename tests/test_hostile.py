@@ -1,17 +1,14 @@
 """Integration: hostile and malformed bus traffic against real processes, and `l2s up`'s
 own supervision and token handling (started the way a user starts it: `make up`)."""
-import json
 import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import httpx
 import msgpack
 import pytest
-import zenoh
 
 from l2s.net import messages, wire
 from l2s.net.bus import Bus, BusSettings, run_keys, sim_keys

@@ -125,8 +125,9 @@ def run(extra: int = 4000, timeout: float = 600.0, progress=print) -> dict:
             with httpx.Client() as http:
                 progress("warm-up (imports, compiled kernels; not counted) ...")
                 warm = _case(http, stack.url, pids, plain, 1, timeout)
-                for name, xml, copies in (("plain_x1", plain, 1), (f"static{extra}_x1", crowded, 1),
-                                          ("plain_x3", plain, 3), (f"static{extra}_x3", crowded, 3)):
+                order = (("plain_x1", plain, 1), (f"static{extra}_x1", crowded, 1),
+                         ("plain_x3", plain, 3), (f"static{extra}_x3", crowded, 3))
+                for name, xml, copies in order:
                     progress(f"{name} ...")
                     cases[name] = _case(http, stack.url, pids, xml, copies, timeout)
                     progress(f"{name}: peak {cases[name]['peak_mib']} MiB, "
