@@ -15,7 +15,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from l2s.core.action import validate_goal
 from l2s.core.outcomes import CANDIDATE_CLASSES, FEASIBLE, OBSTACLE
 from l2s.core.setting import parse_setting
 from l2s.planner import checks
@@ -27,8 +26,8 @@ from l2s.planner.cost import TERMS, cost_terms, total_cost
 from l2s.planner.footprint import footprint_trajectory, to_footprint_centres
 from l2s.planner.generation import generate, time_grid, trajectory
 from l2s.planner.problem import PlanningProblem
-from l2s.planner.sampling import (adaptive_layer_goals, clamp_proposal_speed, sample_goals,
-                                  uniform_goals)
+from l2s.planner.sampling import (adaptive_layer_goals, clamp_proposal_speed, required_proposal,
+                                  sample_goals, uniform_goals)
 
 
 @dataclass
@@ -88,6 +87,16 @@ class Evaluation:
             cost=np.concatenate([p.cost for p in parts]))
 
 
+# what a viewer draws of a trajectory: every 5th of the 31 poses and the last (7 poses, 0.5 s
+# apart; the quintic polynomials are smooth at that spacing)
+VIEW_STRIDE = 5
+
+
+def view_steps(n_steps: int, stride: int = VIEW_STRIDE) -> list[int]:
+    """The step indices a downsampled drawing keeps: every `stride`-th and the last."""
+    return sorted(set(range(0, n_steps, max(int(stride), 1))) | {n_steps - 1})
+
+
 @dataclass
 class PlanResult:
     trajectory: dict[str, np.ndarray]
@@ -96,15 +105,15 @@ class PlanResult:
     classes: np.ndarray
     candidate_xy: tuple[np.ndarray, np.ndarray] | None = None
 
-    def candidate_poses(self, stride: int = 5) -> np.ndarray:
+    def candidate_poses(self, stride: int = VIEW_STRIDE) -> np.ndarray:
         """The kept candidates (plan(keep_candidates=True)) as (N, P, 2) x, y of every
-        `stride`-th step and the last one: what a viewer draws, at a fraction of the size
-        (5: 7 of 31 poses, 0.5 s apart; the polynomials are smooth at that spacing)."""
+        `stride`-th step and the last one: what a viewer draws, at a fraction of the size."""
         if self.candidate_xy is None:
             raise ValueError("plan(..., keep_candidates=True) keeps the candidates")
         xs, ys = self.candidate_xy
-        steps = sorted(set(range(0, xs.shape[1], max(int(stride), 1))) | {xs.shape[1] - 1})
+        steps = view_steps(xs.shape[1], stride)
         return np.stack([xs[:, steps], ys[:, steps]], axis=-1)
+
 
 
 class Planner:
@@ -166,9 +175,7 @@ class Planner:
         time while nothing evaluated so far is feasible (each goal evaluated once). Returns
         everything evaluated, the choice (None: no ring had a feasible candidate) and the
         layer reached."""
-        g = validate_goal(goal) if goal is not None else None
-        if g is None:
-            sample_goals(setting, None)           # the setting's own error
+        g = required_proposal(setting, goal)
         parts: list[Evaluation] = []
         chosen, traj, layer = None, None, 0
         for layer in range(parse_setting(setting).size + 1):
