@@ -134,16 +134,17 @@ def test_wrong_roles_cannot_publish_plans_results_goals_nor_pose_as_simulator(se
                   "plan0": ("result", "goal", "observation")}
         real = submit(secure.url, "RL2", 1)
         until(lambda: got.seen(f"{real}/plan"), timeout=60, what="the real run's plans")
+        fake = {u: f"{0xf0 + i:032x}" for i, u in enumerate(forged)}   # run ids no run has
         for u, kinds in forged.items():
             for kind in kinds:
-                forgers[u].put(run_keys(f"forged{u}")[kind], wire.encode(kind, {"run_id": "x"}))
+                forgers[u].put(run_keys(fake[u])[kind], wire.encode(kind, {"run_id": "x"}))
                 forgers[u].put(run_keys(real)[kind], wire.encode(kind, {"run_id": real}))
         done = wait_run(secure.url, real, timeout=120)
         assert done["status"] == "finished" and done["outcome"] != "error", done
         assert done["simulator"] in ("sim0", "sim1")
         # the listener got the real run's messages through the router, none of the forged
         assert got.seen(f"{real}/observation") and got.seen(f"{real}/result")
-        assert got.seen("forged") == []
+        assert all(got.seen(fake[u]) == [] for u in forged)
         assert len(got.seen(f"{real}/result")) == 1
         health = httpx.get(f"{secure.url}/healthz", timeout=10).json()
         assert health["services"]["simulator"] == ["sim0", "sim1"], health
@@ -279,12 +280,13 @@ def test_world_model_keeps_state_only_for_live_simulators_runs_and_bounded():
         return {"run_id": run_id, "cycle": 0, "setting": "RL2", "planner": "p", "t": 0.0,
                 "simulator": simulator, "is_first": True, "obs": obs}
 
-    svc.on_observation("k", msg("forged", simulator="rogue"))
+    rid = [f"{i:032x}" for i in range(7)]           # run ids in the gateway's format
+    svc.on_observation("k", msg(rid[6], simulator="rogue"))
     assert svc.queue.empty()
     for i in range(6):
-        svc.on_observation("k", msg(f"r{i}"))
+        svc.on_observation("k", msg(rid[i]))
     batch = [svc.queue.get_nowait()[1] for _ in range(6)]
     svc._propose(batch[:4])
     svc._propose(batch[4:])
-    assert set(svc.proposer.states) == {"r3", "r4", "r5"} == set(svc.live)
-    assert np.isfinite(svc.proposer.states["r5"]["h"].numpy()).all()
+    assert set(svc.proposer.states) == {rid[3], rid[4], rid[5]} == set(svc.live)
+    assert np.isfinite(svc.proposer.states[rid[5]]["h"].numpy()).all()
