@@ -141,10 +141,11 @@ def test_wrong_roles_cannot_publish_plans_results_goals_nor_pose_as_simulator(se
                   "plan0": ("result", "goal", "observation")}
         real = submit(secure.url, "RL2", 1)
         until(lambda: got.seen(f"{real}/plan"), timeout=60, what="the real run's plans")
+        fake = {u: f"{0xf0 + i:032x}" for i, u in enumerate(forged)}   # run ids no run has
         for u, kinds in forged.items():
             for kind in kinds:
                 for sender in (u, "sim0", "plan0", "wm0"):      # own name and others'
-                    forgers[u].put(run_keys(f"forged{u}", sender)[kind],
+                    forgers[u].put(run_keys(fake[u], sender)[kind],
                                    wire.encode(kind, {"run_id": "x"}))
                     forgers[u].put(run_keys(real, sender)[kind],
                                    wire.encode(kind, {"run_id": real}))
@@ -153,7 +154,7 @@ def test_wrong_roles_cannot_publish_plans_results_goals_nor_pose_as_simulator(se
         assert done["simulator"] in ("sim0", "sim1")
         # the listener got the real run's messages through the router, none of the forged
         assert got.seen(f"{real}/observation") and got.seen(f"{real}/result")
-        assert got.seen("forged") == []
+        assert all(got.seen(fake[u]) == [] for u in forged)
         assert len(got.seen(f"{real}/result")) == 1
         health = httpx.get(f"{secure.url}/healthz", timeout=10).json()
         assert health["services"]["simulator"] == ["sim0", "sim1"], health
@@ -334,22 +335,23 @@ def test_world_model_keeps_state_only_for_live_simulators_runs_and_bounded():
     def observe(m, sender=None):
         svc.on_observation(run_keys(m["run_id"], sender or m["simulator"])["observation"], m)
 
-    observe(msg("forged", simulator="rogue"))
-    observe(msg("forged"), sender="rogue")          # the key's sender must be the simulator
+    rid = [f"{i:032x}" for i in range(7)]           # run ids in the gateway's format
+    observe(msg(rid[6], simulator="rogue"))
+    observe(msg(rid[6]), sender="rogue")            # the key's sender must be the simulator
     assert svc.queue.empty()
     for i in range(6):
-        observe(msg(f"r{i}"))
+        observe(msg(rid[i]))
     batch = [svc.queue.get_nowait()[1] for _ in range(6)]
     svc._propose(batch[:4])
     svc._propose(batch[4:])
-    assert set(svc.proposer.states) == {"r3", "r4", "r5"} == set(svc.live)
-    assert np.isfinite(svc.proposer.states["r5"]["h"].numpy()).all()
+    assert set(svc.proposer.states) == {rid[3], rid[4], rid[5]} == set(svc.live)
+    assert np.isfinite(svc.proposer.states[rid[5]]["h"].numpy()).all()
     # first one wins: another simulator can neither feed r5 nor end it
-    observe(msg("r5", simulator="sim1"))
-    svc.on_result(run_keys("r5", "sim1")["result"], {"run_id": "r5", "simulator": "sim1"})
+    observe(msg(rid[5], simulator="sim1"))
+    svc.on_result(run_keys(rid[5], "sim1")["result"], {"run_id": rid[5], "simulator": "sim1"})
     assert svc.queue.empty()
-    svc.on_result(run_keys("r5", "sim0")["result"], {"run_id": "r5", "simulator": "sim0"})
-    assert svc.queue.get_nowait() == ("done", {"run_id": "r5", "simulator": "sim0"})
+    svc.on_result(run_keys(rid[5], "sim0")["result"], {"run_id": rid[5], "simulator": "sim0"})
+    assert svc.queue.get_nowait() == ("done", {"run_id": rid[5], "simulator": "sim0"})
 
 
 def test_simulator_applies_plans_only_under_its_assigned_planners_key():
@@ -367,10 +369,11 @@ def test_simulator_applies_plans_only_under_its_assigned_planners_key():
         alive = staticmethod(lambda service: [])
 
     svc = SimulatorService(QuietBus(), peers=Peers())
-    svc.runs["r1"] = Run("r1", None, "B125", planner="plan0")
-    plan = wire.decode(messages.plan(run_id="r1", cycle=3, planner="plan0", error="x"))
-    svc.on_plan(run_keys("r1", "plan1")["plan"], plan)        # plan1 writing plan0's name
-    svc.on_plan(run_keys("r2", "plan0")["plan"], plan)        # under another run's key
-    assert svc.events.empty() and svc.runs["r1"].plan_queued == -1
-    svc.on_plan(run_keys("r1", "plan0")["plan"], plan)
-    assert svc.events.get_nowait()[0] == "plan" and svc.runs["r1"].plan_queued == 3
+    r1, r2 = "1" * 32, "2" * 32
+    svc.runs[r1] = Run(r1, None, "B125", planner="plan0")
+    plan = wire.decode(messages.plan(run_id=r1, cycle=3, planner="plan0", error="x"))
+    svc.on_plan(run_keys(r1, "plan1")["plan"], plan)        # plan1 writing plan0's name
+    svc.on_plan(run_keys(r2, "plan0")["plan"], plan)        # under another run's key
+    assert svc.events.empty() and svc.runs[r1].plan_queued == -1
+    svc.on_plan(run_keys(r1, "plan0")["plan"], plan)
+    assert svc.events.get_nowait()[0] == "plan" and svc.runs[r1].plan_queued == 3

@@ -77,6 +77,7 @@ def test_check_names_the_missing_key_or_the_wrong_shape():
 
 def test_the_world_model_service_checks_arrivals_against_the_models_spec(tmp_path):
     from l2s.net import wire
+    from l2s.net.bus import run_keys
     from services.world_model.service import WorldModelService
 
     class QuietBus:
@@ -92,13 +93,14 @@ def test_the_world_model_service_checks_arrivals_against_the_models_spec(tmp_pat
     torch.save({"wm": wm.state_dict(), "ac": ac.state_dict(), "config": TINY.to_dict(),
                 "observation": OTHER.to_dict(), "counters": {}}, tmp_path / "model.pt")
     svc = WorldModelService(QuietBus(), str(tmp_path), "cpu", peers=LiveSim())
-    msg = lambda obs: {"run_id": "r", "cycle": 0, "setting": "RL2", "planner": "p",  # noqa: E731
+    msg = lambda obs: {"run_id": "0f" * 16, "cycle": 0, "setting": "RL2", "planner": "p",  # noqa: E731
                        "simulator": "s0",
                        "is_first": True, "obs": obs}
+    key = run_keys("0f" * 16, "s0")["observation"]
     with pytest.raises(wire.WireError, match=r"observation.obs.ego has shape \(14,\)"):
-        svc.on_observation("k", msg({k: OBSERVATION.zeros(k) for k in OBS_KEYS}))
+        svc.on_observation(key, msg({k: OBSERVATION.zeros(k) for k in OBS_KEYS}))
     with pytest.raises(wire.WireError, match="observation.obs.obstacles_mask is missing"):
-        svc.on_observation("k", msg({k: OTHER.zeros(k) for k in ("ego", "obstacles")}))
+        svc.on_observation(key, msg({k: OTHER.zeros(k) for k in ("ego", "obstacles")}))
     assert svc.queue.empty()
-    svc.on_observation("k", msg({k: OTHER.zeros(k) for k in OBS_KEYS}))
+    svc.on_observation(key, msg({k: OTHER.zeros(k) for k in OBS_KEYS}))
     assert svc.queue.qsize() == 1

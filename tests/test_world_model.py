@@ -190,6 +190,7 @@ def test_world_model_service_refuses_a_misshapen_observation_alone():
     """A wrongly shaped observation is dropped on arrival; it never reaches (and fails) the
     batch the other runs' observations share."""
     from l2s.net import wire
+    from l2s.net.bus import run_keys
     from l2s.world_model.checkpoints import DEFAULT_CHECKPOINT
     from l2s.world_model.inference import OBS_KEYS
     from l2s.world_model.replay import FIELDS
@@ -206,11 +207,12 @@ def test_world_model_service_refuses_a_misshapen_observation_alone():
 
     svc = WorldModelService(QuietBus(), DEFAULT_CHECKPOINT, "cpu", peers=LiveSim())
     good = {k: np.zeros(*FIELDS[k]) for k in OBS_KEYS}
-    msg = lambda obs: {"run_id": "r", "cycle": 0, "setting": "RL2", "planner": "p",  # noqa: E731
+    msg = lambda obs: {"run_id": "0f" * 16, "cycle": 0, "setting": "RL2", "planner": "p",  # noqa: E731
                        "simulator": "s0",
                        "is_first": True, "obs": obs}
+    key = run_keys("0f" * 16, "s0")["observation"]
     with pytest.raises(wire.WireError, match="obstacles has shape"):
-        svc.on_observation("k", msg({**good, "obstacles": np.zeros((3, 2))}))
+        svc.on_observation(key, msg({**good, "obstacles": np.zeros((3, 2))}))
     assert svc.queue.empty()
-    svc.on_observation("k", msg(good))
+    svc.on_observation(key, msg(good))
     assert svc.queue.qsize() == 1

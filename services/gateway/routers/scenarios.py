@@ -1,7 +1,6 @@
 """POST /scenarios: one run, stored with its scenario in the start message's form."""
 from __future__ import annotations
 
-import uuid
 
 from fastapi import APIRouter, HTTPException
 
@@ -10,16 +9,20 @@ from l2s.sim.commonroad_io import load_commonroad_bytes
 from l2s.sim.generator import scenario_name
 from l2s.sim.scenario import ScenarioError
 from services.gateway import schemas as S
-from services.gateway.deps import WRITE, MetricsDep, StorageDep
+from services.gateway.deps import (WRITE, MetricsDep, SettingsDep, StorageDep,
+                                   check_candidates, check_queue)
 
 router = APIRouter()
 
 
 @router.post("/scenarios", status_code=202, response_model=S.Accepted, summary="Submit one run",
              **WRITE)
-def post_scenario(req: S.RunRequest, storage: StorageDep, metrics: MetricsDep) -> S.Accepted:
+def post_scenario(req: S.RunRequest, storage: StorageDep, metrics: MetricsDep,
+                  settings: SettingsDep) -> S.Accepted:
+    check_candidates(settings, req.setting, ["body", "setting"])
+    check_queue(settings, storage, 1)
     scenario, name = wire_scenario(req.scenario)
-    run_id = uuid.uuid4().hex
+    run_id = messages.new_run_id()
     storage.add_runs([{"id": run_id, "setting": req.setting, "scenario": scenario,
                        "replan_steps": req.replan_steps, "scenario_name": name,
                        "keep_candidates": req.store_candidates}])
@@ -35,8 +38,8 @@ def wire_scenario(req: S.GeneratedScenario | S.CommonRoadScenario) -> tuple[dict
                 scenario_name(req.suite, req.seed, req.index))
     label = req.name or messages.UPLOAD_NAME
     xml = req.commonroad_xml.encode()
-    try:
-        sc = load_commonroad_bytes(xml, label)
+    try:   # checked as the simulator will build it, without its per-step obstacle tables
+        sc = load_commonroad_bytes(xml, label, tables=False)
     except ScenarioError as exc:
         raise HTTPException(422, f"scenario.commonroad_xml: {exc}") from None
     except Exception as exc:   # never a 500 for a document we cannot use
