@@ -1,17 +1,47 @@
 # syntax=docker/dockerfile:1
 # One image per service from one multi-target Dockerfile:
-#   docker build --target simulator|planner|world_model|world_model-gpu|gateway .
-FROM python:3.11-slim AS base
-ENV PYTHONUNBUFFERED=1 PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1
+#   docker build --target router|simulator|planner|world_model|world_model-gpu|gateway .
+# BASE: any Debian-like image with Python 3.11 and its venv module. The default is the Docker
+# Hub image; `make images` (docker/images.sh) builds a registry-free one with debootstrap and
+# passes --build-arg BASE=localhost/l2s/base:bookworm.
+# Optional build inputs (docker/images.sh provides both; a plain `docker build` works without):
+#   docker/wheels/torch-2.13.0*.whl  the CPU torch wheel (else pip fetches the CPU build from
+#                                    the PyTorch index; a bare `torch` would be the CUDA build)
+#   --secret id=ca_bundle,src=FILE   the CA bundle pip trusts (a TLS-intercepting proxy's CA);
+#                                    a secret, so it never lands in a layer
+ARG BASE=python:3.11-slim
+
+FROM ${BASE} AS runtime
+ENV PYTHONUNBUFFERED=1 PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1 \
+    VIRTUAL_ENV=/opt/venv PATH=/opt/venv/bin:$PATH
+RUN python3 -m venv /opt/venv \
+ && useradd --uid 1000 --create-home l2s && mkdir /data && chown l2s /data
 WORKDIR /app
-# CPU build of torch from the PyTorch index (PyPI's default wheel bundles CUDA)
-RUN pip install --index-url https://download.pytorch.org/whl/cpu torch==2.13.0
+
+# l2s's own Zenoh router (l2s/net/router.py): zenoh and three small files
+FROM runtime AS router
+RUN --mount=type=secret,id=ca_bundle \
+    if [ -s /run/secrets/ca_bundle ]; then export PIP_CERT=/run/secrets/ca_bundle; fi; \
+    pip install eclipse-zenoh==1.10.2
+COPY l2s/__init__.py l2s/
+COPY l2s/net/__init__.py l2s/net/router.py l2s/net/
+USER l2s
+ENV L2S_ZENOH_LISTEN=tcp/0.0.0.0:7447
+EXPOSE 7447
+CMD ["python", "-m", "l2s.net.router"]
+
+FROM runtime AS base
+RUN --mount=type=bind,source=docker/wheels,target=/wheels --mount=type=secret,id=ca_bundle \
+    set -e; if [ -s /run/secrets/ca_bundle ]; then export PIP_CERT=/run/secrets/ca_bundle; fi; \
+    if ls /wheels/torch-2.13.0*.whl >/dev/null 2>&1; then pip install /wheels/torch-2.13.0*.whl; \
+    else pip install --index-url https://download.pytorch.org/whl/cpu torch==2.13.0; fi
 COPY pyproject.toml README.md ./
 COPY l2s l2s
 COPY services services
 COPY proto proto
-RUN pip install . && python -c "import l2s.planner.planner"
-RUN useradd --uid 1000 --create-home l2s && mkdir /data && chown l2s /data
+RUN --mount=type=secret,id=ca_bundle \
+    set -e; if [ -s /run/secrets/ca_bundle ]; then export PIP_CERT=/run/secrets/ca_bundle; fi; \
+    pip install . && python -c "import l2s.planner.planner, torch; assert not torch.version.cuda"
 USER l2s
 ENV L2S_ZENOH_MODE=client L2S_ZENOH_CONNECT=tcp/router:7447
 
@@ -28,8 +58,10 @@ CMD ["python", "-m", "services.world_model"]
 
 FROM base AS world_model-gpu
 USER root
-# the PyPI wheel of the same torch release carries the CUDA runtime
-RUN pip install --force-reinstall --no-deps torch==2.13.0
+# the PyPI wheel of the same torch release is the CUDA build (its CUDA libraries come with it)
+RUN --mount=type=secret,id=ca_bundle \
+    if [ -s /run/secrets/ca_bundle ]; then export PIP_CERT=/run/secrets/ca_bundle; fi; \
+    pip install --force-reinstall --index-url https://pypi.org/simple torch==2.13.0
 USER l2s
 COPY --chown=l2s checkpoints/default checkpoints/default
 ENV L2S_CHECKPOINT=checkpoints/default L2S_DEVICE=cuda

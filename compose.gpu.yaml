@@ -2,6 +2,7 @@
 #   docker compose -f compose.yaml -f compose.gpu.yaml up
 services:
   world_model:
+    image: localhost/l2s/world_model-gpu:${L2S_IMAGE_TAG:-latest}
     build: {context: ., dockerfile: Dockerfile, target: world_model-gpu}
     environment:
       L2S_DEVICE: cuda

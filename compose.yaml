@@ -1,7 +1,14 @@
-# `docker compose up`: the Zenoh router and the four l2s services as Zenoh clients.
+# `docker compose up`: l2s's Zenoh router and the four l2s services as Zenoh clients.
+# Images: `make images` builds them all from local sources (podman or Docker; no image
+# registry needed); with Docker, `docker compose up --build` builds them from this file too.
 # Only the gateway's HTTP port is published. GPU for the world model:
 #   docker compose -f compose.yaml -f compose.gpu.yaml up
+# Zenoh authentication/ACL are switched on by configuration: put the router's JSON5 config
+# (and the credential files) in ${L2S_ZENOH_DIR:-./deploy/zenoh}, mounted read-only at
+# /etc/l2s/zenoh, and set L2S_ROUTER_CONFIG=/etc/l2s/zenoh/router.json5 (docs/deploy.md).
 name: l2s
+
+x-zenoh-dir: &zenoh-dir "${L2S_ZENOH_DIR:-./deploy/zenoh}:/etc/l2s/zenoh:ro"
 
 x-l2s-service: &l2s-service
   restart: unless-stopped
@@ -9,75 +16,121 @@ x-l2s-service: &l2s-service
     L2S_ZENOH_MODE: client
     L2S_ZENOH_CONNECT: tcp/router:7447
     L2S_LOG_LEVEL: info
+  volumes:
+    - *zenoh-dir
   depends_on:
     router:
-      condition: service_started
+      condition: service_healthy
 
 services:
   router:
-    image: eclipse/zenoh:1.10.2
-    command: ["--listen", "tcp/0.0.0.0:7447", "--no-multicast-scouting"]
+    image: localhost/l2s/router:${L2S_IMAGE_TAG:-latest}
+    build:
+      context: .
+      dockerfile: Dockerfile
+      target: router
+      args: {BASE: "${L2S_BASE:-python:3.11-slim}"}
     restart: unless-stopped
+    environment:
+      L2S_ZENOH_LISTEN: tcp/0.0.0.0:7447
+      L2S_ZENOH_CONFIG: ${L2S_ROUTER_CONFIG:-}
+    volumes:
+      - *zenoh-dir
+    healthcheck:
+      test: ["CMD", "python", "-m", "l2s.net.router", "--probe"]
+      interval: 5s
+      timeout: 5s
+      retries: 10
+      start_period: 10s
 
   simulator:
     <<: *l2s-service
-    build: {context: ., dockerfile: Dockerfile, target: simulator}
+    image: localhost/l2s/simulator:${L2S_IMAGE_TAG:-latest}
+    build:
+      context: .
+      dockerfile: Dockerfile
+      target: simulator
+      args: {BASE: "${L2S_BASE:-python:3.11-slim}"}
     environment:
       <<: *l2s-env
       L2S_SIM_CONCURRENCY: "8"
+      L2S_ZENOH_USER: ${L2S_SIMULATOR_USER:-}
+      L2S_ZENOH_PASSWORD_FILE: ${L2S_SIMULATOR_PASSWORD_FILE:-}
     healthcheck:
       test: ["CMD", "python", "-m", "l2s.net.healthcheck", "simulator"]
       interval: 10s
-      timeout: 5s
-      retries: 5
+      timeout: 10s
+      retries: 10
       start_period: 20s
     deploy:
       replicas: 1
 
   planner:
     <<: *l2s-service
-    build: {context: ., dockerfile: Dockerfile, target: planner}
+    image: localhost/l2s/planner:${L2S_IMAGE_TAG:-latest}
+    build:
+      context: .
+      dockerfile: Dockerfile
+      target: planner
+      args: {BASE: "${L2S_BASE:-python:3.11-slim}"}
     environment:
       <<: *l2s-env
       L2S_PLANNER_THREADS: "1"
+      L2S_ZENOH_USER: ${L2S_PLANNER_USER:-}
+      L2S_ZENOH_PASSWORD_FILE: ${L2S_PLANNER_PASSWORD_FILE:-}
     healthcheck:
       test: ["CMD", "python", "-m", "l2s.net.healthcheck", "planner"]
       interval: 10s
-      timeout: 5s
-      retries: 5
-      start_period: 20s
+      timeout: 10s
+      retries: 10
+      start_period: 30s
     deploy:
       replicas: 1
 
   world_model:
     <<: *l2s-service
-    build: {context: ., dockerfile: Dockerfile, target: world_model}
+    image: localhost/l2s/world_model:${L2S_IMAGE_TAG:-latest}
+    build:
+      context: .
+      dockerfile: Dockerfile
+      target: world_model
+      args: {BASE: "${L2S_BASE:-python:3.11-slim}"}
     environment:
       <<: *l2s-env
       L2S_TORCH_THREADS: "1"
+      L2S_ZENOH_USER: ${L2S_WORLD_MODEL_USER:-}
+      L2S_ZENOH_PASSWORD_FILE: ${L2S_WORLD_MODEL_PASSWORD_FILE:-}
     healthcheck:
       test: ["CMD", "python", "-m", "l2s.net.healthcheck", "world_model"]
       interval: 10s
-      timeout: 5s
-      retries: 5
+      timeout: 10s
+      retries: 10
       start_period: 30s
 
   gateway:
     <<: *l2s-service
-    build: {context: ., dockerfile: Dockerfile, target: gateway}
+    image: localhost/l2s/gateway:${L2S_IMAGE_TAG:-latest}
+    build:
+      context: .
+      dockerfile: Dockerfile
+      target: gateway
+      args: {BASE: "${L2S_BASE:-python:3.11-slim}"}
     environment:
       <<: *l2s-env
       L2S_HOST: 0.0.0.0
       L2S_PORT: "8000"
       L2S_DB: /data/l2s.db
       L2S_API_TOKEN: ${L2S_API_TOKEN:-}
+      L2S_ZENOH_USER: ${L2S_GATEWAY_USER:-}
+      L2S_ZENOH_PASSWORD_FILE: ${L2S_GATEWAY_PASSWORD_FILE:-}
     ports:
       - "${L2S_GATEWAY_PORT:-8000}:8000"
     volumes:
       - l2s-data:/data
+      - *zenoh-dir
     depends_on:
       router:
-        condition: service_started
+        condition: service_healthy
       simulator:
         condition: service_healthy
       planner:
@@ -86,7 +139,7 @@ services:
       test: ["CMD", "python", "-m", "l2s.net.healthcheck", "gateway"]
       interval: 10s
       timeout: 5s
-      retries: 5
+      retries: 10
       start_period: 20s
 
 volumes:
