@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install browser test up bench clean
+.PHONY: install browser test up bench clean engine images compose-test
 
 install: $(STAMP)
 
@@ -33,6 +33,22 @@ up: install
 
 bench: install
 	$(BIN)/l2s bench planner --json artifacts/bench_planner.json
+
+# the container deployment (docs/deploy.md): podman with its Docker API on a socket (root
+# installs it from Debian), every image compose.yaml runs built from local sources, and the
+# real compose stack tested end to end (fails with the reason when the engine cannot start)
+PODMAN_SOCK ?= /run/l2s-podman/podman.sock
+engine:
+	L2S_PODMAN_SOCK=$(PODMAN_SOCK) docker/engine.sh >/dev/null
+
+images: install
+	@if [ "$${L2S_ENGINE:-podman}" = podman ]; then L2S_PODMAN_SOCK=$(PODMAN_SOCK) docker/engine.sh >/dev/null; fi
+	PYTHON=$(BIN)/python docker/images.sh
+
+compose-test: images
+	@t0=$$(date +%s); \
+	DOCKER_HOST=$${DOCKER_HOST:-unix://$(PODMAN_SOCK)} $(BIN)/python -m pytest -q -p no:cacheprovider deploy/tests; rc=$$?; \
+	echo "compose-test: $$(( $$(date +%s) - t0 )) s after the images"; exit $$rc
 
 clean:
 	rm -rf $(VENV) artifacts .pytest_cache

@@ -45,8 +45,14 @@ fi
 # 2. the CPU torch wheel this machine keeps (pip's find-links), handed to the build
 mkdir -p docker/wheels
 if ! ls docker/wheels/torch-2.13.0+cpu*.whl >/dev/null 2>&1; then
-  if [ -x "$PY" ] && "$PY" -m pip download --quiet --no-deps --only-binary=:all: \
-       -d docker/wheels "torch==2.13.0" 2>/dev/null; then :; fi
+  # pip's own configuration says where this machine keeps it (e.g. find-links /opt/wheels)
+  for py in "$PY" python3; do
+    if command -v "$py" >/dev/null && "$py" -m pip --version >/dev/null 2>&1; then
+      "$py" -m pip download --quiet --no-deps --only-binary=:all: -d docker/wheels \
+        "torch==2.13.0" >&2 || say "pip download torch==2.13.0 failed (above)"
+      break
+    fi
+  done
   # only the CPU build; anything else (PyPI's CUDA wheel) is removed and the build falls back
   # to the PyTorch CPU index
   find docker/wheels -name 'torch-*.whl' ! -name 'torch-2.13.0+cpu*' -delete

@@ -64,7 +64,8 @@ def cmd_bench(args) -> int:
     if args.what == "stack":
         from l2s.tools import bench_stack
 
-        bench_stack.main(args.json, args.setting, args.n, args.checkpoint, busy=args.busy)
+        bench_stack.main(args.json, args.setting, args.n, args.checkpoint, busy=args.busy,
+                         url=args.url)
         return 0
     if args.what == "soak":
         from l2s.tools import bench_soak
@@ -401,6 +402,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--busy", type=int, default=0,
                    help="planner, world-model, stack: also measure with N busy processes "
                         "(started and killed by the bench), idle and busy side by side")
+    b.add_argument("--url", default=None,
+                   help="stack: measure the stack already serving here (e.g. the compose "
+                        "deployment, http://127.0.0.1:8000) instead of starting local processes")
     b.add_argument("--threads", type=int, default=None,
                    help="planner/torch threads of the measured process (default: "
                         "$L2S_PLANNER_THREADS / $L2S_TORCH_THREADS, else 1)")

@@ -1,4 +1,5 @@
-"""compose.yaml and the Dockerfile, checked offline (no container engine here)."""
+"""compose.yaml and the Dockerfile, checked offline (the real deployment: deploy/tests, run by
+`make compose-test`)."""
 import re
 import shutil
 import subprocess
@@ -39,9 +40,16 @@ def test_build_contexts_targets_and_topology():
     dockerfile = (REPO / "Dockerfile").read_text()
     targets = set(re.findall(r"^FROM \S+ AS (\S+)$", dockerfile, flags=re.M))
     services = doc["services"]
-    assert services["router"]["image"].startswith("eclipse/zenoh")
+    # every image is one of the Dockerfile's targets, built locally (no registry needed)
+    assert services["router"]["build"]["target"] == "router"
+    for name in ("router", "simulator", "planner", "world_model", "gateway"):
+        svc = services[name]
+        assert svc["image"].startswith(f"localhost/l2s/{svc['build']['target']}:")
+        assert svc["build"]["args"]["BASE"]
+        assert "healthcheck" in svc
     for name in ("simulator", "planner", "world_model", "gateway"):
         svc = services[name]
+        assert svc["depends_on"]["router"]["condition"] == "service_healthy"
         build = svc["build"]
         assert (REPO / build["context"]).is_dir()
         assert (REPO / build["context"] / build["dockerfile"]).is_file()
@@ -60,5 +68,15 @@ def test_build_contexts_targets_and_topology():
     dev = gpu["services"]["world_model"]["deploy"]["resources"]["reservations"]["devices"][0]
     assert dev["capabilities"] == ["gpu"] and gpu["services"]["world_model"]["build"]["target"] in targets
     # everything the images copy exists
-    for src in re.findall(r"^COPY (?:--\S+ )?(\S+) ", dockerfile, flags=re.M):
-        assert (REPO / src).exists(), src
+    for line in re.findall(r"^COPY (?:--\S+ )?(.+)$", dockerfile, flags=re.M):
+        for src in line.split()[:-1]:
+            assert (REPO / src).exists(), src
+    # the base comes from a build arg (a registry-free one from make images, or python:3.11-slim)
+    assert re.search(r"^ARG BASE=\S+$", dockerfile, flags=re.M)
+    assert re.search(r"^FROM \$\{BASE\} AS runtime$", dockerfile, flags=re.M)
+
+
+def test_router_image_runs_l2s_router_module():
+    dockerfile = (REPO / "Dockerfile").read_text()
+    router = dockerfile.split("AS router", 1)[1].split("\nFROM ", 1)[0]
+    assert 'CMD ["python", "-m", "l2s.net.router"]' in router and "USER l2s" in router

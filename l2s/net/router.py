@@ -104,15 +104,15 @@ def main(argv=None) -> int:
         return 2
     import zenoh
 
+    stop = threading.Event()   # before the session opens: a SIGTERM once it listens is clean
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: stop.set())
     try:
         config, endpoints = build_config()
         session = zenoh.open(config)
     except (RouterConfigError, zenoh.ZError) as exc:
         _log("startup_failed", level="error", error=str(exc).split(" at /")[0])
         return 2
-    stop = threading.Event()
-    for sig in (signal.SIGTERM, signal.SIGINT):
-        signal.signal(sig, lambda *_: stop.set())
     _log("router_started", listen=endpoints, zid=str(session.info.zid()),
          config=os.environ.get("L2S_ZENOH_CONFIG") or None)
     try:

@@ -9,6 +9,9 @@
    concurrently), wall time from POST /suites to done, and its per-cycle loop times.
 3. The same n scenarios in-process (`l2s eval`), wall time.
 
+`url` (`l2s bench stack --url http://HOST:PORT`): steps 1 and 2 run against a stack that is
+already up there (e.g. the compose deployment's gateway) instead of a fresh local one.
+
 `busy` > 0 (`l2s bench stack --busy N`): each latency scenario is driven twice, idle and then
 with N other processes spinning (l2s.tools.busy; paused between), and the busy loop times
 are reported beside the idle ones (`latency_busy_ms`, `busy_over_idle`), with the load
@@ -94,18 +97,31 @@ def _latency(http: httpx.Client, url: str, ids: list[str]) -> dict:
 
 
 def run(setting: str = "RL2", n: int = 300, seed: int = 0, latency_runs: int = 20,
-        checkpoint: str = DEFAULT_CHECKPOINT, progress=print, busy: int = 0) -> dict:
-    tmp = Path(tempfile.mkdtemp(prefix="l2s-bench-"))
-    stack = Stack(zenoh_port=_port(), http_port=_port(), db_path=str(tmp / "bench.db"),
-                  log_dir=str(tmp / "logs"), checkpoint=checkpoint,
-                  world_model=needs_goal(setting)).start()
+        checkpoint: str = DEFAULT_CHECKPOINT, progress=print, busy: int = 0,
+        url: str | None = None) -> dict:
+    stack = None
+    if url is None:
+        tmp = Path(tempfile.mkdtemp(prefix="l2s-bench-"))
+        stack = Stack(zenoh_port=_port(), http_port=_port(), db_path=str(tmp / "bench.db"),
+                      log_dir=str(tmp / "logs"), checkpoint=checkpoint,
+                      world_model=needs_goal(setting)).start()
     # one client for the whole benchmark: a new httpx client per request builds an SSL context
     # (~10 ms of CPU), which at 20 polls/s would load the cores the services are measured on
     http = httpx.Client(timeout=60.0)
     busy_out = None
     try:
-        stack.wait_ready(timeout=180)
-        url = stack.url
+        if stack is not None:
+            stack.wait_ready(timeout=180)
+            url = stack.url
+        else:
+            url = url.rstrip("/")
+            try:
+                health = http.get(f"{url}/healthz", timeout=10.0)
+            except httpx.HTTPError as exc:
+                raise RuntimeError(f"--url {url}: no gateway answers ({exc})") from None
+            if health.status_code != 200:
+                raise RuntimeError(f"--url {url}: /healthz answered {health.status_code}: "
+                                   f"{health.text[:200]}")
         progress(f"stack up at {url}; latency: {latency_runs} runs one at a time"
                  + (f", each idle and with {busy} busy processes" if busy else ""))
         ids, busy_ids, load_before = [], [], load_average()
@@ -135,7 +151,8 @@ def run(setting: str = "RL2", n: int = 300, seed: int = 0, latency_runs: int = 2
         row = st["table"][0] if st["table"] else {}
     finally:
         http.close()
-        stack.stop()
+        if stack is not None:
+            stack.stop()
     progress(f"suite done in {wall:.1f} s; in-process eval of the same {n}")
     from l2s.planner.buffers import set_planner_threads
     from l2s.sim.episode import EpisodeConfig
@@ -156,6 +173,7 @@ def run(setting: str = "RL2", n: int = 300, seed: int = 0, latency_runs: int = 2
     wall_in = time.time() - t1
     return {
         "setting": setting, "n": n, "seed": seed, "cpus": os.cpu_count(),
+        "stack_at": url if stack is None else "local processes (l2s.net.stack)",
         "latency_one_run_at_a_time_ms": latency,
         **({"busy": busy_out} if busy_out else {}),
         "stack": {"wall_s": round(wall, 2), "loop_ms": suite_loop,
@@ -167,8 +185,9 @@ def run(setting: str = "RL2", n: int = 300, seed: int = 0, latency_runs: int = 2
     }
 
 
-def main(json_path: str | None, setting: str, n: int, checkpoint: str, busy: int = 0) -> dict:
-    res = run(setting, n, checkpoint=checkpoint, busy=busy,
+def main(json_path: str | None, setting: str, n: int, checkpoint: str, busy: int = 0,
+         url: str | None = None) -> dict:
+    res = run(setting, n, checkpoint=checkpoint, busy=busy, url=url,
               progress=lambda m: print(m, file=sys.stderr, flush=True))
     if json_path:
         write_json(json_path, res)
