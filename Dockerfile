@@ -30,18 +30,34 @@ ENV L2S_ZENOH_LISTEN=tcp/0.0.0.0:7447
 EXPOSE 7447
 CMD ["python", "-m", "l2s.net.router"]
 
-FROM runtime AS base
+# the venv with every pinned dependency; a compiler only here (polygon3, a commonroad
+# dependency, ships no wheel), so the service images carry none
+FROM runtime AS builder
+RUN apt-get update -qq \
+ && apt-get install -y -qq --no-install-recommends gcc libc6-dev \
+      $(python3 -c "import sysconfig, os; print('' if os.path.exists(sysconfig.get_paths()['include'] + '/Python.h') else 'python3-dev')") \
+ && rm -rf /var/lib/apt/lists/*
 RUN --mount=type=bind,source=docker/wheels,target=/wheels --mount=type=secret,id=ca_bundle \
     set -e; if [ -s /run/secrets/ca_bundle ]; then export PIP_CERT=/run/secrets/ca_bundle; fi; \
     if ls /wheels/torch-2.13.0*.whl >/dev/null 2>&1; then pip install /wheels/torch-2.13.0*.whl; \
     else pip install --index-url https://download.pytorch.org/whl/cpu torch==2.13.0; fi
+# the dependencies from pyproject.toml alone, so a source change does not reinstall them
+COPY pyproject.toml README.md ./
+RUN --mount=type=secret,id=ca_bundle \
+    set -e; if [ -s /run/secrets/ca_bundle ]; then export PIP_CERT=/run/secrets/ca_bundle; fi; \
+    mkdir l2s services && pip install . && pip uninstall -y -q l2s && rm -rf l2s services build
+COPY l2s l2s
+COPY services services
+COPY proto proto
+RUN pip install --no-deps . && python -c "import l2s.planner.planner, torch; assert not torch.version.cuda"
+
+FROM runtime AS base
+COPY --from=builder /opt/venv /opt/venv
 COPY pyproject.toml README.md ./
 COPY l2s l2s
 COPY services services
 COPY proto proto
-RUN --mount=type=secret,id=ca_bundle \
-    set -e; if [ -s /run/secrets/ca_bundle ]; then export PIP_CERT=/run/secrets/ca_bundle; fi; \
-    pip install . && python -c "import l2s.planner.planner, torch; assert not torch.version.cuda"
+RUN python -m compileall -q l2s services
 USER l2s
 ENV L2S_ZENOH_MODE=client L2S_ZENOH_CONNECT=tcp/router:7447
 

@@ -68,7 +68,7 @@ def test_build_contexts_targets_and_topology():
     dev = gpu["services"]["world_model"]["deploy"]["resources"]["reservations"]["devices"][0]
     assert dev["capabilities"] == ["gpu"] and gpu["services"]["world_model"]["build"]["target"] in targets
     # everything the images copy exists
-    for line in re.findall(r"^COPY (?:--\S+ )?(.+)$", dockerfile, flags=re.M):
+    for line in re.findall(r"^COPY (?!--from)(?:--\S+ )?(.+)$", dockerfile, flags=re.M):
         for src in line.split()[:-1]:
             assert (REPO / src).exists(), src
     # the base comes from a build arg (a registry-free one from make images, or python:3.11-slim)
