@@ -49,7 +49,9 @@ RUN --mount=type=secret,id=ca_bundle \
 COPY l2s l2s
 COPY services services
 COPY proto proto
-RUN pip install --no-deps . && python -c "import l2s.planner.planner, torch; assert not torch.version.cuda"
+RUN --mount=type=secret,id=ca_bundle \
+    set -e; if [ -s /run/secrets/ca_bundle ]; then export PIP_CERT=/run/secrets/ca_bundle; fi; \
+    pip install --no-deps . && python -c "import l2s.planner.planner, torch; assert not torch.version.cuda"
 
 FROM runtime AS base
 COPY --from=builder /opt/venv /opt/venv

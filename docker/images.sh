@@ -6,7 +6,8 @@
 # Settings: L2S_ENGINE (podman | docker; default podman), L2S_IMAGE_TAG (default latest),
 #   L2S_DEBIAN_MIRROR (default http://deb.debian.org/debian),
 #   L2S_CA_BUNDLE (the CA bundle pip trusts in the build; default the machine's),
-#   L2S_BASE (skip debootstrap and build on this image instead, e.g. python:3.11-slim).
+#   L2S_BASE (skip debootstrap and build on this image instead, e.g. python:3.11-slim),
+#   L2S_REBUILD=1 (run the engine's build even for images built from the same inputs).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ENGINE=${L2S_ENGINE:-podman}
@@ -63,10 +64,24 @@ else
   say "no CPU torch wheel on this machine: the build fetches it from the PyTorch CPU index"
 fi
 
-# 3. the service images (the Dockerfile's shared stages are built once and cached)
+# 3. the service images (the Dockerfile's shared stages are built once and cached). An image
+# whose label says it was built from exactly these inputs (sources, Dockerfile, checkpoint,
+# wheel, base image) is kept as it is: checking the engine's layer cache costs a minute or
+# more per target on a 2-core machine.
+base_id=$("$ENGINE" image inspect --format '{{.Id}}' "$BASE" 2>/dev/null || echo "$BASE")
+inputs=$( { echo "$base_id"; tar -c --sort=name --mtime=@0 --owner=0 --group=0 --numeric-owner \
+  --exclude=__pycache__ --exclude='*.pyc' --exclude=replay.npz --exclude=train_state.pt \
+  Dockerfile pyproject.toml README.md l2s services proto checkpoints/default docker/wheels; } \
+  | sha256sum | cut -c1-16)
 for target in "${TARGETS[@]}"; do
   t1=$(date +%s)
+  have=$("$ENGINE" image inspect --format '{{index .Config.Labels "l2s.inputs"}}' \
+         "localhost/l2s/$target:$TAG" 2>/dev/null || true)
+  if [ "$have" = "$inputs" ] && [ -z "${L2S_REBUILD:-}" ]; then
+    say "localhost/l2s/$target:$TAG is up to date (inputs $inputs)"; continue
+  fi
   "$ENGINE" build --quiet --build-arg "BASE=$BASE" --secret "id=ca_bundle,src=$CA" \
+    --label "l2s.inputs=$inputs" \
     --target "$target" -t "localhost/l2s/$target:$TAG" . >/dev/null \
     || die "building target $target failed (rerun: $ENGINE build --target $target --build-arg BASE=$BASE .)"
   say "localhost/l2s/$target:$TAG built ($(( $(date +%s) - t1 )) s)"
