@@ -41,11 +41,14 @@ RUN --mount=type=bind,source=docker/wheels,target=/wheels --mount=type=secret,id
     set -e; if [ -s /run/secrets/ca_bundle ]; then export PIP_CERT=/run/secrets/ca_bundle; fi; \
     if ls /wheels/torch-2.13.0*.whl >/dev/null 2>&1; then pip install /wheels/torch-2.13.0*.whl; \
     else pip install --index-url https://download.pytorch.org/whl/cpu torch==2.13.0; fi
-# the dependencies from pyproject.toml alone, so a source change does not reinstall them
-COPY pyproject.toml README.md ./
+# the dependencies from pyproject.toml alone (README.md stubbed), so a source or doc change
+# does not reinstall them
+COPY pyproject.toml ./
 RUN --mount=type=secret,id=ca_bundle \
     set -e; if [ -s /run/secrets/ca_bundle ]; then export PIP_CERT=/run/secrets/ca_bundle; fi; \
-    mkdir l2s services && pip install . && pip uninstall -y -q l2s && rm -rf l2s services build
+    mkdir l2s services && touch README.md && pip install . && pip uninstall -y -q l2s \
+ && rm -rf l2s services build README.md
+COPY README.md ./
 COPY l2s l2s
 COPY services services
 COPY proto proto
