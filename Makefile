@@ -47,7 +47,7 @@ images: install
 
 compose-test: images
 	@t0=$$(date +%s); \
-	DOCKER_HOST=$${DOCKER_HOST:-unix://$(PODMAN_SOCK)} $(BIN)/python -m pytest -q -p no:cacheprovider deploy/tests; rc=$$?; \
+	DOCKER_HOST=$${DOCKER_HOST:-unix://$(PODMAN_SOCK)} $(BIN)/python -m pytest -q -s -p no:cacheprovider deploy/tests; rc=$$?; \
 	echo "compose-test: $$(( $$(date +%s) - t0 )) s after the images"; exit $$rc
 
 clean:
