@@ -65,7 +65,7 @@ def cmd_bench(args) -> int:
         from l2s.tools import bench_stack
 
         bench_stack.main(args.json, args.setting, args.n, args.checkpoint, busy=args.busy,
-                         secure=args.secure)
+                         secure=args.secure, url=args.url)
         return 0
     if args.what == "soak":
         from l2s.tools import bench_soak
@@ -439,6 +439,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "(started and killed by the bench), idle and busy side by side")
     b.add_argument("--secure", action="store_true",
                    help="stack: latency through the authenticated bus beside the open one")
+    b.add_argument("--url", default=None,
+                   help="stack: measure the stack already serving here (e.g. the compose "
+                        "deployment, http://127.0.0.1:8000) instead of starting local processes")
     b.add_argument("--threads", type=int, default=None,
                    help="planner/torch threads of the measured process (default: "
                         "$L2S_PLANNER_THREADS / $L2S_TORCH_THREADS, else 1)")
