@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install browser test up bench clean engine images compose-test
+.PHONY: install browser test up bench clean engine images compose-test bus-secrets
 
 install: $(STAMP)
 
@@ -44,7 +44,15 @@ PODMAN_SOCK ?= /run/l2s-podman/podman.sock
 engine:
 	L2S_PODMAN_SOCK=$(PODMAN_SOCK) docker/engine.sh >/dev/null
 
-images: install
+# the secure bus of compose.yaml: router config, user table and one password per role,
+# owned by the containers' user (uid 1000) when made as root; made once, kept (rm -r to renew)
+ZENOH_LOCAL := deploy/zenoh/local
+$(ZENOH_LOCAL)/router.json5: | install
+	$(BIN)/l2s bus-config --out $(ZENOH_LOCAL) --dictionary-path /etc/l2s/zenoh/users.txt \
+	  --roles simulator,planner,world_model,gateway,tool $$([ "$$(id -u)" = 0 ] && echo --owner 1000)
+bus-secrets: $(ZENOH_LOCAL)/router.json5
+
+images: install bus-secrets
 	@if [ "$${L2S_ENGINE:-podman}" = podman ]; then L2S_PODMAN_SOCK=$(PODMAN_SOCK) docker/engine.sh >/dev/null; fi
 	PYTHON=$(BIN)/python docker/images.sh
 

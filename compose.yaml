@@ -3,12 +3,14 @@
 # registry needed); with Docker, `docker compose up --build` builds them from this file too.
 # Only the gateway's HTTP port is published. GPU for the world model:
 #   docker compose -f compose.yaml -f compose.gpu.yaml up
-# Zenoh authentication/ACL are switched on by configuration: put the router's JSON5 config
-# (and the credential files) in ${L2S_ZENOH_DIR:-./deploy/zenoh}, mounted read-only at
-# /etc/l2s/zenoh, and set L2S_ROUTER_CONFIG=/etc/l2s/zenoh/router.json5 (docs/deploy.md).
+# The bus is authenticated and access-controlled by default (docs/security.md): `make images`
+# writes the router's config, its user table and one password per role with
+# `l2s bus-config` into ./deploy/zenoh/local (git-ignored; L2S_ZENOH_DIR picks another
+# folder), mounted read-only at /etc/l2s/zenoh; each service logs in as its role. An open
+# bus instead: docker compose -f compose.yaml -f compose.open.yaml up
 name: l2s
 
-x-zenoh-dir: &zenoh-dir "${L2S_ZENOH_DIR:-./deploy/zenoh}:/etc/l2s/zenoh:ro"
+x-zenoh-dir: &zenoh-dir "${L2S_ZENOH_DIR:-./deploy/zenoh/local}:/etc/l2s/zenoh:ro"
 
 x-l2s-service: &l2s-service
   restart: unless-stopped
@@ -33,7 +35,7 @@ services:
     restart: unless-stopped
     environment:
       L2S_ZENOH_LISTEN: tcp/0.0.0.0:7447
-      L2S_ZENOH_CONFIG: ${L2S_ROUTER_CONFIG:-}
+      L2S_ZENOH_CONFIG: ${L2S_ROUTER_CONFIG-/etc/l2s/zenoh/router.json5}
     volumes:
       - *zenoh-dir
     healthcheck:
@@ -54,8 +56,8 @@ services:
     environment:
       <<: *l2s-env
       L2S_SIM_CONCURRENCY: "8"
-      L2S_ZENOH_USER: ${L2S_SIMULATOR_USER:-}
-      L2S_ZENOH_PASSWORD_FILE: ${L2S_SIMULATOR_PASSWORD_FILE:-}
+      L2S_ZENOH_USER: ${L2S_SIMULATOR_USER-simulator}
+      L2S_ZENOH_PASSWORD_FILE: ${L2S_SIMULATOR_PASSWORD_FILE-/etc/l2s/zenoh/simulator.password}
     healthcheck:
       test: ["CMD", "python", "-m", "l2s.net.healthcheck", "simulator"]
       interval: 10s
@@ -76,8 +78,8 @@ services:
     environment:
       <<: *l2s-env
       L2S_PLANNER_THREADS: "1"
-      L2S_ZENOH_USER: ${L2S_PLANNER_USER:-}
-      L2S_ZENOH_PASSWORD_FILE: ${L2S_PLANNER_PASSWORD_FILE:-}
+      L2S_ZENOH_USER: ${L2S_PLANNER_USER-planner}
+      L2S_ZENOH_PASSWORD_FILE: ${L2S_PLANNER_PASSWORD_FILE-/etc/l2s/zenoh/planner.password}
     healthcheck:
       test: ["CMD", "python", "-m", "l2s.net.healthcheck", "planner"]
       interval: 10s
@@ -98,8 +100,8 @@ services:
     environment:
       <<: *l2s-env
       L2S_TORCH_THREADS: "1"
-      L2S_ZENOH_USER: ${L2S_WORLD_MODEL_USER:-}
-      L2S_ZENOH_PASSWORD_FILE: ${L2S_WORLD_MODEL_PASSWORD_FILE:-}
+      L2S_ZENOH_USER: ${L2S_WORLD_MODEL_USER-world_model}
+      L2S_ZENOH_PASSWORD_FILE: ${L2S_WORLD_MODEL_PASSWORD_FILE-/etc/l2s/zenoh/world_model.password}
     healthcheck:
       test: ["CMD", "python", "-m", "l2s.net.healthcheck", "world_model"]
       interval: 10s
@@ -121,8 +123,8 @@ services:
       L2S_PORT: "8000"
       L2S_DB: /data/l2s.db
       L2S_API_TOKEN: ${L2S_API_TOKEN:-}
-      L2S_ZENOH_USER: ${L2S_GATEWAY_USER:-}
-      L2S_ZENOH_PASSWORD_FILE: ${L2S_GATEWAY_PASSWORD_FILE:-}
+      L2S_ZENOH_USER: ${L2S_GATEWAY_USER-gateway}
+      L2S_ZENOH_PASSWORD_FILE: ${L2S_GATEWAY_PASSWORD_FILE-/etc/l2s/zenoh/gateway.password}
     ports:
       - "${L2S_GATEWAY_PORT:-8000}:8000"
     volumes:

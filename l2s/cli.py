@@ -338,7 +338,7 @@ def cmd_bus_config(args) -> int:
     users = [acl.User(role, role, "*", secrets.token_urlsafe(24)) for role in roles]
     try:
         files = acl.write_bus_config(args.out, users, args.listen.split(","),
-                                     args.dictionary_path)
+                                     args.dictionary_path, owner=args.owner)
     except ValueError as exc:
         raise CliError(f"--out {exc}") from None
     print(f"wrote {', '.join(sorted(str(f) for f in files.values()))}")
@@ -525,6 +525,8 @@ def build_parser() -> argparse.ArgumentParser:
     bc.add_argument("--dictionary-path", default=None, dest="dictionary_path",
                     help="where users.txt is mounted in the router's container "
                     "(default: its path here)")
+    bc.add_argument("--owner", type=int, default=None,
+                    help="uid to own the files (the containers' user, 1000; needs root)")
     bc.set_defaults(func=cmd_bus_config)
 
     rp = sub.add_parser("report", help="the paper's figures and an HTML page from eval/bench JSON")

@@ -2,6 +2,7 @@
 processes over real Zenoh on loopback, each check paired with a positive control so it
 cannot pass by nothing arriving at all."""
 import json
+import os
 import threading
 import time
 from pathlib import Path
@@ -305,6 +306,21 @@ def test_bus_config_cli_writes_router_config_and_passwords(tmp_path):
     assert users == {"simulator", "planner", "world_model", "gateway", "tool"}
     assert (out / "simulator.password").stat().st_mode & 0o077 == 0
     assert cfg["listen"]["endpoints"] == ["tcp/0.0.0.0:7447"]
+
+
+def test_bus_config_gives_the_files_to_the_containers_user(tmp_path):
+    """compose mounts them read-only into containers that run as uid 1000 (make bus-secrets)."""
+    from l2s.cli import main
+
+    out = tmp_path / "bus"
+    code = main(["bus-config", "--out", str(out), "--owner", "1000"])
+    if os.getuid() != 0:
+        assert code != 0            # a clear CliError, never a half-written folder in use
+        return
+    assert code == 0
+    for path in (out, out / "router.json5", out / "users.txt", out / "gateway.password"):
+        st = path.stat()
+        assert st.st_uid == 1000 and st.st_mode & 0o077 == 0, path
 
 
 def test_world_model_keeps_state_only_for_live_simulators_runs_and_bounded():

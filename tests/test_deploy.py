@@ -22,9 +22,35 @@ def compose(*files):
 
 
 def test_compose_config_is_valid_for_compose_v2():
-    for files in (("compose.yaml",), ("compose.yaml", "compose.gpu.yaml")):
+    for files in (("compose.yaml",), ("compose.yaml", "compose.gpu.yaml"),
+                  ("compose.yaml", "compose.open.yaml")):
         proc = compose(*files)
         assert proc.returncode == 0, proc.stderr
+
+
+def resolved(*files, env=None) -> dict:
+    exe = shutil.which("docker-compose", path=str(BIN)) or shutil.which("docker-compose")
+    args = [exe] + [a for f in files for a in ("-f", str(REPO / f))] + ["config"]
+    clean = {k: v for k, v in __import__("os").environ.items() if not k.startswith("L2S_")}
+    proc = subprocess.run(args, capture_output=True, text=True, cwd=REPO,
+                          env={**clean, **(env or {})})
+    assert proc.returncode == 0, proc.stderr
+    return yaml.safe_load(proc.stdout)["services"]
+
+
+def test_compose_runs_the_secure_bus_by_default_and_open_on_request():
+    secure = resolved("compose.yaml")
+    assert secure["router"]["environment"]["L2S_ZENOH_CONFIG"] == "/etc/l2s/zenoh/router.json5"
+    for name in ("simulator", "planner", "world_model", "gateway"):
+        env = secure[name]["environment"]
+        assert env["L2S_ZENOH_USER"] == name          # each logs in as its role (l2s bus-config)
+        assert env["L2S_ZENOH_PASSWORD_FILE"] == f"/etc/l2s/zenoh/{name}.password"
+        assert any(v["target"] == "/etc/l2s/zenoh" and v["read_only"]
+                   and v["source"].endswith("deploy/zenoh/local") for v in secure[name]["volumes"])
+    opened = resolved("compose.yaml", "compose.open.yaml")
+    assert opened["router"]["environment"]["L2S_ZENOH_CONFIG"] == ""
+    for name in ("simulator", "planner", "world_model", "gateway"):
+        assert opened[name]["environment"]["L2S_ZENOH_USER"] == ""
 
 
 def test_compose_files_match_the_compose_spec_schema():

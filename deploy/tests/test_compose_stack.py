@@ -4,7 +4,7 @@ Not part of `make test` (tests/ is its testpaths; this folder is not): it needs 
 (DOCKER_HOST: docker/engine.sh sets podman's Docker API up) and the images of `make images`.
 Without them every test here fails with the reason; none is skipped. One module-scoped stack
 (project `l2s-citest`, its own port and volume), the tests in file order:
-up healthy with 2 simulators and 2 planners -> demo -> a 40-run suite exactly once on both
+up healthy with 2 simulators and 2 planners -> the bus refuses a bare session -> demo -> a 40-run suite exactly once on both
 replicas -> down/up keeps the database -> down leaves nothing running.
 """
 from __future__ import annotations
@@ -108,6 +108,19 @@ def test_every_container_healthy_and_gateway_answers(stack):
         assert c["State"] == "running" and "healthy" in c.get("Health", c.get("Status", "")), c
     health = stack.get(f"{URL}/healthz")
     assert health.status_code == 200, health.text
+
+
+def test_the_bus_is_authenticated_and_a_bare_session_refused(stack):
+    """compose's default bus (make bus-secrets): the router runs the generated config, each
+    service logged in as its role, and a session without credentials cannot open."""
+    assert '"config": "/etc/l2s/zenoh/router.json5"' in compose("logs", "--no-color",
+                                                                "router").stdout
+    probe = ("import zenoh\nfrom l2s.net.bus import BusSettings\n"
+             "try:\n    zenoh.open(BusSettings(connect=['tcp/router:7447']).config()).close()\n"
+             "    print('OPENED')\nexcept zenoh.ZError as exc:\n    print('REFUSED', exc)\n")
+    out = compose("exec", "-T", "gateway", "python", "-c", probe, check=False, timeout=120)
+    assert "REFUSED" in out.stdout, out.stdout + out.stderr
+    assert "OPENED" not in out.stdout
 
 
 def test_demo_passes_through_the_gateway(stack):

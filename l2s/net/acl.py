@@ -25,6 +25,7 @@ client mode (peers open direct links the router never sees). `Stack(secure=True)
 from __future__ import annotations
 
 import json
+import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -185,10 +186,13 @@ def router_config(users: list[User], listen: list[str], dictionary_file: str) ->
 
 
 def write_bus_config(out: str | Path, users: list[User], listen: list[str],
-                     dictionary_path: str | None = None) -> dict[str, Path]:
+                     dictionary_path: str | None = None, owner: int | None = None
+                     ) -> dict[str, Path]:
     """The files a router and its services mount: router.json5, users.txt (the router's
     dictionary) and one `<user>.password` per user, all readable by the owner only.
-    `dictionary_path`: where users.txt will be inside the router's container (default: here)."""
+    `dictionary_path`: where users.txt will be inside the router's container (default: here).
+    `owner`: the uid to own the folder and files (the containers' user, 1000, that reads them
+    from a read-only mount; needs root), else whoever writes them."""
     out = Path(out)
     try:
         out.mkdir(parents=True, mode=0o700)
@@ -205,6 +209,12 @@ def write_bus_config(out: str | Path, users: list[User], listen: list[str],
     for u in users:
         files[u.name] = out / f"{u.name}.password"
         _private(files[u.name], u.password + "\n")
+    if owner is not None:
+        try:
+            for path in (out, *files.values()):
+                os.chown(path, owner, -1)
+        except PermissionError:
+            raise ValueError(f"{out}: cannot give the files to uid {owner} (needs root)") from None
     return files
 
 
