@@ -267,7 +267,7 @@ def test_the_viewers_candidate_message_marks_the_proposal_in_both_rl_kinds(setti
 
     goal = np.array([0.0, 10.0, 1.5]) if marked else None
     result = Planner().plan(problem(), setting, goal=goal, keep_candidates=True)
-    msg = messages.read_candidates(wire.decode(candidate_message("r", 0, "plan0", setting, result)))
+    msg = messages.read_candidates(wire.decode(candidate_message("0" * 32, 0, "plan0", setting, result)))
     assert ("proposal" in msg) == marked
     if marked:                   # the marked row is the agent's proposal itself
         assert np.allclose(result.goals[msg["proposal"]], goal)
