@@ -92,6 +92,57 @@ def test_a_frozen_simulator_that_wakes_blames_no_planner(stack):
     assert st["progress"] == {"finished": 12}, reasons
 
 
+def test_an_observation_whose_scene_a_frozen_simulator_cannot_send_waits_for_it():
+    """The drill above, in one cycle: the observation overtook its scene and the simulator,
+    frozen, answers no scene query. The planner must park the cycle until the pushed scene
+    arrives, not fail the run ("no scene for run ... from simulator sim0")."""
+    import threading
+    from pathlib import Path
+
+    from l2s.net import wire
+    from services.planner.service import PlannerService, _stamp
+
+    examples = Path(__file__).resolve().parents[1] / "proto" / "examples"
+    scene = wire.decode((examples / "scene.msgpack").read_bytes(), "scene")
+    obs = wire.decode((examples / "observation.msgpack").read_bytes(), "observation")
+
+    class FrozenSimulatorBus:
+        replica = "plan0"
+
+        def __init__(self):
+            self.stop, self.published, self.logged = threading.Event(), [], []
+
+        def query(self, *_a, **_k):
+            return []                                  # the simulator does not answer
+
+        def publish(self, key, payload):
+            self.published.append((key, wire.decode(payload)))
+
+        def log(self, event, **_k):
+            self.logged.append(event)
+
+        def __getattr__(self, _name):
+            return lambda *a, **k: None
+
+    bus = FrozenSimulatorBus()
+    svc = PlannerService(bus)
+    worker = threading.Thread(target=svc.run_forever, daemon=True)
+    worker.start()
+    try:
+        svc.events.put(("obs", _stamp(obs)))
+        until(lambda: "scene_awaited" in bus.logged, timeout=30, what="the parked cycle")
+        assert bus.published == []                     # no error plan: the run goes on
+        svc.events.put(("scene", scene))               # the pushed scene, when it wakes
+        until(lambda: bus.published, timeout=30, what="the plan")
+    finally:
+        bus.stop.set()
+        worker.join(timeout=10)
+    key, plan = bus.published[0]
+    assert key.endswith("/plan/plan0") and plan.get("error") is None, plan.get("error")
+    assert len(plan["trajectory"]["x"]) == 31
+    assert plan["cycle"] == obs["cycle"] and plan["run_id"] == obs["run_id"]
+
+
 def test_a_world_model_stalled_10_s_under_load_serves_rl_runs_again_within_10_s(stack):
     wait_health(stack.url, lambda h: h["status"] == "ok")
     assert wait_run(stack.url, submit(stack.url, "RL2", 11))["status"] == "finished"

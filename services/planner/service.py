@@ -41,6 +41,10 @@ def _stamp(msg: dict) -> dict:
     return msg
 
 
+class SceneMissing(RuntimeError):
+    """An observation's run has no scene here, and its simulator did not answer the query."""
+
+
 class PlannerService:
     def __init__(self, bus: Bus, goal_timeout: float = GOAL_TIMEOUT):
         self.bus, self.goal_timeout = bus, goal_timeout
@@ -58,6 +62,8 @@ class PlannerService:
         self.owners: OrderedDict[str, str] = OrderedDict()
         self.owners_lock = threading.Lock()
         self.refused: set = set()         # (run, sender) pairs refused (logged once each)
+        # run -> (observation, goal, goal message) whose scene neither came nor answered a query
+        self.awaiting_scene: OrderedDict[str, tuple] = OrderedDict()
         self.warm_up()
         keys = run_keys()
         bus.subscribe(keys["scene"], self._mine(lambda m: self.events.put(("scene", m)), True),
@@ -152,7 +158,7 @@ class PlannerService:
         else:
             replies = self.bus.query(f"{sim_keys(simulator)['scene']}/{run_id}", timeout=2.0)
             if not replies:
-                raise RuntimeError(f"no scene for run {run_id} from simulator {simulator}")
+                raise SceneMissing(f"no scene for run {run_id} from simulator {simulator}")
             self._store_scene(wire.decode(replies[0], "scene"))
         return self.scenes[run_id]
 
@@ -166,6 +172,9 @@ class PlannerService:
             try:
                 if kind == "scene":
                     self._store_scene(msg)
+                    parked = self.awaiting_scene.pop(str(msg["run_id"]), None)
+                    if parked is not None:       # the observation that overtook it
+                        self._plan(*parked)
                 elif kind == "obs":
                     self._on_observation(msg)
                 elif kind == "goal":
@@ -173,6 +182,7 @@ class PlannerService:
                 elif kind == "done":
                     run_id = messages.read_result(msg)["run_id"]
                     self.scenes.pop(run_id, None)
+                    self.awaiting_scene.pop(run_id, None)
                     self.rngs.pop(run_id, None)
                     self.keep.discard(run_id)
                     with self.owners_lock:
@@ -237,6 +247,14 @@ class PlannerService:
                 rng = self.rngs[run_id] = np.random.default_rng(zlib.crc32(run_id.encode()))
             keep = run_id in self.keep
             result = planner.plan(problem, str(msg["setting"]), goal, rng, keep_candidates=keep)
+        except SceneMissing as exc:
+            # its simulator did not answer (frozen, or busy): the scene it pushed before this
+            # observation is still on its way, so the cycle waits for it rather than failing
+            # the run (the simulator's plan deadline counts only its own running time)
+            self.awaiting_scene[run_id] = (msg, goal, goal_msg)
+            while len(self.awaiting_scene) > SCENE_CACHE:
+                self.awaiting_scene.popitem(last=False)
+            return self.bus.log("scene_awaited", level="warning", run_id=run_id, error=str(exc))
         except (ValueError, RuntimeError) as exc:
             return self._reply_error_quietly(msg, f"{type(exc).__name__}: {exc}")
         traj = {k: np.asarray(result.trajectory[k], float) for k in TRAJ_KEYS}
