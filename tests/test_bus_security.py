@@ -13,7 +13,7 @@ import zenoh
 
 from l2s.net import acl, messages, wire
 from l2s.net.bus import BusSettings, SettingError, credentials_from_env, run_keys, sim_keys
-from tests.test_services import make_stack, submit, until, wait_run, wait_suite
+from tests.test_services import running_stack, submit, until, wait_run, wait_suite
 
 pytestmark = pytest.mark.integration
 
@@ -41,13 +41,9 @@ class Recorder:
 
 @pytest.fixture(scope="module")
 def secure(tmp_path_factory):
-    st = make_stack(tmp_path_factory.mktemp("secure"), simulators=2, secure=True, tools=2)
-    st.start()
-    try:
-        st.wait_ready(timeout=180)
+    with running_stack(tmp_path_factory.mktemp("secure"), timeout=180, simulators=2,
+                       secure=True, tools=2) as st:
         yield st
-    finally:
-        st.stop()
 
 
 # ------------------------------------------------------------------------ no stack needed

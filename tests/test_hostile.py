@@ -12,7 +12,7 @@ import pytest
 
 from l2s.net import messages, wire
 from l2s.net.bus import Bus, BusSettings, run_keys, sim_keys
-from tests.test_services import free_port, make_stack, submit, until, wait_health, wait_run
+from tests.test_services import free_port, running_stack, submit, until, wait_health, wait_run
 
 pytestmark = pytest.mark.integration
 REPO = Path(__file__).resolve().parents[1]
@@ -36,12 +36,8 @@ def packed(kind: str, **changes) -> bytes:
 
 @pytest.fixture(scope="module")
 def stack(tmp_path_factory):
-    st = make_stack(tmp_path_factory.mktemp("hostile")).start()
-    try:
-        st.wait_ready(timeout=120)
+    with running_stack(tmp_path_factory.mktemp("hostile")) as st:
         yield st
-    finally:
-        st.stop()
 
 
 def _dropped(stack, replica: str) -> int:

@@ -1,4 +1,5 @@
 """Integration: the four services as real processes over real Zenoh on loopback."""
+import contextlib
 import signal
 import socket
 import time
@@ -31,6 +32,17 @@ def free_port() -> int:
 def make_stack(tmp, **kw) -> Stack:
     return Stack(zenoh_port=free_port(), http_port=free_port(), db_path=str(tmp / "l2s.db"),
                  log_dir=str(tmp / "logs"), checkpoint=str(CHECKPOINT), **kw)
+
+
+@contextlib.contextmanager
+def running_stack(tmp, timeout: float = 120, **kw):
+    """A started stack, ready (every service listed), stopped however the block ends."""
+    st = make_stack(tmp, **kw).start()
+    try:
+        st.wait_ready(timeout=timeout)
+        yield st
+    finally:
+        st.stop()
 
 
 def wait_run(url, run_id, timeout=60.0) -> dict:
@@ -90,12 +102,8 @@ def submit(url, setting, index, suite="test", seed=0) -> str:
 
 @pytest.fixture(scope="module")
 def stack(tmp_path_factory):
-    st = make_stack(tmp_path_factory.mktemp("stack")).start()
-    try:
-        st.wait_ready(timeout=120)
+    with running_stack(tmp_path_factory.mktemp("stack")) as st:
         yield st
-    finally:
-        st.stop()
 
 
 def test_posted_scenario_matches_in_process_eval(stack):

@@ -33,6 +33,7 @@ from l2s.net.messages import REPLICA_RE, check_replica, check_run_id
 
 LEVELS = {"debug": 10, "info": 20, "warning": 30, "error": 40}
 PREFIX = "l2s"
+SLOW_CALL_S = 0.25          # a bus call that held its thread longer is logged (slow_bus_call)
 
 
 class SettingError(ValueError):
@@ -224,6 +225,7 @@ class Bus:
             except wire.WireError as exc:
                 self.log("dropped_message", level="warning", key=key_expr, reason=str(exc))
                 return
+            t0 = time.monotonic()
             try:
                 handler(key_expr, msg)
             except wire.WireError as exc:      # a reader refused it (a bad run id, a field)
@@ -231,8 +233,18 @@ class Bus:
             except Exception as exc:  # a bad message must not kill the subscriber
                 self.log("handler_error", level="error", key=key_expr,
                          error=f"{type(exc).__name__}: {exc}")
+            self._note_slow("callback", key_expr, t0)
 
         self._declared.append(self.session.declare_subscriber(key, on_sample))
+
+    def _note_slow(self, op: str, key: str, t0: float) -> None:
+        """Log a bus call that held its thread for over `SLOW_CALL_S`: a callback that
+        blocks stalls every message behind it on that link, and a BLOCK publish that waits
+        means a peer is not reading; either shows up here with its key before it shows up
+        as a peer's timeout."""
+        took = time.monotonic() - t0
+        if took > SLOW_CALL_S:
+            self.log("slow_bus_call", level="warning", op=op, key=key, ms=round(took * 1e3, 1))
 
     def queryable(self, key: str, handler: Callable[[str, dict | None], bytes]) -> None:
         """handler(key, decoded payload or None) -> reply bytes; errors become error replies.
@@ -243,6 +255,7 @@ class Bus:
 
         def on_query(query):
             key_expr = str(query.key_expr)
+            t0 = time.monotonic()
             try:
                 payload = query.payload.to_bytes() if query.payload is not None else b""
                 msg = wire.decode(payload) if payload else None
@@ -254,12 +267,14 @@ class Bus:
                 self.log("query_error", level="error", key=key_expr,
                          error=f"{type(exc).__name__}: {exc}")
                 _reply_err(query, f"{type(exc).__name__}: {exc}")
+            self._note_slow("query_handler", key_expr, t0)
 
         self._declared.append(self.session.declare_queryable(key, on_query))
 
     def publish(self, key: str, payload: bytes) -> None:
         """Reliable delivery for the closed loop: congestion control BLOCK (default is DROP);
         express, so a message leaves at once instead of waiting to be batched with others."""
+        t0 = time.monotonic()
         pub = self._publishers.get(key)
         if pub is None:
             pub = self.session.declare_publisher(
@@ -268,7 +283,10 @@ class Bus:
             if len(self._publishers) > 4096:       # per-run keys: keep the cache bounded
                 old_key = next(iter(self._publishers))
                 self._publishers.pop(old_key).undeclare()
+            self._note_slow("declare_publisher", key, t0)
+        t1 = time.monotonic()
         pub.put(payload)
+        self._note_slow("put", key, t1)
 
     def forget_publishers(self, prefix: str) -> None:
         for k in [k for k in self._publishers if k.startswith(prefix)]:

@@ -12,9 +12,14 @@ its own, as another user's job (another terminal, another service) does: with th
 autogroup scheduling (on by default, /proc/sys/kernel/sched_autogroup_enabled) CPU time is
 shared between sessions first, so children of the bench's own session would compete only
 with the bench and be an unrealistically harsh load.
+
+`python -m l2s.tools.busy N [--max-s S]` starts N such processes and keeps them spinning until
+it is stopped (Ctrl-C, SIGTERM) or S seconds have passed: the load that `make test` was run
+under for issue 9's "three times in a row with two busy processes".
 """
 from __future__ import annotations
 
+import argparse
 import os
 import signal
 import subprocess
@@ -75,3 +80,29 @@ def load_average() -> list[float] | None:
 
 def ratio(busy_value: float, idle_value: float) -> float | None:
     return round(busy_value / idle_value, 2) if idle_value else None
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m l2s.tools.busy",
+                                 description="keep N spinning processes running (other work)")
+    ap.add_argument("n", type=int, help="busy processes")
+    ap.add_argument("--max-s", type=float, default=7200.0,
+                    help="each exits by itself after this many seconds (default 7200)")
+    args = ap.parse_args(argv)
+    if args.n < 1 or args.max_s <= 0:
+        ap.error("n must be at least 1 and --max-s positive")
+    stop = []
+    signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
+    with Busy(args.n, args.max_s) as busy:
+        busy.resume()
+        print(f"{args.n} busy processes: {[p.pid for p in busy.procs]}", flush=True)
+        try:
+            while not stop and any(p.poll() is None for p in busy.procs):
+                time.sleep(0.5)
+        except KeyboardInterrupt:
+            pass
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import json
 import queue
-import threading
 import time
 import zlib
 from collections import OrderedDict
@@ -21,6 +20,7 @@ import numpy as np
 
 from l2s.net import messages, wire
 from l2s.net.bus import Bus, env_number, run_key_parts, run_keys, run_service, sim_keys
+from l2s.net.owners import RunOwners
 from l2s.net.peers import StallClock
 from l2s.core.geometry import RoadBounds, reference_path
 from l2s.core.setting import SettingError, needs_goal, parse_setting
@@ -59,9 +59,7 @@ class PlannerService:
         # run id -> the simulator that sent its first scene or observation (first one wins): a
         # simulator user cannot feed or end another simulator's runs (the key's sender chunk
         # is bound to the publishing user on a secure bus, l2s/net/acl.py)
-        self.owners: OrderedDict[str, str] = OrderedDict()
-        self.owners_lock = threading.Lock()
-        self.refused: set = set()         # (run, sender) pairs refused (logged once each)
+        self.owners = RunOwners(bus, OWNERS_MAX, "message_refused")
         # run -> (observation, goal, goal message) whose scene neither came nor answered a query
         self.awaiting_scene: OrderedDict[str, tuple] = OrderedDict()
         self.warm_up()
@@ -102,23 +100,18 @@ class PlannerService:
     def _from_owner(self, run_id: str, sender: str, msg: dict, claim: bool) -> bool:
         """Whether `sender` is the simulator of `run_id` (with `claim`: the first one to ask
         becomes it); a refusal is logged. The message must name its sender as simulator."""
-        with self.owners_lock:
-            owner = self.owners.get(run_id)
-            if owner is None and claim and msg.get("simulator") == sender:
-                owner = self.owners[run_id] = sender
-                while len(self.owners) > OWNERS_MAX:
-                    self.owners.popitem(last=False)
+        if claim and msg.get("simulator") == sender:
+            owner = self.owners.claim(run_id, sender)
+        else:
+            owner = self.owners.owner(run_id)
         if owner is not None and sender == owner == msg.get("simulator"):
             return True
-        if len(self.refused) < 64 and (run_id, sender) not in self.refused:   # logged once
-            self.refused.add((run_id, sender))
-            self.bus.log("message_refused", level="warning", run_id=run_id, sender=sender,
-                         simulator=owner, reason="not from the run's simulator")
+        self.owners.refuse(run_id, sender, "not from the run's simulator")
         return False
 
     def _on_result(self, key: str, msg: dict) -> None:
         run_id, _topic, sender = run_key_parts(key)
-        messages.read_result(msg)
+        messages.read_result(msg)         # validated once, here: the worker trusts "done"
         if run_id == str(msg["run_id"]) and run_id in self.owners and \
                 self._from_owner(run_id, sender, msg, claim=False):
             self.events.put(("done", msg))
@@ -180,21 +173,23 @@ class PlannerService:
                 elif kind == "goal":
                     self._on_goal(msg)
                 elif kind == "done":
-                    run_id = messages.read_result(msg)["run_id"]
+                    run_id = str(msg["run_id"])
                     self.scenes.pop(run_id, None)
                     self.awaiting_scene.pop(run_id, None)
                     self.rngs.pop(run_id, None)
                     self.keep.discard(run_id)
-                    with self.owners_lock:
-                        self.owners.pop(run_id, None)
+                    self.owners.release(run_id)
                     self.bus.forget_publishers(f"l2s/run/{run_id}/")
             except Exception as exc:
                 self.bus.log("worker_error", level="error", error=f"{type(exc).__name__}: {exc}")
             try:
                 stalled = self.clock.tick()      # our own stall is not the world model's delay
+                if stalled:
+                    self.bus.log("stalled", level="warning", s=round(stalled, 2))
                 for slot in self.pending.values():
                     slot["deadline"] += stalled
-                self._expire()
+                if self.events.empty():          # a goal already queued is not a late one
+                    self._expire()
             except Exception as exc:             # never the end of the worker
                 self.bus.log("worker_error", level="error", error=f"{type(exc).__name__}: {exc}")
 

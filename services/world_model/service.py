@@ -15,7 +15,6 @@ from __future__ import annotations
 import collections
 import os
 import queue
-import threading
 import time
 
 import numpy as np
@@ -24,6 +23,7 @@ from l2s.core.observation_spec import OBS_KEYS
 from l2s.core.setting import needs_goal
 from l2s.net import messages
 from l2s.net.bus import Bus, env_number, run_key_parts, run_keys, run_service
+from l2s.net.owners import RunOwners
 from l2s.net.peers import PeerView
 from l2s.world_model.checkpoints import DEFAULT_CHECKPOINT
 from l2s.world_model.device import set_torch_threads
@@ -57,9 +57,8 @@ class WorldModelService:
         self.peers = peers or PeerView(bus, ("simulator",))
         self.max_runs = max_runs or env_number("L2S_WM_MAX_RUNS", MAX_RUNS, int, minimum=1)
         self.live: collections.OrderedDict = collections.OrderedDict()   # run ids with state
-        self.refused: set = set()         # (sender, run) pairs refused (logged once each)
-        self.owners: collections.OrderedDict = collections.OrderedDict()   # run id -> simulator
-        self.owners_lock = threading.Lock()
+        # run id -> simulator, first one wins: another simulator cannot feed or end a run
+        self.owners = RunOwners(bus, 4 * self.max_runs, "observation_refused")
         self.proposer = BatchProposer(checkpoint, device)
         self.proposer.warm_up()
         self.queue: queue.Queue = queue.Queue()
@@ -82,11 +81,7 @@ class WorldModelService:
             return self._refuse(sim, run_id, "not a live simulator")
         if not needs_goal(str(msg["setting"])) or run_id in self.finished:
             return
-        with self.owners_lock:        # first one wins: another simulator cannot feed this run
-            owner = self.owners.setdefault(run_id, sim)
-            self.owners.move_to_end(run_id)
-            while len(self.owners) > 4 * self.max_runs:
-                self.owners.popitem(last=False)
+        owner = self.owners.claim(run_id, sim)
         if owner != sim:
             return self._refuse(sim, run_id, f"run {run_id} is {owner}'s")
         msg["_received"] = time.time()
@@ -96,21 +91,16 @@ class WorldModelService:
         """Only the run's own simulator ends its state (a forged result would reset it)."""
         run_id, _topic, sim = run_key_parts(key)
         messages.read_result(msg)
-        with self.owners_lock:
-            owner = self.owners.get(run_id)
+        owner = self.owners.owner(run_id)
         if owner is None:
             return                    # no state held for it
         if owner != sim or run_id != str(msg["run_id"]):
             return self._refuse(sim, run_id, f"result for {owner}'s run")
-        with self.owners_lock:
-            self.owners.pop(run_id, None)
+        self.owners.release(run_id)
         self.queue.put(("done", msg))
 
     def _refuse(self, sim: str, run_id: str, reason: str) -> None:
-        if (sim, run_id) not in self.refused and len(self.refused) < 64:   # logged once each
-            self.refused.add((sim, run_id))
-            self.bus.log("observation_refused", level="warning", simulator=sim,
-                         run_id=run_id, reason=reason)
+        self.owners.refuse(run_id, sim, reason)
 
     def run_forever(self) -> None:
         while not self.bus.stop.is_set():
