@@ -188,3 +188,59 @@ def test_the_soak_bench_counts_every_run_and_reads_each_services_memory():
     assert res["finished"] + res["failed"] == 4 and res["ok"] is True
     assert set(res["memory_mib"]) == {"sim0", "plan0", "wm0", "gw0"}
     assert all(m["start"] > 0 and m["end"] > 0 for m in res["memory_mib"].values())
+
+
+def test_a_world_model_that_stays_alive_is_waited_for_one_that_left_is_not():
+    """Past the goal timeout an RL cycle is answered with an error only when no world model
+    has stayed alive since the cycle began; a live, slow one gets up to the goal patience."""
+    import threading
+    from pathlib import Path
+
+    from l2s.net import wire
+    from l2s.net.peers import PeerView
+    from services.planner.service import PlannerService, _stamp
+
+    examples = Path(__file__).resolve().parents[1] / "proto" / "examples"
+    obs = wire.decode((examples / "observation.msgpack").read_bytes(), "observation")
+    obs["setting"] = "RL2"                             # waits for the world model's goal
+
+    class Bus:
+        replica = "plan0"
+
+        def __init__(self):
+            self.stop, self.published, self.watchers = threading.Event(), [], {}
+
+        def watch_alive(self, service, callback):
+            self.watchers[service] = callback
+
+        def alive(self, *_a, **_k):
+            return []
+
+        def publish(self, key, payload):
+            self.published.append(wire.decode(payload))
+
+        def __getattr__(self, _name):
+            return lambda *a, **k: None
+
+    bus = Bus()
+    svc = PlannerService(bus, goal_timeout=1.5, goal_patience=20.0,
+                         peers=PeerView(bus, ("world_model",), reconcile_s=0))
+    bus.watchers["world_model"]("wm0", True)
+    svc._on_observation(_stamp(dict(obs)))
+    (slot,) = svc.pending.values()
+    slot["deadline"] -= 5.0                            # 5 s without a goal, wm0 alive
+    svc._expire()
+    assert svc.pending and not bus.published
+    slot["patience"] -= 20.0                           # past the patience
+    svc._expire()
+    assert not svc.pending and bus.published[0]["error"] == (
+        "no goal from world_model within 20.0 s although it is alive "
+        "(world model overloaded or stuck)")
+    obs2 = dict(obs, cycle=obs["cycle"] + 1)
+    svc._on_observation(_stamp(obs2))
+    bus.watchers["world_model"]("wm0", False)          # it left
+    (slot,) = svc.pending.values()
+    slot["deadline"] -= 5.0
+    svc._expire()
+    assert bus.published[1]["error"] == ("no goal from world_model within 1.5 s "
+                                         "(world_model unavailable)")

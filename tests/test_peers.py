@@ -94,3 +94,16 @@ def test_busy_processes_spin_only_when_resumed_and_are_gone_after_the_block():
         assert states(pids, "T") == {"T"}
         assert all(os.getsid(p) == p for p in pids)       # each in a session of its own
     assert all(not os.path.exists(f"/proc/{p}") for p in pids)
+
+
+def test_alive_since_holds_only_for_a_replica_not_withdrawn_since():
+    bus = FakeBus()
+    view = PeerView(bus, ("planner",), reconcile_s=0)
+    bus.watchers["planner"]("p0", True)
+    since = time.monotonic()
+    assert view.alive_since("planner", since, "p0") and view.alive_since("planner", since)
+    assert not view.alive_since("planner", since, "p1")
+    bus.watchers["planner"]("p0", False)          # restarted under the same id: not the same
+    bus.watchers["planner"]("p0", True)
+    assert view.alive("planner") == ["p0"] and not view.alive_since("planner", since, "p0")
+    assert view.alive_since("planner", time.monotonic(), "p0")

@@ -336,3 +336,37 @@ def test_a_stalled_simulator_gives_its_runs_back_the_time_it_was_stopped():
     svc._shift_deadlines(svc.clock.tick())
     svc._check_deadlines()
     assert R1 in svc.runs and run.deadline > time.time() + 10.0
+
+def test_a_planner_that_stays_alive_gets_the_patience_one_that_left_does_not():
+    """Past the plan timeout, a run ends only when its planner has left or restarted since
+    the observation went out; a live, slow planner gets up to the plan patience."""
+    import time
+
+    from services.simulator.service import Run, SimulatorService
+
+    bus = _PeersBus()
+    svc = SimulatorService(bus, plan_timeout=3.0, plan_patience=30.0)
+    bus.watchers["planner"]("p0", True)
+
+    def in_flight(rid, age):
+        run = Run(rid, Episode(generate_scenario("test", 0, 0), EpisodeConfig("B125")), "B125",
+                  planner="p0", cycle=3)
+        svc.runs[rid] = run
+        svc._send_observation(run)
+        run.deadline -= age                         # the observation went out `age` s ago
+        run.patience -= age
+        return run
+
+    in_flight(R1, 5.0)
+    svc._check_deadlines()
+    assert R1 in svc.runs                           # 5 s, planner alive: still waiting
+    svc.runs[R1].patience = time.time() - 0.1       # past the patience
+    svc._check_deadlines()
+    assert svc.outbox[R1]["reason"] == ("no plan from planner p0 within 30.0 s although it "
+                                        "is alive (planner overloaded or stuck)")
+    r2 = "b" * 32
+    in_flight(r2, 5.0)
+    bus.watchers["planner"]("p0", False)            # it died (and came back) meanwhile
+    bus.watchers["planner"]("p0", True)
+    svc._check_deadlines()
+    assert svc.outbox[r2]["reason"] == "no plan from planner p0 within 3.0 s (planner unavailable)"

@@ -56,6 +56,16 @@ class PeerView:
         with self.cond:
             return sorted(self.alive_sets.get(service, ()))
 
+    def alive_since(self, service: str, since: float, replica: str | None = None) -> bool:
+        """Whether `replica` (any replica of `service` when None) is alive now and has not
+        been withdrawn since `since` (time.monotonic()): a peer that restarted under the
+        same replica id in the meantime has lost what it was working on."""
+        with self.cond:
+            live = self.alive_sets.get(service, set())
+            names = [replica] if replica is not None else sorted(live)
+            return any(r in live and self.withdrawn_at.get((service, r), -1.0) < since
+                       for r in names)
+
     def wait_for(self, service: str, timeout: float, stop: threading.Event | None = None,
                  accept: Callable[[list[str]], bool] = bool) -> list[str]:
         """The live replicas of `service` once `accept(them)` holds, or what is alive when
@@ -80,7 +90,7 @@ class PeerView:
             return
         now = time.monotonic()
         with self.cond:
-            for replica in found:
+            for replica in found or ():
                 key = (service, replica)
                 if self.withdrawn_at.get(key, -1.0) >= started:
                     continue

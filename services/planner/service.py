@@ -4,8 +4,9 @@ It listens to all observations and goals but keeps only those whose `planner` fi
 this replica (the simulator assigns each run to exactly one), and a run's scene, observations
 and result only from the simulator that sent its first one (the key's sender chunk). Uniform settings are planned
 as soon as the observation arrives; RL settings wait for the world model's goal for the same
-cycle, at most GOAL_TIMEOUT seconds, then answer with an error the simulator turns into a
-failed run. The scene (Gamma, road bounds) comes once per run, or on demand from the
+cycle, at most GOAL_TIMEOUT seconds (GOAL_PATIENCE while a world model stays alive: a slow
+one on a loaded machine is not a missing one), then answer with an error the simulator turns
+into a failed run. The scene (Gamma, road bounds) comes once per run, or on demand from the
 simulator if this replica missed it. The planning code is the in-process Planner.
 """
 from __future__ import annotations
@@ -21,7 +22,7 @@ import numpy as np
 from l2s.net import messages, wire
 from l2s.net.bus import Bus, env_number, run_key_parts, run_keys, run_service, sim_keys
 from l2s.net.owners import RunOwners
-from l2s.net.peers import StallClock
+from l2s.net.peers import PeerView, StallClock
 from l2s.core.geometry import RoadBounds, reference_path
 from l2s.core.setting import SettingError, needs_goal, parse_setting
 from l2s.planner.config import PlannerConfig
@@ -30,6 +31,8 @@ from l2s.planner.planner import Planner, view_steps
 from l2s.planner.problem import FrenetState, Obstacles, PlanningProblem
 
 GOAL_TIMEOUT = 1.5          # s; L2S_GOAL_TIMEOUT overrides
+GOAL_PATIENCE = 20.0        # s; L2S_GOAL_PATIENCE: the wait while a world model stays alive
+                            # (below the simulator's PLAN_PATIENCE, so the reason names it)
 SCENE_CACHE = 256
 OWNERS_MAX = 4096           # runs whose simulator this replica remembers (first one wins)
 TRAJ_KEYS = ("t", "s", "s_dot", "s_ddot", "d", "d_dot", "d_ddot", "x", "y", "psi", "v", "a",
@@ -46,8 +49,11 @@ class SceneMissing(RuntimeError):
 
 
 class PlannerService:
-    def __init__(self, bus: Bus, goal_timeout: float = GOAL_TIMEOUT):
+    def __init__(self, bus: Bus, goal_timeout: float = GOAL_TIMEOUT,
+                 goal_patience: float = GOAL_PATIENCE, peers: PeerView | None = None):
         self.bus, self.goal_timeout = bus, goal_timeout
+        self.goal_patience = max(goal_patience, goal_timeout)
+        self.peers = peers or PeerView(bus, ("world_model",))
         self.planner = Planner()
         self.planners: dict[str, Planner] = {}
         self.scenes: OrderedDict[str, tuple] = OrderedDict()
@@ -188,6 +194,7 @@ class PlannerService:
                     self.bus.log("stalled", level="warning", s=round(stalled, 2))
                 for slot in self.pending.values():
                     slot["deadline"] += stalled
+                    slot["patience"] += stalled
                 if self.events.empty():          # a goal already queued is not a late one
                     self._expire()
             except Exception as exc:             # never the end of the worker
@@ -202,7 +209,7 @@ class PlannerService:
             wait_for_goal = False      # planned at once, so the error reply names the setting
         if not wait_for_goal:
             return self._plan(msg, None)
-        slot = self.pending.setdefault(key, {"deadline": time.time() + self.goal_timeout})
+        slot = self.pending.setdefault(key, self._slot())
         slot["obs"] = msg
         if "goal" in slot:
             self._plan(self.pending.pop(key)["obs"], slot["goal"], slot["goal_msg"])
@@ -210,19 +217,34 @@ class PlannerService:
     def _on_goal(self, msg: dict) -> None:
         messages.read_goal(msg)
         key = (str(msg["run_id"]), int(msg["cycle"]))
-        slot = self.pending.setdefault(key, {"deadline": time.time() + self.goal_timeout})
+        slot = self.pending.setdefault(key, self._slot())
         slot["goal"] = np.asarray(msg["goal"], float)
         slot["goal_msg"] = msg
         if "obs" in slot:
             self._plan(self.pending.pop(key)["obs"], slot["goal"], msg)
 
+    def _slot(self) -> dict:
+        now = time.time()
+        return {"deadline": now + self.goal_timeout, "patience": now + self.goal_patience,
+                "since": time.monotonic()}
+
     def _expire(self) -> None:
         now = time.time()
         for key in [k for k, s in self.pending.items() if s["deadline"] < now]:
-            slot = self.pending.pop(key)
-            if "obs" in slot:
-                self._reply_error_quietly(slot["obs"], f"no goal from world_model within "
-                                               f"{self.goal_timeout:.1f} s (world_model unavailable)")
+            slot = self.pending[key]
+            alive = self.peers.alive_since("world_model", slot["since"])
+            if alive and now <= slot["patience"]:
+                continue                   # a live world model that is slow: keep waiting
+            self.pending.pop(key)
+            if "obs" not in slot:
+                continue
+            if alive:
+                why = (f"no goal from world_model within {self.goal_patience:.1f} s although "
+                       "it is alive (world model overloaded or stuck)")
+            else:
+                why = (f"no goal from world_model within {self.goal_timeout:.1f} s "
+                       "(world_model unavailable)")
+            self._reply_error_quietly(slot["obs"], why)
 
     def _plan(self, msg: dict, goal, goal_msg: dict | None = None) -> None:
         run_id = str(msg["run_id"])
@@ -308,5 +330,6 @@ def main() -> None:
     def prepare() -> None:                  # settings first: a bad one needs no session
         set_planner_threads(env_number("L2S_PLANNER_THREADS", 1, int, minimum=1))
         settings["goal_timeout"] = env_number("L2S_GOAL_TIMEOUT", GOAL_TIMEOUT, minimum=0.01)
+        settings["goal_patience"] = env_number("L2S_GOAL_PATIENCE", GOAL_PATIENCE, minimum=0.01)
 
     run_service("planner", lambda bus: PlannerService(bus, **settings), prepare)

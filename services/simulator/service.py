@@ -6,8 +6,9 @@ observation every cycle, applies the plan that comes back and finally publishes 
 Results stay in an outbox until the gateway acknowledges them, so a gateway restart loses
 nothing. A run that has not started waits up to PEER_WAIT seconds for a planner (and, RL, a
 world model) to be alive; a run whose planner sends nothing for PLAN_TIMEOUT seconds of this
-process's own running time ends with outcome `error` and a reason naming the peer; other
-runs carry on.
+process's own running time ends with outcome `error` and a reason naming the peer, unless
+that planner has stayed alive (its liveliness token held since the observation went out):
+a slow planner on a loaded machine gets up to PLAN_PATIENCE seconds. Other runs carry on.
 """
 from __future__ import annotations
 
@@ -31,6 +32,7 @@ from l2s.sim.generator import generate_scenario, scenario_name
 from l2s.sim.metrics import error_summary
 
 PLAN_TIMEOUT = 3.0          # s; L2S_PLAN_TIMEOUT overrides
+PLAN_PATIENCE = 30.0        # s; L2S_PLAN_PATIENCE: how long a planner that stays alive may take
 CONCURRENCY = 8             # runs at a time; L2S_SIM_CONCURRENCY overrides
 PEER_WAIT = 30.0            # s a run not yet started waits for its peers; L2S_PEER_WAIT overrides
 # (30 s: a planner restarted on a machine with load average ~11 took over 10 s to be back)
@@ -50,6 +52,8 @@ class Run:
     deadline: float = 0.0
     plan_queued: int = -1            # cycle whose plan has arrived and waits for the worker
     sent_at: float = 0.0
+    sent_mono: float = 0.0           # time.monotonic() of the observation: the planner's token
+    patience: float = 0.0            # must hold since then; wait for a live planner until here
     wait_until: float = 0.0          # built, waiting for a live planner / world model until then
     started_at: float = field(default_factory=time.time)
     reward: float = 0.0
@@ -152,8 +156,10 @@ def result_body(run: Run, simulator: str, reason: str = "",
 
 class SimulatorService:
     def __init__(self, bus: Bus, concurrency: int = CONCURRENCY, plan_timeout: float = PLAN_TIMEOUT,
-                 peer_wait: float = PEER_WAIT, peers: PeerView | None = None):
+                 peer_wait: float = PEER_WAIT, peers: PeerView | None = None,
+                 plan_patience: float = PLAN_PATIENCE):
         self.bus, self.concurrency, self.plan_timeout = bus, concurrency, plan_timeout
+        self.plan_patience = max(plan_patience, plan_timeout)
         self.peer_wait = peer_wait
         self.runs: dict[str, Run] = {}
         self.outbox: dict[str, dict] = {}
@@ -277,6 +283,7 @@ class SimulatorService:
         for run in runs:
             if run.deadline:
                 run.deadline += stalled
+                run.patience += stalled
             if run.wait_until:
                 run.wait_until += stalled
         self.bus.log("stalled", level="warning", seconds=round(stalled, 2), runs=len(runs))
@@ -344,8 +351,9 @@ class SimulatorService:
         self._send_observation(run)
 
     def _send_observation(self, run: Run) -> None:
-        run.sent_at = time.time()
+        run.sent_at, run.sent_mono = time.time(), time.monotonic()
         run.deadline = run.sent_at + self.plan_timeout
+        run.patience = run.sent_at + self.plan_patience
         self.bus.publish(run_keys(run.run_id, self.bus.replica)["observation"],
                          observation_message(run, self.bus.replica))
 
@@ -375,9 +383,19 @@ class SimulatorService:
         for run in runs:
             # a plan waiting in the queue (the worker was busy, e.g. building a large
             # CommonRoad scenario) is not a missing plan
-            if run.deadline and now > run.deadline and run.plan_queued != run.cycle:
+            if not run.deadline or now <= run.deadline or run.plan_queued == run.cycle:
+                continue
+            # past the plan timeout: a planner that is still the live process we sent the
+            # observation to is slow (a loaded machine, a burst of runs), not gone, and is
+            # given up to the patience; one that left or restarted since has lost the cycle
+            if self.peers.alive_since("planner", run.sent_mono, run.planner):
+                if now > run.patience:
+                    self._end_quietly(run, f"no plan from planner {run.planner} within "
+                                      f"{self.plan_patience:.1f} s although it is alive "
+                                      "(planner overloaded or stuck)")
+            else:
                 self._end_quietly(run, f"no plan from planner {run.planner} within "
-                               f"{self.plan_timeout:.1f} s (planner unavailable)")
+                                  f"{self.plan_timeout:.1f} s (planner unavailable)")
 
     def _end_quietly(self, run: Run, error: str) -> None:
         try:
@@ -414,6 +432,7 @@ def main() -> None:
         settings.update(
             concurrency=env_number("L2S_SIM_CONCURRENCY", CONCURRENCY, int, minimum=1),
             plan_timeout=env_number("L2S_PLAN_TIMEOUT", PLAN_TIMEOUT, minimum=0.01),
+            plan_patience=env_number("L2S_PLAN_PATIENCE", PLAN_PATIENCE, minimum=0.01),
             peer_wait=env_number("L2S_PEER_WAIT", PEER_WAIT, minimum=0.0))
 
     run_service("simulator", lambda bus: SimulatorService(bus, **settings), prepare)
