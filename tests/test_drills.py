@@ -9,6 +9,7 @@ import httpx
 import pytest
 from test_services import make_stack, submit, until, wait_health, wait_run, wait_suite
 
+from l2s.net.peers import PeerView
 from l2s.tools.busy import Busy
 
 pytestmark = pytest.mark.integration
@@ -125,7 +126,7 @@ def test_an_observation_whose_scene_a_frozen_simulator_cannot_send_waits_for_it(
             return lambda *a, **k: None
 
     bus = FrozenSimulatorBus()
-    svc = PlannerService(bus)
+    svc = PlannerService(bus, peers=PeerView(bus, ("world_model",), reconcile_s=0))
     worker = threading.Thread(target=svc.run_forever, daemon=True)
     worker.start()
     try:
@@ -197,7 +198,6 @@ def test_a_world_model_that_stays_alive_is_waited_for_one_that_left_is_not():
     from pathlib import Path
 
     from l2s.net import wire
-    from l2s.net.peers import PeerView
     from services.planner.service import PlannerService, _stamp
 
     examples = Path(__file__).resolve().parents[1] / "proto" / "examples"
@@ -231,7 +231,7 @@ def test_a_world_model_that_stays_alive_is_waited_for_one_that_left_is_not():
     slot["deadline"] -= 5.0                            # 5 s without a goal, wm0 alive
     svc._expire()
     assert svc.pending and not bus.published
-    slot["patience"] -= 20.0                           # past the patience
+    slot["deadline"] -= 20.0                           # past the patience
     svc._expire()
     assert not svc.pending and bus.published[0]["error"] == (
         "no goal from world_model within 20.0 s although it is alive "

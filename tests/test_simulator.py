@@ -354,13 +354,12 @@ def test_a_planner_that_stays_alive_gets_the_patience_one_that_left_does_not():
         svc.runs[rid] = run
         svc._send_observation(run)
         run.deadline -= age                         # the observation went out `age` s ago
-        run.patience -= age
         return run
 
     in_flight(R1, 5.0)
     svc._check_deadlines()
     assert R1 in svc.runs                           # 5 s, planner alive: still waiting
-    svc.runs[R1].patience = time.time() - 0.1       # past the patience
+    svc.runs[R1].deadline = time.time() - 27.1      # past the patience (30 s after sending)
     svc._check_deadlines()
     assert svc.outbox[R1]["reason"] == ("no plan from planner p0 within 30.0 s although it "
                                         "is alive (planner overloaded or stuck)")

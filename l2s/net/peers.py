@@ -62,7 +62,7 @@ class PeerView:
         same replica id in the meantime has lost what it was working on."""
         with self.cond:
             live = self.alive_sets.get(service, set())
-            names = [replica] if replica is not None else sorted(live)
+            names = [replica] if replica is not None else live
             return any(r in live and self.withdrawn_at.get((service, r), -1.0) < since
                        for r in names)
 
@@ -90,7 +90,7 @@ class PeerView:
             return
         now = time.monotonic()
         with self.cond:
-            for replica in found or ():
+            for replica in found:
                 key = (service, replica)
                 if self.withdrawn_at.get(key, -1.0) >= started:
                     continue

@@ -191,10 +191,9 @@ class PlannerService:
             try:
                 stalled = self.clock.tick()      # our own stall is not the world model's delay
                 if stalled:
-                    self.bus.log("stalled", level="warning", s=round(stalled, 2))
+                    self.bus.log("stalled", level="warning", seconds=round(stalled, 2))
                 for slot in self.pending.values():
                     slot["deadline"] += stalled
-                    slot["patience"] += stalled
                 if self.events.empty():          # a goal already queued is not a late one
                     self._expire()
             except Exception as exc:             # never the end of the worker
@@ -224,16 +223,15 @@ class PlannerService:
             self._plan(self.pending.pop(key)["obs"], slot["goal"], msg)
 
     def _slot(self) -> dict:
-        now = time.time()
-        return {"deadline": now + self.goal_timeout, "patience": now + self.goal_patience,
-                "since": time.monotonic()}
+        return {"deadline": time.time() + self.goal_timeout, "since": time.monotonic()}
 
     def _expire(self) -> None:
         now = time.time()
+        more = self.goal_patience - self.goal_timeout    # what a live world model gets beyond
         for key in [k for k, s in self.pending.items() if s["deadline"] < now]:
             slot = self.pending[key]
             alive = self.peers.alive_since("world_model", slot["since"])
-            if alive and now <= slot["patience"]:
+            if alive and now <= slot["deadline"] + more:
                 continue                   # a live world model that is slow: keep waiting
             self.pending.pop(key)
             if "obs" not in slot:

@@ -53,7 +53,7 @@ class Run:
     plan_queued: int = -1            # cycle whose plan has arrived and waits for the worker
     sent_at: float = 0.0
     sent_mono: float = 0.0           # time.monotonic() of the observation: the planner's token
-    patience: float = 0.0            # must hold since then; wait for a live planner until here
+                                     # must hold since then to be waited for past the deadline
     wait_until: float = 0.0          # built, waiting for a live planner / world model until then
     started_at: float = field(default_factory=time.time)
     reward: float = 0.0
@@ -283,7 +283,6 @@ class SimulatorService:
         for run in runs:
             if run.deadline:
                 run.deadline += stalled
-                run.patience += stalled
             if run.wait_until:
                 run.wait_until += stalled
         self.bus.log("stalled", level="warning", seconds=round(stalled, 2), runs=len(runs))
@@ -353,7 +352,6 @@ class SimulatorService:
     def _send_observation(self, run: Run) -> None:
         run.sent_at, run.sent_mono = time.time(), time.monotonic()
         run.deadline = run.sent_at + self.plan_timeout
-        run.patience = run.sent_at + self.plan_patience
         self.bus.publish(run_keys(run.run_id, self.bus.replica)["observation"],
                          observation_message(run, self.bus.replica))
 
@@ -389,7 +387,7 @@ class SimulatorService:
             # observation to is slow (a loaded machine, a burst of runs), not gone, and is
             # given up to the patience; one that left or restarted since has lost the cycle
             if self.peers.alive_since("planner", run.sent_mono, run.planner):
-                if now > run.patience:
+                if now > run.deadline + self.plan_patience - self.plan_timeout:
                     self._end_quietly(run, f"no plan from planner {run.planner} within "
                                       f"{self.plan_patience:.1f} s although it is alive "
                                       "(planner overloaded or stuck)")
