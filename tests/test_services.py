@@ -134,6 +134,9 @@ def test_a_commonroad_upload_gets_commonroads_verdict_through_the_stack(stack):
     got = {k: run["summary"][k] for k in want if k != "file"}
     assert got == {k: v for k, v in want.items() if k != "file"}
     assert got["cr_solution_valid"] is True
+    # the same drive, cycle by cycle: the scenario's own action domain travels with each
+    # observation (l2s.sim.envelope), so the planner service samples what eval samples
+    assert np.allclose(run["trajectory"]["x"], [r["x"] for r in ref.ego_log], atol=1e-6)
 
 
 def test_random_setting_reproduces_through_the_stack(stack):

@@ -167,10 +167,12 @@ def scene(*, run_id: str, setting: str, scenario: str, simulator: str, planner: 
 def observation(*, run_id: str, cycle: int, t: float, setting: str, simulator: str,
                 planner: str, reward: float, ego_frenet, desired_speed: float,
                 poses: np.ndarray, dims: np.ndarray, obs: Mapping[str, np.ndarray],
-                sent_at: float, max_proposal_speed: float | None = None) -> bytes:
+                sent_at: float, max_proposal_speed: float | None = None,
+                action_domain=None) -> bytes:
     """simulator -> planner, world model, every cycle: the planning problem (ego_frenet
     (s, s_dot, s_ddot, d, d_dot, d_ddot), obstacle predictions, the scenario's bound on an
-    RL proposal's speed where it has one) and the features `obs`."""
+    RL proposal's speed where it has one, the cycle's action domain (2, 3) where it is not
+    the paper's) and the features `obs`."""
     return wire.encode("observation", _optional({
         "run_id": str(run_id), "cycle": int(cycle), "t": float(t), "setting": str(setting),
         "simulator": str(simulator), "planner": str(planner), "is_first": int(cycle) == 0,
@@ -178,7 +180,8 @@ def observation(*, run_id: str, cycle: int, t: float, setting: str, simulator: s
         "desired_speed": float(desired_speed),
         "predictions": {"poses": np.asarray(poses), "dims": np.asarray(dims)},
         "obs": dict(obs), "sent_at": float(sent_at),
-    }, max_proposal_speed=None if max_proposal_speed is None else float(max_proposal_speed)))
+    }, max_proposal_speed=None if max_proposal_speed is None else float(max_proposal_speed),
+        action_domain=None if action_domain is None else np.asarray(action_domain, float)))
 
 
 @_builder
@@ -383,6 +386,8 @@ def read_observation(msg: Mapping) -> Mapping:
     _get(msg, "desired_speed", _is_number, "a number", "observation")
     if msg.get("max_proposal_speed") is not None:
         _get(msg, "max_proposal_speed", _is_number, "a number", "observation")
+    if msg.get("action_domain") is not None:
+        _array(msg, "action_domain", "observation", (2, 3))
     pred = _get(msg, "predictions", Mapping, "a map", "observation")
     _array(pred, "poses", "observation.predictions")
     _array(pred, "dims", "observation.predictions")

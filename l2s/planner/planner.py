@@ -175,11 +175,12 @@ class Planner:
         time while nothing evaluated so far is feasible (each goal evaluated once). Returns
         everything evaluated, the choice (None: no ring had a feasible candidate) and the
         layer reached."""
-        g = required_proposal(setting, goal)
+        g = required_proposal(setting, goal, problem.domain)
         parts: list[Evaluation] = []
         chosen, traj, layer = None, None, 0
         for layer in range(parse_setting(setting).size + 1):
-            parts.append(self.evaluate(problem, adaptive_layer_goals(g, layer), timer, obs_table))
+            parts.append(self.evaluate(problem, adaptive_layer_goals(g, layer, problem.domain),
+                                       timer, obs_table))
             ev = Evaluation.concat(parts)
             chosen, traj = self._select(problem, ev, timer, obs_table)
             if chosen is not None:
@@ -201,21 +202,25 @@ class Planner:
         obs_table = obstacle_table(problem.obstacles.poses, problem.obstacles.dims)
         if rng is None and kind == "random":
             rng = np.random.default_rng(cfg.seed)
-        if goal is not None and problem.max_proposal_speed is not None:
-            goal = clamp_proposal_speed(goal, problem.max_proposal_speed)
+        domain = problem.domain
+        if goal is not None:      # the agent speaks the paper's domain; this cycle may not
+            goal = domain.map_proposal(goal)
+            if problem.max_proposal_speed is not None:
+                goal = clamp_proposal_speed(goal, problem.max_proposal_speed, domain)
         layer = None
         if kind == "adaptive":
             ev, chosen, traj, layer = self._widen(problem, setting, goal, timer, obs_table)
             goals = ev.goals
         else:
-            goals = np.asarray(sample_goals(setting, goal, rng), dtype=float)
+            goals = np.asarray(sample_goals(setting, goal, rng, domain), dtype=float)
             ev = self.evaluate(problem, goals, timer, obs_table)
             chosen, traj = self._select(problem, ev, timer, obs_table)
         primary = ev
         counts = checks.class_counts(ev.classes)
         fallback, fb_n, fb_feasible = "none", 0, 0
         if chosen is None and cfg.fallback_setting and setting != cfg.fallback_setting:
-            fb_goals = np.asarray(uniform_goals(parse_setting(cfg.fallback_setting).size), float)
+            fb_goals = np.asarray(uniform_goals(parse_setting(cfg.fallback_setting).size, domain),
+                                  float)
             fb = self.evaluate(problem, fb_goals, timer, obs_table)
             fb_chosen, fb_traj = self._select(problem, fb, timer, obs_table)
             fallback, fb_n = "uniform", int(fb_goals.shape[0])

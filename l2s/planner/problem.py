@@ -5,6 +5,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from l2s.core.action import PAPER_DOMAIN, ActionDomain
 from l2s.core.geometry import ReferencePath, RoadBounds
 
 
@@ -76,6 +77,9 @@ class PlanningProblem:
     # the scenario's bound on an RL proposal's target speed (None: the action domain's own);
     # CommonRoad runs set it from their corner caps (ks_model.proposal_speed_caps)
     max_proposal_speed: float | None = None
+    # the goal states this cycle samples from (CommonRoad runs: l2s.sim.envelope); the
+    # paper's fixed domain by default
+    domain: ActionDomain = PAPER_DOMAIN
 
     def validate(self, steps: int) -> "PlanningProblem":
         self.ego.validate()
@@ -85,6 +89,8 @@ class PlanningProblem:
         mps = self.max_proposal_speed
         if mps is not None and not (np.isfinite(mps) and mps >= 0):
             raise ProblemError(f"max_proposal_speed must be finite and >= 0, got {mps}")
+        if not isinstance(self.domain, ActionDomain):
+            raise ProblemError(f"domain must be an ActionDomain, got {type(self.domain).__name__}")
         if self.road.d_left.shape != self.path.s.shape:
             raise ProblemError("road bounds must be sampled on the path's grid")
         return self

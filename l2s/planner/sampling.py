@@ -8,6 +8,14 @@
 - `RL`, `RL1`, `RL2`, `RL3` (`RL<k>` in general): the agent's goal g plus a (2k+1)^3 grid
   of offsets around it; layer j's offset is base * j(j+1)/2 per axis, so offsets grow with
   each layer. Offsets are clipped to the domain, so the count is exact even at its edge.
+
+Every sampler takes the cycle's action domain (`l2s.core.action.ActionDomain`; None: the
+paper's). In a scenario's own domain a regular grid's d axis is shifted (by at most half a
+spacing) so that one of its points is the reference line d = 0: a real road's lane centre is
+where a car keeps driving, and a grid that straddles it (the paper's 10 points of [-5, 5] have
++-0.56 m nearest) leaves a slow car only lateral moves its steering cannot make. The agent's
+proposal arrives in the paper's domain and is carried into the cycle's by
+`ActionDomain.map_proposal` before its neighbourhood is laid around it.
 """
 from __future__ import annotations
 
@@ -16,7 +24,7 @@ from functools import lru_cache
 import numpy as np
 from scipy.stats import qmc
 
-from l2s.core.action import ACTION_HIGH, ACTION_LOW, validate_goal
+from l2s.core.action import PAPER_DOMAIN, ActionDomain
 from l2s.core.setting import SettingError, parse_setting
 
 NEIGHBOURHOOD_BASE = np.array([0.3, 0.75, 0.1])   # (d m, s_dot m/s, tau s) of layer 1
@@ -45,19 +53,30 @@ def grid_shape(n: int) -> tuple[int, int, int] | None:
     return None if best is None else best[1]
 
 
-@lru_cache(maxsize=64)
-def uniform_goals(n: int) -> np.ndarray:
+@lru_cache(maxsize=256)
+def uniform_goals(n: int, domain: ActionDomain | None = None) -> np.ndarray:
     """n goals (n, 3) covering the action domain; cached and read-only."""
+    dom = PAPER_DOMAIN if domain is None else domain
     shape = grid_shape(n)
     if shape is not None:
         axes = [np.linspace(lo, hi, m) if m > 1 else np.array([(lo + hi) / 2])
-                for lo, hi, m in zip(ACTION_LOW, ACTION_HIGH, shape)]
+                for lo, hi, m in zip(dom.low, dom.high, shape)]
+        if not dom.is_paper:
+            axes[0] = through_reference_line(axes[0], dom.low[0], dom.high[0])
         goals = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     else:
         unit = qmc.LatinHypercube(d=3, seed=0).random(n)
-        goals = ACTION_LOW + unit * (ACTION_HIGH - ACTION_LOW)
+        goals = dom.low + unit * (dom.high - dom.low)
     goals.setflags(write=False)
     return goals
+
+
+def through_reference_line(axis: np.ndarray, low: float, high: float) -> np.ndarray:
+    """An evenly spaced d axis on [low, high] shifted by less than one spacing so that one
+    point is 0 (the end point that moves out is clipped back onto the edge)."""
+    if axis.shape[0] < 2 or not low < 0.0 < high:
+        return axis
+    return np.clip(axis - axis[np.argmin(np.abs(axis))], low, high)
 
 
 @lru_cache(maxsize=16)
@@ -87,37 +106,45 @@ def neighbourhood_ring(layer: int) -> np.ndarray:
     return ring
 
 
-def clamp_proposal_speed(goal, max_speed: float) -> np.ndarray:
+def clamp_proposal_speed(goal, max_speed: float, domain: ActionDomain | None = None
+                         ) -> np.ndarray:
     """The proposal with its target speed at most `max_speed` (never below the action
     domain's lowest speed): how a scenario's own speed bound (a CommonRoad corner) narrows the
-    agent's fixed action domain before the neighbourhood is laid around the proposal."""
-    g = validate_goal(goal).copy()
-    g[1] = min(g[1], max(float(max_speed), float(ACTION_LOW[1])))
+    agent's action domain before the neighbourhood is laid around the proposal."""
+    dom = PAPER_DOMAIN if domain is None else domain
+    g = dom.validate(goal).copy()
+    g[1] = min(g[1], max(float(max_speed), float(dom.low[1])))
     return g
 
 
-def sample_goals(name: str, goal=None, rng: np.random.Generator | None = None) -> np.ndarray:
-    """Candidate goals (N, 3) for a setting; RL settings need the agent's goal."""
+def sample_goals(name: str, goal=None, rng: np.random.Generator | None = None,
+                 domain: ActionDomain | None = None) -> np.ndarray:
+    """Candidate goals (N, 3) for a setting in `domain` (None: the paper's); RL settings need
+    the agent's goal, already in that domain (`ActionDomain.map_proposal`)."""
+    dom = PAPER_DOMAIN if domain is None else domain
     setting = parse_setting(name)
     if setting.kind == "uniform":
-        return uniform_goals(setting.size)
+        return uniform_goals(setting.size, domain)
     if setting.kind == "random":
         rng = rng if rng is not None else np.random.default_rng(0)
-        return (ACTION_LOW + rng.random(3) * (ACTION_HIGH - ACTION_LOW))[None, :]
-    g = required_proposal(name, goal)
+        return (dom.low + rng.random(3) * (dom.high - dom.low))[None, :]
+    g = required_proposal(name, goal, domain)
     if setting.kind == "adaptive":      # every goal it may reach, ring by ring (the planner
         # evaluates them one ring at a time: Planner.plan)
-        return np.concatenate([adaptive_layer_goals(g, j) for j in range(setting.size + 1)])
-    return np.clip(g + neighbourhood_offsets(setting.size), ACTION_LOW, ACTION_HIGH)
+        return np.concatenate([adaptive_layer_goals(g, j, domain)
+                               for j in range(setting.size + 1)])
+    return dom.clip(g + neighbourhood_offsets(setting.size))
 
 
-def required_proposal(name: str, goal) -> np.ndarray:
-    """The agent's goal for a setting that plans around one, validated; SettingError if absent."""
+def required_proposal(name: str, goal, domain: ActionDomain | None = None) -> np.ndarray:
+    """The agent's goal for a setting that plans around one, validated in `domain`;
+    SettingError if absent."""
     if goal is None:
         raise SettingError(f"setting {name!r} needs a goal proposal g = (d, s_dot, tau)")
-    return validate_goal(goal)
+    return (PAPER_DOMAIN if domain is None else domain).validate(goal)
 
 
-def adaptive_layer_goals(goal: np.ndarray, layer: int) -> np.ndarray:
+def adaptive_layer_goals(goal: np.ndarray, layer: int, domain: ActionDomain | None = None
+                         ) -> np.ndarray:
     """The goals that widening to `layer` adds around a (validated) proposal."""
-    return np.clip(goal + neighbourhood_ring(layer), ACTION_LOW, ACTION_HIGH)
+    return (PAPER_DOMAIN if domain is None else domain).clip(goal + neighbourhood_ring(layer))

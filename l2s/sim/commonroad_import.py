@@ -15,6 +15,7 @@ can be reached driving forward on the lanelets, or where l2s lacks what the file
 from __future__ import annotations
 
 import numpy as np
+from l2s.core.geometry import RoadBounds
 
 from l2s.sim import commonroad_goal as crgoal
 from l2s.sim import commonroad_route as crroute
@@ -146,6 +147,20 @@ def _gamma(net, ids: list[int], ego: EgoStart, live, survival: bool, name: str):
     return ids, path, s_end, ext, full
 
 
+def open_behind(path, road: RoadBounds, s_from: float) -> RoadBounds:
+    """The drivable bounds with every cross-section behind `s_from` (the ego's centre at the
+    start) at least as wide as the one at `s_from`. l2s never reverses, so the rear corners
+    only sweep space the car occupies at the start, which CommonRoad's initial state puts on
+    the road; without this, a car whose rear stands within the planning margin of the mapped
+    road's first metre (the RUS_Bicycle starts, 1 m from a lanelet with no predecessor) has
+    every candidate's rear corners off the road at once. The bounds only shape the plan; the
+    verdict is CommonRoad's own road boundary."""
+    left, right = road.at(path, np.array([s_from]))
+    behind = path.s < s_from
+    return RoadBounds(np.where(behind, np.maximum(road.d_left, left[0]), road.d_left),
+                      np.where(behind, np.minimum(road.d_right, right[0]), road.d_right))
+
+
 def build_scenario(cr, pps, pid: int, name: str, tables: bool = True) -> Scenario:
     """The Scenario of planning problem `pid` of the CommonRoad scenario `cr` (`tables`:
     see Scenario.prepare)."""
@@ -213,7 +228,8 @@ def build_scenario(cr, pps, pid: int, name: str, tables: bool = True) -> Scenari
               "planning_problems": sorted(int(k) for k in pps.planning_problem_dict),
               "initial_time_step": t0, "lane_changes": crroute.lane_changes(net, ids)},
         commonroad=CommonRoadSource(cr, pps, int(pid), t0), path=path,
-        road=drivable_bounds(path, [road_area(lanes)], spacing=BOUNDS_SPACING_M))
+        road=open_behind(path, drivable_bounds(path, [road_area(lanes)],
+                                               spacing=BOUNDS_SPACING_M), s_ego))
     try:
         return sc.prepare(tables=tables)   # the drivable bounds and the tables: fail here, not later
     except ValueError as exc:

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from l2s.core.action import PAPER_DOMAIN
 from l2s.core.boxes import box_corners, box_distance, footprint_collides
 from l2s.core.geometry import cartesian_to_frenet_state
 from l2s.core.outcomes import CANDIDATE_CLASSES, ERROR
@@ -39,6 +40,7 @@ from l2s.sim import observation as obsmod
 from l2s.sim.commonroad_verdict import CommonRoadJudge
 from l2s.sim.scenario import Scenario
 from l2s.sim import ks_model
+from l2s.sim.envelope import scenario_domain
 from l2s.sim.tracking import AUTO, TRACKING_MODES, resolve_tracking, track_single_track
 
 D_NORM = 5.0
@@ -63,6 +65,21 @@ class EpisodeConfig:
         if not 1 <= self.replan_steps <= 10:
             raise ValueError(f"replan_steps must be in [1, 10], got {self.replan_steps}")
         return self
+
+
+STANDSTILL_SPEED = 0.1      # m/s; below it the car is taken to stand (see at_rest)
+
+
+def at_rest(frenet: tuple) -> tuple:
+    """A tracked state below STANDSTILL_SPEED as the standing car it is: no braking
+    deceleration (a held brake does not pull a standing car backwards) and no lateral rates.
+    Without this, the last step's braking (-0.1 m/s^2 at 0.007 m/s, DEU_Muc-18 behind its
+    leader) makes every "stay" candidate's quartic dip below zero speed, a reversal the
+    kinematic check rejects, so a car that stopped behind traffic could never wait there."""
+    s, sd, sdd, d, dd, ddd = frenet
+    if sd >= STANDSTILL_SPEED:
+        return frenet
+    return (s, max(sd, 0.0), max(sdd, 0.0), d, 0.0, 0.0)
 
 
 class Episode:
@@ -103,7 +120,7 @@ class Episode:
         px, py = self._planned_point()
         s, sd, sdd, d, dd, ddd = (float(v) for v in cartesian_to_frenet_state(
             self.path, px, py, e.psi, e.v, e.a, self.cart["kappa"]))
-        self.frenet = (s, max(sd, 0.0), sdd, d, dd, ddd)
+        self.frenet = at_rest((s, max(sd, 0.0), sdd, d, dd, ddd))
         self.s_start = s
         self.step_index = 0
         self.done = False
@@ -174,9 +191,17 @@ class Episode:
         if self._proposal_caps is not None:      # KS: the agent's speed within the corners
             max_proposal = ks_model.max_proposal_speed(
                 v_des, float(np.interp(self.frenet[0], self.path.s, self._proposal_caps)))
+        domain = PAPER_DOMAIN
+        if self.tracking == "ks":      # CommonRoad: the action domain follows the scene
+            rule = self.scenario.speed_rule
+            cruise = rule.cruise_at(self.frenet[0]) if rule is not None else v_des
+            domain = scenario_domain(self.path, self.road, self.frenet[0], self.frenet[3],
+                                     (self.frenet[1], v_des, cruise),
+                                     self.planner.config.vehicle.half_width,
+                                     self.planner.config.horizon)
         return PlanningProblem(path=self.path, road=self.road, ego=FrenetState(*self.frenet),
                                obstacles=obstacles, desired_speed=v_des,
-                               max_proposal_speed=max_proposal)
+                               max_proposal_speed=max_proposal, domain=domain)
 
     def desired_speed(self) -> float:
         """The scenario's desired speed; for a goal with a time window opening later
@@ -248,7 +273,7 @@ class Episode:
                 px, py = self._planned_point()
                 fs = cartesian_to_frenet_state(self.path, px, py, c["psi"], c["v"], c["a"],
                                                c["kappa"])
-                self.frenet = tuple(float(v) for v in fs)
+                self.frenet = at_rest(tuple(float(v) for v in fs))
             self.ego_log.append(self._log_row())
             outcome = self._check_step()
             if outcome is not None:

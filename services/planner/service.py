@@ -23,6 +23,7 @@ from l2s.net import messages, wire
 from l2s.net.bus import Bus, env_number, run_key_parts, run_keys, run_service, sim_keys
 from l2s.net.owners import RunOwners
 from l2s.net.peers import PeerView, StallClock
+from l2s.core.action import PAPER_DOMAIN, ActionDomain
 from l2s.core.geometry import RoadBounds, reference_path
 from l2s.core.setting import SettingError, needs_goal, parse_setting
 from l2s.planner.config import PlannerConfig
@@ -255,7 +256,9 @@ class PlannerService:
                                     np.asarray(pred["dims"], float).reshape(-1, 2)),
                 desired_speed=float(msg["desired_speed"]),
                 max_proposal_speed=(None if msg.get("max_proposal_speed") is None
-                                    else float(msg["max_proposal_speed"])))
+                                    else float(msg["max_proposal_speed"])),
+                domain=(PAPER_DOMAIN if msg.get("action_domain") is None
+                        else ActionDomain.from_array(msg["action_domain"])))
             # one generator per run (the `random` setting): seeded by the scene, else the id
             rng = self.rngs.get(run_id)
             if rng is None:

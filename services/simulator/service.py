@@ -103,7 +103,8 @@ def observation_message(run: Run, simulator: str, sent_at: float | None = None) 
         desired_speed=problem.desired_speed, poses=problem.obstacles.poses,
         dims=problem.obstacles.dims, obs=ep.observation(),
         sent_at=time.time() if sent_at is None else sent_at,
-        max_proposal_speed=problem.max_proposal_speed)
+        max_proposal_speed=problem.max_proposal_speed,
+        action_domain=None if problem.domain.is_paper else problem.domain.as_array())
 
 
 def latency_breakdown(sent: float, timing: dict, received: float, applied: float) -> dict:

@@ -1,0 +1,178 @@
+"""The planner's operating envelope on CommonRoad files (issue 12): the action domain that
+follows the scenario, the RL action mapped into it, standstill and highway starts judged by
+CommonRoad's own goal test, a standing car that may wait behind traffic."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from l2s.core.action import PAPER_DOMAIN, ActionDomain, ActionError, from_unit, to_unit
+from l2s.core.geometry import RoadBounds
+from l2s.planner.planner import Planner
+from l2s.planner.problem import FrenetState, PlanningProblem
+from l2s.planner.sampling import sample_goals, uniform_goals
+from l2s.sim.commonroad_import import open_behind
+from l2s.sim.commonroad_io import load_commonroad
+from l2s.sim.envelope import scenario_domain
+from l2s.sim.episode import STANDSTILL_SPEED, Episode, EpisodeConfig, at_rest
+from l2s.sim.evaluate import run_episode
+from test_commonroad_import import (base_file, goal_state, initial_state, ks_states,
+                                    reached_steps, rect, set_goal, write)
+
+DOMAINS = st.builds(
+    lambda lo, hi, v, t: ActionDomain([-lo, 0.0, 0.3], [hi, v, t]),
+    st.floats(0.0, 8.0), st.floats(0.0, 8.0), st.floats(1.0, 45.0), st.floats(0.3, 3.0))
+
+
+# ------------------------------------------------------------------ the domain and its map
+@settings(max_examples=200, deadline=None)
+@given(DOMAINS, st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3))
+def test_unit_map_round_trips_and_keeps_the_reference_line(domain, u):
+    u = np.array(u)
+    g = domain.from_unit(u)
+    assert np.all(g >= domain.low - 1e-12) and np.all(g <= domain.high + 1e-12)
+    back = domain.to_unit(g)
+    span = domain.high - domain.low
+    for k in range(3):      # an empty side of an axis maps to 0 and cannot come back
+        side = domain.low[0] if (k == 0 and u[0] < 0) else domain.high[0]
+        if span[k] > 1e-9 and (k != 0 or abs(side) > 1e-9):
+            assert back[k] == pytest.approx(u[k], abs=1e-9)
+    assert domain.from_unit([0.0, u[1], u[2]])[0] == 0.0        # u_d = 0 is the lane centre
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3))
+def test_paper_domain_map_is_the_paper_affine_map(u):
+    assert np.allclose(PAPER_DOMAIN.from_unit(u), from_unit(u))
+    assert np.allclose(PAPER_DOMAIN.to_unit(from_unit(u)), to_unit(from_unit(u)))
+    g = from_unit(u)
+    assert np.array_equal(PAPER_DOMAIN.map_proposal(g), g)
+
+
+def test_a_proposal_keeps_its_unit_point_in_a_scenario_domain():
+    dom = ActionDomain([-1.0, 0.0, 0.3], [3.0, 37.5, 3.0])
+    g = dom.map_proposal([0.0, 7.5, 0.9])                 # the paper domain's centre
+    assert g.tolist() == pytest.approx([0.0, 18.75, 1.65])
+    assert dom.map_proposal([-5.0, 15.0, 1.5]).tolist() == pytest.approx([-1.0, 37.5, 3.0])
+    assert dom.map_proposal([2.5, 0.0, 0.3]).tolist() == pytest.approx([1.5, 0.0, 0.3])
+    with pytest.raises(ActionError, match="goal.s_dot=16"):
+        dom.map_proposal([0.0, 16.0, 1.0])                # proposals speak the paper's domain
+
+
+@pytest.mark.parametrize("low, high, match", [
+    ([1.0, 0.0, 0.3], [3.0, 15.0, 1.5], "reference line"),
+    ([-1.0, -1.0, 0.3], [3.0, 15.0, 1.5], "s_dot >= 0"),
+    ([-1.0, 0.0, 0.3], [3.0, np.nan, 1.5], "s_dot"),
+    ([-1.0, 0.0, 2.0], [3.0, 15.0, 1.5], "tau"),
+])
+def test_a_bad_domain_is_refused_naming_the_field(low, high, match):
+    with pytest.raises(ActionError, match=match):
+        ActionDomain(low, high)
+
+
+def test_scenario_grids_keep_their_count_and_pass_through_the_lane_centre():
+    dom = ActionDomain([-0.4, 0.0, 0.3], [3.6, 35.0, 3.0])
+    for n in (800, 605, 125, 236):
+        g = uniform_goals(n, dom)
+        assert g.shape == (n, 3)
+        assert np.all(g >= dom.low - 1e-12) and np.all(g <= dom.high + 1e-12)
+    d800 = sorted(set(np.round(uniform_goals(800, dom)[:, 0], 9)))
+    assert 0.0 in d800 and len(d800) == 10
+    assert 0.0 not in set(np.round(uniform_goals(800)[:, 0], 9))     # the paper's grid as it was
+    rl2 = sample_goals("RL2", dom.map_proposal([0.0, 15.0, 1.5]), domain=dom)
+    assert rl2.shape == (125, 3) and rl2[:, 1].max() == pytest.approx(35.0)
+
+
+def test_scenario_domain_follows_road_width_speed_and_horizon():
+    from l2s.core.geometry import reference_path
+
+    x = np.linspace(0.0, 100.0, 201)
+    path = reference_path(np.column_stack([x, np.zeros_like(x)]), smoothing_m=0.0)
+    road = RoadBounds.constant(path, 3.75, -1.25)
+    urban = scenario_domain(path, road, 10.0, 0.05, (2.0, 8.0, 13.9), 1.1, 3.0)
+    assert urban.low.tolist() == pytest.approx([-0.15, 0.0, 0.3])
+    assert urban.high.tolist() == pytest.approx([2.65, 17.375, 3.0])
+    highway = scenario_domain(path, road, 10.0, -0.3, (33.0, 33.0, 33.0), 1.1, 3.0)
+    assert highway.low[0] == pytest.approx(-0.3)            # the ego's own offset is inside
+    assert highway.high[1] == pytest.approx(41.25)
+
+
+# ------------------------------------------------------------------ standing cars
+def test_a_standing_car_neither_brakes_backwards_nor_slides():
+    assert at_rest((5.0, 0.007, -0.09, 0.1, 0.002, 0.001)) == (5.0, 0.007, 0.0, 0.1, 0.0, 0.0)
+    moving = (5.0, STANDSTILL_SPEED, -0.09, 0.1, 0.002, 0.001)
+    assert at_rest(moving) == moving
+
+
+def test_a_car_stopped_behind_traffic_can_wait():
+    """From 0.007 m/s still braking at 0.09 m/s^2 every "stay" candidate of the raw state
+    dips below zero speed (a reversal); from the standing state a stay is feasible."""
+    from l2s.core.geometry import reference_path
+    from l2s.planner.collision import obstacle_table
+
+    x = np.linspace(-20.0, 100.0, 241)
+    path = reference_path(np.column_stack([x, np.zeros_like(x)]), smoothing_m=0.0)
+    road = RoadBounds.constant(path, 1.75, -1.75)
+    planner = Planner()
+    stay = np.array([[0.0, 0.0, 1.5], [0.0, 0.0, 3.0]])
+    raw = (20.0, 0.007, -0.09, 0.0, 0.0, 0.0)
+    for state, feasible in ((raw, False), (at_rest(raw), True)):
+        problem = PlanningProblem(path=path, road=road, ego=FrenetState(*state),
+                                  desired_speed=0.0)
+        ev = planner.evaluate(problem, stay, {}, obstacle_table(problem.obstacles.poses,
+                                                                problem.obstacles.dims))
+        assert (ev.feasible().size == 2) is feasible
+
+
+def test_the_road_behind_the_start_is_as_wide_as_at_the_start():
+    from l2s.core.geometry import reference_path
+
+    x = np.linspace(-30.0, 60.0, 181)
+    path = reference_path(np.column_stack([x, np.zeros_like(x)]), smoothing_m=0.0)
+    left = np.where(path.s < 30.0, 0.0, 3.0)          # the mapped road begins at s = 30
+    road = open_behind(path, RoadBounds(left, -left), 31.0)
+    behind = path.s < 31.0
+    assert np.all(road.d_left[behind] == 3.0) and np.all(road.d_right[behind] == -3.0)
+    assert np.array_equal(road.d_left[~behind], left[~behind])
+
+
+# ------------------------------------------------------------------ CommonRoad drives
+def _straight_file(tmp_path, v0: float, goal_x: tuple[float, float], steps: int,
+                   velocity=None):
+    cr, pps = base_file(tmp_path)
+    pid = sorted(pps.planning_problem_dict)[0]
+    pps.planning_problem_dict[pid].initial_state = initial_state(5.0, 0.0, v0)
+    set_goal(pps, [goal_state(0, steps, rect(goal_x[0], goal_x[1], -1.5, 1.5),
+                              velocity=velocity)])
+    return load_commonroad(write(tmp_path, cr, pps))
+
+
+@pytest.mark.parametrize("setting", ["B800", "B125"])
+def test_a_standstill_start_reaches_a_goal_50_m_ahead(tmp_path, setting):
+    sc = _straight_file(tmp_path, 0.0, (55.0, 65.0), 150)
+    ep = run_episode(sc, EpisodeConfig(setting), Planner())
+    assert ep.outcome == "success", (ep.outcome, ep.reason, len(ep.cycles))
+    assert reached_steps(sc.commonroad.problem.goal, ks_states(sc, ep))
+    assert sum(c["fallback"] != "none" for c in ep.cycles) == 0
+
+
+def test_a_30_m_s_highway_start_keeps_its_lane_and_speed(tmp_path):
+    """The road is 210 m long (its end enters the horizon after about 4 s); the speed grid
+    of B800 in the domain [0, 37.5] m/s has 29.2 m/s as its point nearest 30."""
+    sc = _straight_file(tmp_path, 30.0, (150.0, 190.0), 80)
+    ep = run_episode(sc, EpisodeConfig("B800"), Planner())
+    assert ep.outcome == "success", (ep.outcome, ep.reason, len(ep.cycles))
+    y = np.array([r["y"] for r in ep.ego_log])
+    v = np.array([r["v"] for r in ep.ego_log if r["t"] <= 4.0])
+    assert np.abs(y).max() < 0.5                     # the lane is 3.5 m wide, centred on y=0
+    assert v.min() > 29.0 and v.max() < 30.5
+    assert reached_steps(sc.commonroad.problem.goal, ks_states(sc, ep))
+    assert sum(c["fallback"] != "none" for c in ep.cycles) == 0
+
+
+def test_generated_scenarios_keep_the_paper_domain():
+    from l2s.sim.generator import generate_scenario
+
+    ep = Episode(generate_scenario("test", 0, 4), EpisodeConfig("B800"))
+    assert ep.problem().domain == PAPER_DOMAIN
