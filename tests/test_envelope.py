@@ -84,18 +84,21 @@ def test_scenario_grids_keep_their_count_and_pass_through_the_lane_centre():
     assert rl2.shape == (125, 3) and rl2[:, 1].max() == pytest.approx(35.0)
 
 
-def test_scenario_domain_follows_road_width_speed_and_horizon():
+def test_scenario_domain_follows_road_width_and_speed():
     from l2s.core.geometry import reference_path
 
     x = np.linspace(0.0, 100.0, 201)
     path = reference_path(np.column_stack([x, np.zeros_like(x)]), smoothing_m=0.0)
     road = RoadBounds.constant(path, 3.75, -1.25)
-    urban = scenario_domain(path, road, 10.0, 0.05, (2.0, 8.0, 13.9), 1.1, 3.0)
+    urban = scenario_domain(path, road, 10.0, 0.05, (2.0, 8.0, 13.9), 1.1)
     assert urban.low.tolist() == pytest.approx([-0.15, 0.0, 0.3])
-    assert urban.high.tolist() == pytest.approx([2.65, 17.375, 3.0])
-    highway = scenario_domain(path, road, 10.0, -0.3, (33.0, 33.0, 33.0), 1.1, 3.0)
+    assert urban.high.tolist() == pytest.approx([2.65, 17.375, 1.5])
+    highway = scenario_domain(path, road, 10.0, -0.3, (33.0, 33.0, 33.0), 1.1)
     assert highway.low[0] == pytest.approx(-0.3)            # the ego's own offset is inside
     assert highway.high[1] == pytest.approx(41.25)
+    junction = scenario_domain(path, RoadBounds.constant(path, 14.0, -9.0), 10.0, 0.0,
+                               (5.0,), 1.1)
+    assert (junction.low[0], junction.high[0]) == (-5.0, 5.0)   # never wider than the paper's
 
 
 # ------------------------------------------------------------------ standing cars

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from l2s.core.geometry import (GeometryError, arc_polyline, cartesian_to_frenet_state,
+from l2s.core.geometry import (STAND_TANGENTIAL, GeometryError, arc_polyline, cartesian_to_frenet_state,
                           frenet_to_cartesian_state, reference_path, straight_polyline)
 
 
@@ -92,6 +92,9 @@ def test_domain_membership():
 def test_frenet_cartesian_state_inverse(s, s_dot, s_ddot, d, d_dot, d_ddot):
     path = PATHS["s_curve"]()
     c = frenet_to_cartesian_state(path, s, s_dot, s_ddot, d, d_dot, d_ddot)
+    if s_dot * c["one_m_kd"] <= STAND_TANGENTIAL:     # standing: the heading is Gamma's
+        assert c["cos_rel"] == 1.0 and c["sin_rel"] == 0.0
+        return
     if c["v"] < 1e-2:
         return
     back = cartesian_to_frenet_state(path, c["x"], c["y"], c["psi"], c["v"], c["a_lon"],

@@ -246,6 +246,9 @@ def reference_path(points, spacing: float = 0.2, smoothing_m: float = 1.0,
                          min_radius_factor=float(min_radius_factor))
 
 
+STAND_TANGENTIAL = 0.05    # m/s along Gamma; below it the heading is Gamma's (frenet_point)
+
+
 @njit(cache=True, inline="always")
 def frenet_point(table, s0, inv_ds, s, s_dot, s_ddot, d, d_dot, d_ddot):
     """One time-domain Frenet state -> Cartesian kinematics (the single implementation).
@@ -254,8 +257,11 @@ def frenet_point(table, s0, inv_ds, s, s_dot, s_ddot, d, d_dot, d_ddot):
       V = s_dot (1 - kappa d) T + d_dot N
       A = [s_ddot (1-kappa d) - s_dot (kappa' s_dot d + 2 kappa d_dot)] T
           + [kappa s_dot^2 (1 - kappa d) + d_ddot] N
-    Curvature = (V x A)/|V|^3, yaw rate = curvature * |V|. Below 1e-3 m/s the curvature is
-    that of the parallel curve (kappa / (1 - kappa d)), so a stopped vehicle has a finite one.
+    Curvature = (V x A)/|V|^3, yaw rate = curvature * |V|. Below STAND_TANGENTIAL m/s along
+    Gamma the heading is Gamma's and the curvature that of the parallel curve
+    (kappa / (1 - kappa d)): a standing car keeps its heading, where the direction of a
+    velocity of millimetres per second would turn it across the road (a 2 mm lateral settle
+    at standstill turned the footprint by 90 degrees and off the road, DEU_Muc-18).
     Returns x, y, cos, sin (heading), v, a_lon, a_lat, kappa, one_m_kd, kappa_ref,
     cos_rel, sin_rel (heading relative to Gamma), theta_ref.
     """
@@ -269,7 +275,7 @@ def frenet_point(table, s0, inv_ds, s, s_dot, s_ddot, d, d_dot, d_ddot):
     v = np.sqrt(vt * vt + vn * vn)
     at = s_ddot * one_m_kd - s_dot * (dkr * s_dot * d + 2.0 * kr * d_dot)
     an = kr * s_dot * vt + d_ddot
-    if v > 1e-3:
+    if vt > STAND_TANGENTIAL:
         inv_v = 1.0 / v
         cr = vt * inv_v
         sr = vn * inv_v

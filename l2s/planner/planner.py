@@ -212,15 +212,16 @@ class Planner:
             ev, chosen, traj, layer = self._widen(problem, setting, goal, timer, obs_table)
             goals = ev.goals
         else:
-            goals = np.asarray(sample_goals(setting, goal, rng, domain), dtype=float)
+            goals = np.asarray(sample_goals(setting, goal, rng, domain, problem.desired_speed),
+                               dtype=float)
             ev = self.evaluate(problem, goals, timer, obs_table)
             chosen, traj = self._select(problem, ev, timer, obs_table)
         primary = ev
         counts = checks.class_counts(ev.classes)
         fallback, fb_n, fb_feasible = "none", 0, 0
         if chosen is None and cfg.fallback_setting and setting != cfg.fallback_setting:
-            fb_goals = np.asarray(uniform_goals(parse_setting(cfg.fallback_setting).size, domain),
-                                  float)
+            fb_goals = np.asarray(uniform_goals(parse_setting(cfg.fallback_setting).size, domain,
+                                                problem.desired_speed), float)
             fb = self.evaluate(problem, fb_goals, timer, obs_table)
             fb_chosen, fb_traj = self._select(problem, fb, timer, obs_table)
             fallback, fb_n = "uniform", int(fb_goals.shape[0])

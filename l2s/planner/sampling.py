@@ -10,10 +10,12 @@
   each layer. Offsets are clipped to the domain, so the count is exact even at its edge.
 
 Every sampler takes the cycle's action domain (`l2s.core.action.ActionDomain`; None: the
-paper's). In a scenario's own domain a regular grid's d axis is shifted (by at most half a
-spacing) so that one of its points is the reference line d = 0: a real road's lane centre is
-where a car keeps driving, and a grid that straddles it (the paper's 10 points of [-5, 5] have
-+-0.56 m nearest) leaves a slow car only lateral moves its steering cannot make. The agent's
+paper's). In a scenario's own domain a regular grid's d axis has the reference line d = 0 as one of its
+points and its s_dot axis the cycle's desired speed (`speed_anchor`), each shifted by at
+most half a spacing (`through`): a real road's lane centre is where a car
+keeps driving, and a grid that straddles it (the paper's 10 points of [-5, 5] have +-0.56 m
+nearest) leaves a slow car only lateral moves its steering cannot make; a coarse speed axis
+(B125: 5 points of [0, 17.5] m/s) otherwise holds a 7.7 m/s car at 4.4 m/s. The agent's
 proposal arrives in the paper's domain and is carried into the cycle's by
 `ActionDomain.map_proposal` before its neighbourhood is laid around it.
 """
@@ -54,15 +56,19 @@ def grid_shape(n: int) -> tuple[int, int, int] | None:
 
 
 @lru_cache(maxsize=256)
-def uniform_goals(n: int, domain: ActionDomain | None = None) -> np.ndarray:
-    """n goals (n, 3) covering the action domain; cached and read-only."""
+def uniform_goals(n: int, domain: ActionDomain | None = None,
+                  speed_anchor: float | None = None) -> np.ndarray:
+    """n goals (n, 3) covering the action domain; cached and read-only. In a scenario's
+    domain a regular grid passes through d = 0 and through `speed_anchor` (if given)."""
     dom = PAPER_DOMAIN if domain is None else domain
     shape = grid_shape(n)
     if shape is not None:
         axes = [np.linspace(lo, hi, m) if m > 1 else np.array([(lo + hi) / 2])
                 for lo, hi, m in zip(dom.low, dom.high, shape)]
         if not dom.is_paper:
-            axes[0] = through_reference_line(axes[0], dom.low[0], dom.high[0])
+            axes[0] = through(axes[0], dom.low[0], dom.high[0], 0.0)
+            if speed_anchor is not None:
+                axes[1] = through(axes[1], dom.low[1], dom.high[1], float(speed_anchor))
         goals = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     else:
         unit = qmc.LatinHypercube(d=3, seed=0).random(n)
@@ -71,12 +77,14 @@ def uniform_goals(n: int, domain: ActionDomain | None = None) -> np.ndarray:
     return goals
 
 
-def through_reference_line(axis: np.ndarray, low: float, high: float) -> np.ndarray:
-    """An evenly spaced d axis on [low, high] shifted by less than one spacing so that one
-    point is 0 (the end point that moves out is clipped back onto the edge)."""
-    if axis.shape[0] < 2 or not low < 0.0 < high:
+def through(axis: np.ndarray, low: float, high: float, value: float) -> np.ndarray:
+    """The evenly spaced `axis` on [low, high] shifted by at most half a spacing so that one
+    point is `value` (the end point shifted out is clipped back onto its end). Measured
+    against keeping both ends (the other end put back): 24 against 25 of a 38-file B800
+    sample, 22 against 27 in B125 (docs/commonroad.md, "Operating envelope")."""
+    if axis.shape[0] < 2 or not low < value < high:
         return axis
-    return np.clip(axis - axis[np.argmin(np.abs(axis))], low, high)
+    return np.clip(axis + (value - axis[np.argmin(np.abs(axis - value))]), low, high)
 
 
 @lru_cache(maxsize=16)
@@ -118,13 +126,15 @@ def clamp_proposal_speed(goal, max_speed: float, domain: ActionDomain | None = N
 
 
 def sample_goals(name: str, goal=None, rng: np.random.Generator | None = None,
-                 domain: ActionDomain | None = None) -> np.ndarray:
+                 domain: ActionDomain | None = None, speed_anchor: float | None = None
+                 ) -> np.ndarray:
     """Candidate goals (N, 3) for a setting in `domain` (None: the paper's); RL settings need
-    the agent's goal, already in that domain (`ActionDomain.map_proposal`)."""
+    the agent's goal, already in that domain (`ActionDomain.map_proposal`); `speed_anchor`:
+    the speed a scenario domain's grid passes through (the cycle's desired speed)."""
     dom = PAPER_DOMAIN if domain is None else domain
     setting = parse_setting(name)
     if setting.kind == "uniform":
-        return uniform_goals(setting.size, domain)
+        return uniform_goals(setting.size, domain, speed_anchor)
     if setting.kind == "random":
         rng = rng if rng is not None else np.random.default_rng(0)
         return (dom.low + rng.random(3) * (dom.high - dom.low))[None, :]

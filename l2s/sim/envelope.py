@@ -6,14 +6,17 @@ measurements on the pool): highway starts at 20-43 m/s have no candidate that ke
 speed; lanes narrower than 5 m put most lateral samples off the road; and at slow speeds a
 lateral move within 1.5 s needs more curvature rate than the car's steering has. So a
 CommonRoad run samples, each cycle:
-- d: the drivable width at the ego less the car's half width, always including the
-  reference line and the ego's own offset (no grid point lies off the road; a narrow road
-  gets the grid's full lateral resolution);
+- d: the drivable width at the ego less the car's half width, within the paper's +-5 m,
+  always including the reference line and the ego's own offset (no grid point lies off the
+  road; a narrow road gets the grid's full lateral resolution; an open junction beside a
+  corner does not spread the grid over 14 m, most of it past the corner's centre);
 - s_dot: 0 to SPEED_FACTOR times the fastest of the ego's speed, the cycle's desired speed
   and the cruise speed (the file's speed limit where it has one), at least the paper's
   15 m/s;
-- tau: the paper's 0.3 s to the planning horizon (3 s): the long manoeuvres a slow car needs
-  to change its lateral offset and a standing car needs to get going.
+- tau: the paper's [0.3, 1.5] s. Up to the 3 s horizon was tried: the same success on a
+  38-file sample (B800 25, B125 27 with either), but DEU_Flensburg's corner failed in B125
+  and B800 with it; a slow car's lateral move is helped instead by the d grid passing
+  through the lane centre (`l2s.planner.sampling.through`).
 Generated scenarios keep the paper's domain (their table is the paper's).
 """
 from __future__ import annotations
@@ -26,13 +29,12 @@ SPEED_FACTOR = 1.25          # headroom above the fastest relevant speed
 
 
 def scenario_domain(path, road, ego_s: float, ego_d: float, speeds: tuple[float, ...],
-                    half_width: float, horizon: float) -> ActionDomain:
+                    half_width: float) -> ActionDomain:
     """The domain at arc length `ego_s`; `speeds`: the ego's, the desired and the cruise
     speed (any of them may be repeated)."""
     left = float(np.interp(ego_s, path.s, road.d_left)) - half_width
     right = float(np.interp(ego_s, path.s, road.d_right)) + half_width
-    d_hi = max(left, 0.0, float(ego_d))
-    d_lo = min(right, 0.0, float(ego_d))
+    d_hi = max(min(left, float(ACTION_HIGH[0])), 0.0, float(ego_d))
+    d_lo = min(max(right, float(ACTION_LOW[0])), 0.0, float(ego_d))
     v_hi = max(float(ACTION_HIGH[1]), SPEED_FACTOR * max(float(v) for v in speeds))
-    tau_hi = max(float(ACTION_HIGH[2]), float(horizon))
-    return ActionDomain([d_lo, ACTION_LOW[1], ACTION_LOW[2]], [d_hi, v_hi, tau_hi])
+    return ActionDomain([d_lo, ACTION_LOW[1], ACTION_LOW[2]], [d_hi, v_hi, ACTION_HIGH[2]])

@@ -197,8 +197,7 @@ class Episode:
             cruise = rule.cruise_at(self.frenet[0]) if rule is not None else v_des
             domain = scenario_domain(self.path, self.road, self.frenet[0], self.frenet[3],
                                      (self.frenet[1], v_des, cruise),
-                                     self.planner.config.vehicle.half_width,
-                                     self.planner.config.horizon)
+                                     self.planner.config.vehicle.half_width)
         return PlanningProblem(path=self.path, road=self.road, ego=FrenetState(*self.frenet),
                                obstacles=obstacles, desired_speed=v_des,
                                max_proposal_speed=max_proposal, domain=domain)
