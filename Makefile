@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install browser test up bench clean engine images compose-test bus-secrets
+.PHONY: install browser test up bench clean clean-numba engine images compose-test bus-secrets
 
 install: $(STAMP)
 
@@ -61,5 +61,8 @@ compose-test: images
 	DOCKER_HOST=$${DOCKER_HOST:-unix://$(PODMAN_SOCK)} $(BIN)/python -m pytest -q -s -p no:cacheprovider deploy/tests; rc=$$?; \
 	echo "compose-test: $$(( $$(date +%s) - t0 )) s after the images"; exit $$rc
 
-clean:
+clean: clean-numba
 	rm -rf $(VENV) artifacts .pytest_cache
+
+clean-numba:
+	find l2s services -path '*/__pycache__/*' \( -name '*.nbi' -o -name '*.nbc' \) -delete

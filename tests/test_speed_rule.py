@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from l2s.sim.scenario import Goal
-from l2s.sim.speed_rule import GOAL_DECEL, LIMIT_DECEL, SpeedRule
+from l2s.sim.speed_rule import (DEADLINE_FACTOR, DEADLINE_SLACK_S, GOAL_DECEL, LIMIT_DECEL,
+                                 SpeedRule)
 
 GOAL = Goal(100.0, 120.0, -1.5, 1.5, 0.0, 30.0)
 
@@ -40,3 +41,18 @@ def test_a_later_window_sets_the_arrival_speed_and_the_ego_waits_inside():
     # inside before the window: keep the current speed, never leave before it closes
     assert rule.desired(101.0, 18.0, late, v_now=3.0) == pytest.approx(3.0)
     assert rule.desired(105.0, 15.0, late, v_now=9.0) == pytest.approx(14.0 / 7.0)
+
+
+def test_a_closing_window_raises_the_speed_to_make_it_in_time():
+    """750 m in 55 s from standstill (ZAM_ACC-1_1): faster than the 14 m/s cruise, bounded
+    by DEADLINE_FACTOR x cruise and by a signed limit, and nothing once inside."""
+    far = Goal(750.0, 760.0, -1.5, 1.5, 0.0, 55.0)
+    rule = SpeedRule(cruise=14.0)
+    need = (751.0 - 0.0) / (55.0 - DEADLINE_SLACK_S)
+    assert rule.desired(0.0, 0.0, far) == pytest.approx(max(14.0, need))
+    assert rule.desired(300.0, 40.0, far) == pytest.approx(DEADLINE_FACTOR * 14.0)  # capped
+    assert rule.desired(100.0, 0.0, far) == pytest.approx(14.0)     # on time: cruise
+    assert rule.desired(755.0, 50.0, far) == pytest.approx(14.0)    # inside: no deadline
+    signed = SpeedRule(cruise=14.0, limits=((0.0, 800.0, 16.0),))
+    assert signed.desired(300.0, 40.0, far) == pytest.approx(16.0)  # a sign is a sign
+    assert GOAL.t_hi == 30.0 and rule.desired(0.0, 0.0, GOAL) == pytest.approx(14.0)

@@ -10,6 +10,12 @@ the lowest of
 - the arrival speed (goal windows that open later): the speed that reaches the goal region's
   middle at the window's middle; once in the region before the window opens, the current
   speed (no reason to overtake), capped so as not to leave the region before it closes;
+- the deadline speed (goal windows already open): where the cruise speed would enter the
+  goal region after its window closes, the speed that enters it DEADLINE_SLACK_S before
+  that (re-planned every cycle, so a slow start is made up later), at most DEADLINE_FACTOR
+  times the cruise speed and never above a signed limit (the recorded traffic of the pool
+  drove faster than DEFAULT_CRUISE: ZAM_ACC-1_1 starts standing 750 m and 55 s from its
+  goal, a 13.9 m/s average);
 - with a goal velocity interval [lo, hi]: the speed of a gentle braking (GOAL_DECEL) that
   enters the goal region at the target speed (the cruise speed clipped into the interval,
   a margin inside its bounds); inside the region the desired speed is clipped into the
@@ -26,6 +32,8 @@ DEFAULT_CRUISE = 14.0      # m/s, the generated suites' highest desired speed
 GOAL_DECEL = 1.0           # m/s^2, braking towards the goal velocity (the planner lags)
 LIMIT_DECEL = 1.0          # m/s^2, braking towards a lower speed limit ahead
 ENTRY_MARGIN_M = 1.0       # reach the target speed this far inside the goal region
+DEADLINE_SLACK_S = 1.0     # enter a closing goal window this long before it closes
+DEADLINE_FACTOR = 1.5      # the deadline speed is at most this times the cruise speed
 
 
 @dataclass(frozen=True)
@@ -47,6 +55,22 @@ class SpeedRule:
                 v = min(v, float(np.sqrt(v_lim ** 2 + 2.0 * LIMIT_DECEL * (lo - s))))
         return v
 
+    def signed_limit(self, s: float) -> float | None:
+        """The lowest MAX_SPEED sign's limit at s (None: no sign there)."""
+        here = [v for lo, hi, v in self.limits if lo <= s <= hi]
+        return float(min(here)) if here else None
+
+    def deadline_speed(self, s: float, t: float, goal) -> float:
+        """The speed that enters the goal region DEADLINE_SLACK_S before its window closes,
+        bounded as the module says (0 once inside the region or past the window)."""
+        to_go = goal.s_lo + ENTRY_MARGIN_M - s
+        if to_go <= 0.0 or t >= goal.t_hi or not np.isfinite(goal.t_hi):
+            return 0.0
+        need = to_go / max(goal.t_hi - t - DEADLINE_SLACK_S, 0.5)
+        cap = DEADLINE_FACTOR * self.cruise_at(s)
+        limit = self.signed_limit(s)
+        return float(min(need, cap, np.inf if limit is None else limit))
+
     def target_speed(self, s: float) -> float | None:
         """The speed to enter the goal region with (None without a velocity interval)."""
         if self.goal_velocity is None:
@@ -58,6 +82,8 @@ class SpeedRule:
     def desired(self, s: float, t: float, goal, v_now: float | None = None) -> float:
         """Desired speed at arc length s, time t and speed v_now for the target `goal`."""
         v = self.cruise_at(s)
+        if goal.t_lo <= t:
+            v = max(v, self.deadline_speed(s, t, goal))
         if goal.t_lo > t and s >= goal.s_lo and v_now is not None:
             # in the region before its window: keep the speed, but do not leave it early
             v = min(v, v_now, max((goal.s_hi - 1.0 - s) / max(goal.t_hi - t, 0.5), 0.0))
