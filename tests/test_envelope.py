@@ -81,7 +81,7 @@ def test_scenario_grids_keep_their_count_and_pass_through_the_lane_centre():
     assert 0.0 in d800 and len(d800) == 10
     assert 0.0 not in set(np.round(uniform_goals(800)[:, 0], 9))     # the paper's grid as it was
     speeds = sorted(set(np.round(uniform_goals(800, dom, 7.7)[:, 1], 9)))
-    assert len(speeds) == 10 and {0.0, 7.7} <= set(speeds)    # the stop and the desired speed
+    assert len(speeds) == 10 and 7.7 in speeds                # the desired speed is a point
     rl2 = sample_goals("RL2", dom.map_proposal([0.0, 15.0, 1.5]), domain=dom)
     assert rl2.shape == (125, 3) and rl2[:, 1].max() == pytest.approx(35.0)
 

@@ -67,9 +67,8 @@ def uniform_goals(n: int, domain: ActionDomain | None = None,
                 for lo, hi, m in zip(dom.low, dom.high, shape)]
         if not dom.is_paper:
             axes[0] = through(axes[0], dom.low[0], dom.high[0], 0.0)
-            if speed_anchor is not None:      # and the stop stays a point
+            if speed_anchor is not None:
                 axes[1] = through(axes[1], dom.low[1], dom.high[1], float(speed_anchor))
-                axes[1][0] = dom.low[1]
         goals = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     else:
         unit = qmc.LatinHypercube(d=3, seed=0).random(n)
