@@ -181,3 +181,13 @@ def test_generated_scenarios_keep_the_paper_domain():
 
     ep = Episode(generate_scenario("test", 0, 4), EpisodeConfig("B800"))
     assert ep.problem().domain == PAPER_DOMAIN
+
+
+def test_on_commonroad_files_uniform_settings_get_the_scene_domain_rl_settings_the_papers(
+        tmp_path):
+    """The shipped agent and its fallback stay in the domain it was trained in (issue 12's
+    training on real scenes is what moves them)."""
+    sc = _straight_file(tmp_path, 30.0, (150.0, 190.0), 80)
+    assert Episode(sc, EpisodeConfig("B800")).problem().domain.high[1] == pytest.approx(37.5)
+    for setting in ("RL", "RL2", "RLA"):
+        assert Episode(sc, EpisodeConfig(setting)).problem().domain == PAPER_DOMAIN

@@ -33,6 +33,7 @@ from l2s.core.action import PAPER_DOMAIN
 from l2s.core.boxes import box_corners, box_distance, footprint_collides
 from l2s.core.geometry import cartesian_to_frenet_state
 from l2s.core.outcomes import CANDIDATE_CLASSES, ERROR
+from l2s.core.setting import needs_goal
 from l2s.planner.config import PlannerConfig
 from l2s.planner.planner import Planner, PlanResult
 from l2s.planner.problem import FrenetState, Obstacles, PlanningProblem
@@ -192,7 +193,11 @@ class Episode:
             max_proposal = ks_model.max_proposal_speed(
                 v_des, float(np.interp(self.frenet[0], self.path.s, self._proposal_caps)))
         domain = PAPER_DOMAIN
-        if self.tracking == "ks":      # CommonRoad: the action domain follows the scene
+        if self.tracking == "ks" and not needs_goal(self.config.setting):
+            # CommonRoad, uniform settings: the action domain follows the scene. Settings that
+            # plan around the agent's proposal (and their uniform fallback) stay in the
+            # paper's domain, the one the shipped agent was trained in: with the scene's
+            # domain for its fallback, RL2 lost DEU_Flensburg (docs/commonroad.md)
             rule = self.scenario.speed_rule
             cruise = rule.cruise_at(self.frenet[0]) if rule is not None else v_des
             domain = scenario_domain(self.path, self.road, self.frenet[0], self.frenet[3],
