@@ -13,11 +13,13 @@ CommonRoad run samples, each cycle:
 - s_dot: 0 to SPEED_FACTOR times the fastest of the ego's speed, the cycle's desired speed
   and the cruise speed (the file's speed limit where it has one), at least the paper's
   15 m/s;
-- tau: the paper's [0.3, 1.5] s. Up to the 3 s horizon was tried: the same success on a
-  38-file sample (B800 25, B125 27 with either), but DEU_Flensburg's corner failed in B125
-  and B800 with it; a slow car's lateral move is helped instead by the d grid passing
-  through the lane centre (`l2s.planner.sampling.through`).
-Generated scenarios keep the paper's domain (their table is the paper's).
+- tau: the paper's [0.3, 1.5] s. Up to the 3 s horizon was tried: B800 on the pool's 141
+  files gained 4 successes (93 to 97, in a variant with the stop kept on the speed axis), but
+  DEU_Flensburg failed in B800 and B125 with it (docs/commonroad.md, "Operating envelope");
+  a slow car's lateral move is helped instead by the d grid passing through the lane
+  centre (`l2s.planner.sampling.through`).
+Generated scenarios keep the paper's domain (their table is the paper's), and so do the
+settings that plan around the agent's proposal (`Episode.problem`).
 """
 from __future__ import annotations
 
