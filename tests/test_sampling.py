@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from l2s.core.action import ACTION_HIGH, ACTION_LOW, ActionError, from_unit, to_unit, validate_goal
+from l2s.core.action import ACTION_HIGH, ACTION_LOW, PAPER_DOMAIN, ActionError, from_unit, to_unit, validate_goal
 from l2s.core.setting import needs_goal
-from l2s.planner.sampling import (SettingError, candidate_count, grid_shape,
+from l2s.planner.sampling import (SettingError, _goals_in, candidate_count, grid_shape,
                                        neighbourhood_offsets, sample_goals, uniform_goals)
 
 COUNTS = {"B800": 800, "B605": 605, "B236": 236, "B125": 125, "B1": 1, "random": 1,
@@ -30,7 +30,7 @@ def test_grids_where_counts_factor():
 
 
 def test_stratified_design_is_deterministic_and_stratified():
-    a, b = uniform_goals(236), uniform_goals.__wrapped__(236)
+    a, b = uniform_goals(236), _goals_in(236, PAPER_DOMAIN, None)    # cached, fresh
     assert np.array_equal(a, b)
     unit = (a - ACTION_LOW) / (ACTION_HIGH - ACTION_LOW)
     for axis in range(3):   # Latin hypercube: one sample per stratum in every axis

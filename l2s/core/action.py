@@ -18,18 +18,9 @@ class ActionError(ValueError):
 
 
 def validate_goal(goal, tol: float = 1e-9) -> np.ndarray:
-    """Return g as a float array of shape (3,), or raise ActionError naming the field."""
-    g = np.asarray(goal, dtype=float)
-    if g.shape != (3,):
-        raise ActionError(f"goal must be (d, s_dot, tau), got shape {g.shape}")
-    for k, name in enumerate(ACTION_NAMES):
-        lo, hi = ACTION_LOW[k], ACTION_HIGH[k]
-        if not np.isfinite(g[k]):
-            raise ActionError(f"goal.{name} must be finite, got {g[k]}")
-        if g[k] < lo - tol or g[k] > hi + tol:
-            raise ActionError(f"goal.{name}={g[k]:g} outside the action domain "
-                              f"[{lo:g}, {hi:g}] {ACTION_UNITS[k]}")
-    return np.clip(g, ACTION_LOW, ACTION_HIGH)
+    """Return g as a float array of shape (3,) in the paper's domain, or raise ActionError
+    naming the field (`ActionDomain.validate` on `PAPER_DOMAIN`)."""
+    return PAPER_DOMAIN.validate(goal, tol)
 
 
 def to_unit(goal) -> np.ndarray:

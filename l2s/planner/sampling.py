@@ -55,12 +55,22 @@ def grid_shape(n: int) -> tuple[int, int, int] | None:
     return None if best is None else best[1]
 
 
-@lru_cache(maxsize=256)
 def uniform_goals(n: int, domain: ActionDomain | None = None,
                   speed_anchor: float | None = None) -> np.ndarray:
-    """n goals (n, 3) covering the action domain; cached and read-only. In a scenario's
-    domain a regular grid passes through d = 0 and through `speed_anchor` (if given)."""
-    dom = PAPER_DOMAIN if domain is None else domain
+    """n goals (n, 3) covering the action domain, read-only. The paper's grids are cached
+    (the same every cycle); a scenario's domain changes every cycle, so its grid is built
+    fresh and passes through d = 0 and through `speed_anchor` (if given)."""
+    if domain is None or domain.is_paper:
+        return _paper_goals(n)
+    return _goals_in(n, domain, speed_anchor)
+
+
+@lru_cache(maxsize=64)
+def _paper_goals(n: int) -> np.ndarray:
+    return _goals_in(n, PAPER_DOMAIN, None)
+
+
+def _goals_in(n: int, dom: ActionDomain, speed_anchor: float | None) -> np.ndarray:
     shape = grid_shape(n)
     if shape is not None:
         axes = [np.linspace(lo, hi, m) if m > 1 else np.array([(lo + hi) / 2])
@@ -71,10 +81,17 @@ def uniform_goals(n: int, domain: ActionDomain | None = None,
                 axes[1] = through(axes[1], dom.low[1], dom.high[1], float(speed_anchor))
         goals = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     else:
-        unit = qmc.LatinHypercube(d=3, seed=0).random(n)
-        goals = dom.low + unit * (dom.high - dom.low)
+        goals = dom.low + _latin_hypercube(n) * (dom.high - dom.low)
     goals.setflags(write=False)
     return goals
+
+
+@lru_cache(maxsize=64)
+def _latin_hypercube(n: int) -> np.ndarray:
+    """The fixed-seed stratified design in the unit cube (n, 3), read-only."""
+    unit = qmc.LatinHypercube(d=3, seed=0).random(n)
+    unit.setflags(write=False)
+    return unit
 
 
 def through(axis: np.ndarray, low: float, high: float, value: float) -> np.ndarray:

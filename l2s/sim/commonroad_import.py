@@ -15,8 +15,8 @@ can be reached driving forward on the lanelets, or where l2s lacks what the file
 from __future__ import annotations
 
 import numpy as np
-from l2s.core.geometry import RoadBounds
 
+from l2s.core.geometry import RoadBounds
 from l2s.sim import commonroad_goal as crgoal
 from l2s.sim import commonroad_route as crroute
 from l2s.sim.commonroad_obstacles import check_finite, obstacles_of

@@ -48,8 +48,8 @@ class SpeedRule:
     def cruise_at(self, s: float) -> float:
         """The signed limit at s (else the cruise speed), and no faster than a braking at
         LIMIT_DECEL that meets each lower limit ahead where its stretch begins."""
-        here = [v for lo, hi, v in self.limits if lo <= s <= hi]
-        v = float(min(here)) if here else float(self.cruise)
+        limit = self.signed_limit(s)
+        v = float(self.cruise) if limit is None else limit
         for lo, _, v_lim in self.limits:
             if lo > s:
                 v = min(v, float(np.sqrt(v_lim ** 2 + 2.0 * LIMIT_DECEL * (lo - s))))
