@@ -191,3 +191,96 @@ def test_on_commonroad_files_uniform_settings_get_the_scene_domain_rl_settings_t
     assert Episode(sc, EpisodeConfig("B800")).problem().domain.high[1] == pytest.approx(37.5)
     for setting in ("RL", "RL2", "RLA"):
         assert Episode(sc, EpisodeConfig(setting)).problem().domain == PAPER_DOMAIN
+
+
+# ------------------------------------------------------------------ where a run ends
+def _straight(length: float = 100.0, half: float = 1.75):
+    from l2s.core.geometry import reference_path
+
+    x = np.linspace(-20.0, length, int((length + 20.0) * 2) + 1)
+    path = reference_path(np.column_stack([x, np.zeros_like(x)]), smoothing_m=0.0)
+    return path, RoadBounds.constant(path, half, -half)
+
+
+def _classes(problem, goals, planner=None):
+    from l2s.planner.collision import obstacle_table
+
+    planner = planner or Planner()
+    ev = planner.evaluate(problem, np.asarray(goals, float), {},
+                          obstacle_table(problem.obstacles.poses, problem.obstacles.dims))
+    return ev.classes
+
+
+def test_a_candidate_is_checked_up_to_its_arrival_and_not_after():
+    """At 10 m/s, 20 m before Gamma's end, a 3 s keep-speed candidate leaves the grid
+    (invalid). With the goal box ahead of the end it arrives first and is feasible; a box it
+    enters too slowly, too early or not at all does not help."""
+    from l2s.core.outcomes import FEASIBLE, INVALID
+    from l2s.planner.problem import Arrival
+
+    path, road = _straight(100.0)
+    ego = FrenetState(s=path.s_max - 20.0, s_dot=10.0)
+    keep = [[0.0, 10.0, 1.5]]
+    s_goal = ego.s + 12.0
+    cases = [(None, INVALID),
+             (Arrival(s_goal, s_goal + 5.0, -1.0, 1.0, 0.0, 5.0, 5.0, 15.0), FEASIBLE),
+             (Arrival(s_goal, s_goal + 5.0, -1.0, 1.0, 0.0, 5.0, 12.0, 15.0), INVALID),
+             (Arrival(s_goal, s_goal + 5.0, -1.0, 1.0, 2.5, 5.0, 5.0, 15.0), INVALID),
+             (Arrival(s_goal, s_goal + 5.0, 1.0, 2.0, 0.0, 5.0, 5.0, 15.0), INVALID)]
+    for arrival, expected in cases:
+        problem = PlanningProblem(path=path, road=road, ego=ego, desired_speed=10.0,
+                                  arrival=arrival)
+        assert _classes(problem, keep)[0] == expected, arrival
+
+
+@pytest.mark.parametrize("values, match", [
+    ([1.0, 0.0, 0, 0, 0, 1, 0, 1], "arrival.s_lo must be <= arrival.s_hi"),
+    ([0.0, 1.0, 0, 0, 0, 1, 0, float("nan")], "arrival.v_hi must be finite"),
+    ([0.0, 1.0, 0, 0, 0, 1, 0], "arrival must have 8 values")])
+def test_a_bad_arrival_is_refused_naming_the_field(values, match):
+    from l2s.planner.problem import Arrival, ProblemError
+
+    with pytest.raises(ProblemError, match=match):
+        Arrival.from_array(values)
+
+
+def test_a_margin_never_asks_more_than_the_start_offers():
+    """A margin-grown footprint already 5 cm beyond the road edge at the start (the car's own
+    is 10 cm inside): without slack every candidate fails the boundary check; with the
+    CommonRoad planner's slack (the margin) keeping the lane is feasible, moving further
+    out is not, and a start beyond the margin still fails."""
+    from dataclasses import replace
+
+    from l2s.core.outcomes import BOUNDARY, FEASIBLE
+    from l2s.planner.config import PlannerConfig
+    from l2s.sim.ks_model import TRACKING_MARGIN
+
+    path, road = _straight(100.0)
+    base = PlannerConfig()
+    hw = base.vehicle.half_width
+    strict, slack = Planner(base), Planner(replace(base, start_boundary_slack=TRACKING_MARGIN))
+    edge = -1.75 + hw - 0.05                       # the footprint's side 5 cm over the edge
+    goals = [[edge, 10.0, 1.5], [edge - 0.1, 10.0, 1.5]]
+    problem = PlanningProblem(path=path, road=road, ego=FrenetState(s=20.0, s_dot=10.0, d=edge),
+                              desired_speed=10.0)
+    assert list(_classes(problem, goals, strict)) == [BOUNDARY, BOUNDARY]
+    assert list(_classes(problem, goals, slack)) == [FEASIBLE, BOUNDARY]
+    far = edge - TRACKING_MARGIN
+    problem = PlanningProblem(path=path, road=road, ego=FrenetState(s=20.0, s_dot=10.0, d=far),
+                              desired_speed=10.0)
+    assert _classes(problem, [[far, 10.0, 1.5]], slack)[0] == BOUNDARY
+
+
+def test_a_goal_at_the_end_of_the_map_is_entered_at_its_velocity(tmp_path, monkeypatch):
+    """The goal region ends 10 m before the road does and asks for 10-15 m/s: a plan that
+    must still be on the road 3 s later cannot be that fast there. With the arrival box the
+    run succeeds by CommonRoad's goal test; without it (patched out) it does not."""
+    import l2s.sim.episode as episode_module
+
+    sc = _straight_file(tmp_path, 12.0, (185.0, 200.0), 200, velocity=(10.0, 15.0))
+    ep = run_episode(sc, EpisodeConfig("B800"), Planner())
+    assert ep.outcome == "success", (ep.outcome, ep.reason, len(ep.cycles))
+    assert reached_steps(sc.commonroad.problem.goal, ks_states(sc, ep))
+    monkeypatch.setattr(episode_module, "goal_arrival", lambda *a: None)
+    ep = run_episode(sc, EpisodeConfig("B800"), Planner())
+    assert ep.outcome != "success"

@@ -66,7 +66,8 @@ CASES["scene"].append({**CASES["scene"][0], "keep_candidates": True})
 CASES["start"].append({**CASES["start"][0], "keep_candidates": True})
 # a CommonRoad cycle's own action domain (l2s.sim.envelope)
 CASES["observation"].append({**CASES["observation"][0], "max_proposal_speed": 6.0,
-                             "action_domain": [[-0.4, 0.0, 0.3], [2.6, 37.5, 3.0]]})
+                             "action_domain": [[-0.4, 0.0, 0.3], [2.6, 37.5, 3.0]],
+                             "arrival": [40.0, 50.0, -1.5, 1.5, 2.0, 3.1, 5.0, 15.0]})
 BUILT = [(name, i) for name, forms in CASES.items() for i in range(len(forms))]
 
 
@@ -155,6 +156,8 @@ def test_the_world_models_reader_accepts_the_builders_observation():
      "observation.desired_speed"),
     (messages.read_observation, "observation", {"action_domain": np.zeros(6)},
      "observation.action_domain has shape"),
+    (messages.read_observation, "observation", {"arrival": np.zeros(7)},
+     "observation.arrival has shape"),
     (messages.read_goal, "goal", {"goal": np.zeros(2)}, "goal.goal has shape"),
     (messages.read_goal, "goal", {"planner": None}, "goal.planner"),
     (messages.read_plan, "plan", {"ok": 1}, "plan.ok"),

@@ -168,11 +168,12 @@ def observation(*, run_id: str, cycle: int, t: float, setting: str, simulator: s
                 planner: str, reward: float, ego_frenet, desired_speed: float,
                 poses: np.ndarray, dims: np.ndarray, obs: Mapping[str, np.ndarray],
                 sent_at: float, max_proposal_speed: float | None = None,
-                action_domain=None) -> bytes:
+                action_domain=None, arrival=None) -> bytes:
     """simulator -> planner, world model, every cycle: the planning problem (ego_frenet
     (s, s_dot, s_ddot, d, d_dot, d_ddot), obstacle predictions, the scenario's bound on an
     RL proposal's speed where it has one, the cycle's action domain (2, 3) where it is not
-    the paper's) and the features `obs`."""
+    the paper's, the goal's arrival box (8,) where the run has one) and the features
+    `obs`."""
     return wire.encode("observation", _optional({
         "run_id": str(run_id), "cycle": int(cycle), "t": float(t), "setting": str(setting),
         "simulator": str(simulator), "planner": str(planner), "is_first": int(cycle) == 0,
@@ -181,7 +182,8 @@ def observation(*, run_id: str, cycle: int, t: float, setting: str, simulator: s
         "predictions": {"poses": np.asarray(poses), "dims": np.asarray(dims)},
         "obs": dict(obs), "sent_at": float(sent_at),
     }, max_proposal_speed=None if max_proposal_speed is None else float(max_proposal_speed),
-        action_domain=None if action_domain is None else np.asarray(action_domain, float)))
+        action_domain=None if action_domain is None else np.asarray(action_domain, float),
+        arrival=None if arrival is None else np.asarray(arrival, float)))
 
 
 @_builder
@@ -388,6 +390,8 @@ def read_observation(msg: Mapping) -> Mapping:
         _get(msg, "max_proposal_speed", _is_number, "a number", "observation")
     if msg.get("action_domain") is not None:
         _array(msg, "action_domain", "observation", (2, 3))
+    if msg.get("arrival") is not None:
+        _array(msg, "arrival", "observation", (8,))
     pred = _get(msg, "predictions", Mapping, "a map", "observation")
     _array(pred, "poses", "observation.predictions")
     _array(pred, "dims", "observation.predictions")

@@ -15,8 +15,16 @@ failing check in that order, so each candidate gets exactly one class.
   `Vehicle.no_slip_offset` ahead of the planned point (0: the centre is the planned point;
   CommonRoad's KS model plans the rear axle). A corner at offset (along, lat) from the
   planned point lies at d + lat - kappa along^2 / (2 (1 - kappa (d + lat))) (exact to second
-  order for locally constant curvature) and at arc length s + along / (1 - kappa d);
+  order for locally constant curvature) and at arc length s + along / (1 - kappa d). A
+  footprint grown by a tracking margin may already stand beyond the edge at the start (a
+  real car driving 10 cm from the kerb): every candidate shares that first step, so each
+  may go as far beyond the edge as the start does, at most `start_boundary_slack` (the
+  margin; 0 for the paper's suite). The margin never asks more than the start offers, and
+  the car's own footprint stays on the road;
 - obstacle: collision.py.
+
+With an arrival box (`problem.Arrival`, CommonRoad runs: the goal), a candidate is checked up
+to and including its first step inside the box and not after: the run ends there.
 """
 from __future__ import annotations
 
@@ -28,13 +36,16 @@ from l2s.core.outcomes import BOUNDARY, CANDIDATE_CLASSES, FEASIBLE, INVALID, KI
 from l2s.core.vehicle import Vehicle
 from l2s.planner.buffers import (ALAT, ALON, COS, CREL, D, KAPPA, KREF, OMKD, S, SD,
                                       SREL, V, pick)
+from l2s.planner.problem import NO_ARRIVAL, Arrival
 
 _TOL = 1e-9
 
 
 def _check(buf, road, s0, inv_ds, lim, flags):
     """lim: s_min, s_max, domain half width, min radius factor, a_max, v_switch, kappa_max,
-    kappa_dot_max, yaw_rate_max, min_speed, dt, half_length, half_width, no_slip_offset."""
+    kappa_dot_max, yaw_rate_max, min_speed, dt, half_length, half_width, no_slip_offset,
+    start_boundary_slack, then the arrival box (problem.Arrival's fields, times from the
+    cycle's start): the steps after the first inside it are not checked."""
     n_grid = road.shape[1] - 1
     s_min, s_max, dom_hw, min_rf = lim[0], lim[1], lim[2], lim[3]
     a_max = lim[4] * (1.0 + _TOL)
@@ -42,6 +53,9 @@ def _check(buf, road, s0, inv_ds, lim, flags):
     kmax, kdmax, yawmax = lim[6] * (1 + _TOL), lim[7] * (1 + _TOL), lim[8] * (1 + _TOL)
     min_speed, dt, hl, hw = lim[9], lim[10], lim[11], lim[12]
     ahead = lim[13]
+    slack_cap = lim[14]
+    a_slo, a_shi, a_dlo, a_dhi = lim[15], lim[16], lim[17], lim[18]
+    a_tlo, a_thi, a_vlo, a_vhi = lim[19], lim[20], lim[21], lim[22]
     for i in prange(buf.shape[1]):
         invalid = False
         kin = False
@@ -49,8 +63,16 @@ def _check(buf, road, s0, inv_ds, lim, flags):
         k_prev = 0.0
         mv_prev = False
         mv0 = False
+        slack = 0.0
         for j in range(buf.shape[2]):
             s, d, omkd, kap = buf[S, i, j], buf[D, i, j], buf[OMKD, i, j], buf[KAPPA, i, j]
+            if j > 0:
+                tp = (j - 1) * dt        # the previous step arrived: the run ends there
+                sp, dp, vp = buf[S, i, j - 1], buf[D, i, j - 1], buf[V, i, j - 1]
+                if (sp >= a_slo and sp <= a_shi and dp >= a_dlo and dp <= a_dhi
+                        and tp >= a_tlo - _TOL and tp <= a_thi + _TOL
+                        and vp >= a_vlo and vp <= a_vhi):
+                    break
             if not (s >= s_min and s <= s_max and abs(d) <= dom_hw and omkd >= min_rf
                     and np.isfinite(kap) and np.isfinite(buf[COS, i, j])):
                 invalid = True
@@ -77,6 +99,7 @@ def _check(buf, road, s0, inv_ds, lim, flags):
             kr, cr, sr = buf[KREF, i, j], buf[CREL, i, j], buf[SREL, i, j]
             a2, l2 = hw * sr, hw * cr
             inv_omkd = 1.0 / omkd if omkd != 0.0 else 1e12
+            worst = -1e300                    # the corners' largest step beyond an edge
             for sa in (1.0, -1.0):
                 a1, l1 = (ahead + sa * hl) * cr, (ahead + sa * hl) * sr
                 for sb in (1.0, -1.0):
@@ -86,8 +109,15 @@ def _check(buf, road, s0, inv_ds, lim, flags):
                     dc = dl - (kr * along * along / den if den != 0.0 else 0.0)
                     g, f = grid_cell((s + along * inv_omkd - s0) * inv_ds, n_grid)
                     left, right = lerp_row(road, 0, g, f), lerp_row(road, 1, g, f)
-                    if not (dc <= left + _TOL and dc >= right - _TOL):
-                        bnd = True
+                    beyond = max(dc - left, right - dc)
+                    if beyond != beyond:          # NaN: beyond everything
+                        worst = 1e300
+                    elif beyond > worst:
+                        worst = beyond
+            if j == 0:
+                slack = min(max(worst, 0.0), slack_cap)
+            if not worst <= slack + _TOL:
+                bnd = True
         flags[i, 0] = invalid
         flags[i, 1] = kin
         flags[i, 2] = bnd
@@ -97,11 +127,15 @@ _check_serial = njit(cache=True)(_check)
 _check_parallel = njit(cache=True, parallel=True)(_check)
 
 
-def check_limits(path: ReferencePath, vehicle: Vehicle, min_speed: float, dt: float) -> np.ndarray:
-    return np.array([path.s_min, path.s_max, path.half_width, path.min_radius_factor,
-                     vehicle.a_max, vehicle.v_switch, vehicle.kappa_max, vehicle.kappa_dot_max,
-                     vehicle.yaw_rate_max, min_speed, dt, vehicle.half_length,
-                     vehicle.half_width, vehicle.no_slip_offset])
+def check_limits(path: ReferencePath, vehicle: Vehicle, min_speed: float, dt: float,
+                 start_boundary_slack: float = 0.0, arrival: Arrival | None = None
+                 ) -> np.ndarray:
+    box = NO_ARRIVAL if arrival is None else arrival.as_array()
+    return np.concatenate([[path.s_min, path.s_max, path.half_width, path.min_radius_factor,
+                            vehicle.a_max, vehicle.v_switch, vehicle.kappa_max,
+                            vehicle.kappa_dot_max, vehicle.yaw_rate_max, min_speed, dt,
+                            vehicle.half_length, vehicle.half_width, vehicle.no_slip_offset,
+                            start_boundary_slack], box])
 
 
 def check(buf: np.ndarray, path: ReferencePath, road: RoadBounds, limits: np.ndarray

@@ -25,6 +25,9 @@ class PlannerConfig:
     vehicle: Vehicle = field(default_factory=Vehicle)
     clearance_margin: float = 2.0       # m; gaps beyond it cost nothing
     min_speed_for_curvature: float = 0.5  # m/s; curvature limits are checked above it
+    # m; how far a margin-grown footprint may stand beyond the road edge where the start
+    # already does (checks.py); 0: never
+    start_boundary_slack: float = 0.0
     fallback_setting: str = "B800"
     brake_deceleration: float = 6.0     # m/s^2 of the last-resort braking trajectory
     verify_with_fcl: bool = True        # exact check of the selected trajectory

@@ -147,7 +147,8 @@ class Planner:
 
     def _limits(self, problem: PlanningProblem) -> np.ndarray:
         return checks.check_limits(problem.path, self.config.vehicle,
-                                   self.config.min_speed_for_curvature, self.config.dt)
+                                   self.config.min_speed_for_curvature, self.config.dt,
+                                   self.config.start_boundary_slack, problem.arrival)
 
     def _select(self, problem: PlanningProblem, ev: Evaluation, timer: dict, obs_table
                 ) -> tuple[int | None, dict | None]:

@@ -67,6 +67,55 @@ class Obstacles:
         return self
 
 
+UNBOUNDED = 1e9      # an Arrival bound that does not bind (finite, so it travels as msgpack)
+
+
+@dataclass(frozen=True)
+class Arrival:
+    """Where, when and how fast the run ends (its goal box on Gamma; times from this cycle's
+    start). A candidate's steps after the first one inside the box are not checked against
+    Gamma's grid, the road edges or the car's limits: the run is over there. Without it, a
+    goal just before the end of a map (RUS_Bicycle) could only be entered at a speed that
+    stops before the map ends, below the goal's velocity interval. Obstacles are still
+    screened over the whole horizon (conservative, and the exact check stays one call)."""
+
+    s_lo: float
+    s_hi: float
+    d_lo: float = -UNBOUNDED
+    d_hi: float = UNBOUNDED
+    t_lo: float = 0.0
+    t_hi: float = UNBOUNDED
+    v_lo: float = 0.0
+    v_hi: float = UNBOUNDED
+
+    FIELDS = ("s_lo", "s_hi", "d_lo", "d_hi", "t_lo", "t_hi", "v_lo", "v_hi")
+
+    def validate(self) -> "Arrival":
+        for name in self.FIELDS:
+            v = getattr(self, name)
+            if not np.isfinite(v):
+                raise ProblemError(f"arrival.{name} must be finite, got {v}")
+        for lo, hi in (("s_lo", "s_hi"), ("d_lo", "d_hi"), ("t_lo", "t_hi"), ("v_lo", "v_hi")):
+            if getattr(self, lo) > getattr(self, hi):
+                raise ProblemError(f"arrival.{lo} must be <= arrival.{hi}, got "
+                                   f"{getattr(self, lo)} > {getattr(self, hi)}")
+        return self
+
+    def as_array(self) -> np.ndarray:
+        return np.array([getattr(self, n) for n in self.FIELDS], float)
+
+    @classmethod
+    def from_array(cls, a) -> "Arrival":
+        a = np.asarray(a, float).reshape(-1)
+        if a.shape != (len(cls.FIELDS),):
+            raise ProblemError(f"arrival must have {len(cls.FIELDS)} values "
+                               f"({', '.join(cls.FIELDS)}), got {a.shape[0]}")
+        return cls(*(float(v) for v in a)).validate()
+
+
+NO_ARRIVAL = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])   # an empty box: never arrives
+
+
 @dataclass(frozen=True)
 class PlanningProblem:
     path: ReferencePath
@@ -80,6 +129,8 @@ class PlanningProblem:
     # the goal states this cycle samples from (CommonRoad runs: l2s.sim.envelope); the
     # paper's fixed domain by default
     domain: ActionDomain = PAPER_DOMAIN
+    # where the run ends (CommonRoad runs: the goal box); None: checked to the horizon
+    arrival: Arrival | None = None
 
     def validate(self, steps: int) -> "PlanningProblem":
         self.ego.validate()
@@ -89,6 +140,10 @@ class PlanningProblem:
         mps = self.max_proposal_speed
         if mps is not None and not (np.isfinite(mps) and mps >= 0):
             raise ProblemError(f"max_proposal_speed must be finite and >= 0, got {mps}")
+        if self.arrival is not None:
+            if not isinstance(self.arrival, Arrival):
+                raise ProblemError(f"arrival must be an Arrival, got {type(self.arrival).__name__}")
+            self.arrival.validate()
         if not isinstance(self.domain, ActionDomain):
             raise ProblemError(f"domain must be an ActionDomain, got {type(self.domain).__name__}")
         if self.road.d_left.shape != self.path.s.shape:

@@ -20,12 +20,16 @@ CommonRoad run samples, each cycle:
   centre (`l2s.planner.sampling.through`).
 Generated scenarios keep the paper's domain (their table is the paper's), and so do the
 settings that plan around the agent's proposal (`Episode.problem`).
+
+A CommonRoad cycle also carries its goal as an arrival box (`goal_arrival`): candidates are
+checked up to the step they enter the goal, where the run ends. Every setting gets it.
 """
 from __future__ import annotations
 
 import numpy as np
 
 from l2s.core.action import ACTION_HIGH, ACTION_LOW, ActionDomain
+from l2s.planner.problem import UNBOUNDED, Arrival
 
 SPEED_FACTOR = 1.25          # headroom above the fastest relevant speed
 
@@ -40,3 +44,16 @@ def scenario_domain(path, road, ego_s: float, ego_d: float, speeds: tuple[float,
     d_lo = min(max(right, float(ACTION_LOW[0])), 0.0, float(ego_d))
     v_hi = max(float(ACTION_HIGH[1]), SPEED_FACTOR * max(float(v) for v in speeds))
     return ActionDomain([d_lo, ACTION_LOW[1], ACTION_LOW[2]], [d_hi, v_hi, ACTION_HIGH[2]])
+
+
+def goal_arrival(goal, kind: str | None, velocity, t_now: float) -> Arrival:
+    """The goal box a CommonRoad cycle's candidates may end their checks in
+    (`l2s.planner.problem.Arrival`): the target's s/d box on Gamma, its time window from
+    `t_now` and the goal state's velocity interval. A time-only goal (kind "time") is met
+    anywhere once its window opens, so its box spans all of Gamma."""
+    t_lo, t_hi = goal.t_lo - t_now, goal.t_hi - t_now
+    v_lo, v_hi = (0.0, UNBOUNDED) if velocity is None else (float(velocity[0]), float(velocity[1]))
+    if kind == "time":
+        return Arrival(-UNBOUNDED, UNBOUNDED, -UNBOUNDED, UNBOUNDED, t_lo, t_hi, v_lo, v_hi)
+    return Arrival(float(goal.s_lo), float(goal.s_hi), float(goal.d_lo), float(goal.d_hi),
+                   t_lo, t_hi, v_lo, v_hi)

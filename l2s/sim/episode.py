@@ -41,7 +41,7 @@ from l2s.sim import observation as obsmod
 from l2s.sim.commonroad_verdict import CommonRoadJudge
 from l2s.sim.scenario import Scenario
 from l2s.sim import ks_model
-from l2s.sim.envelope import scenario_domain
+from l2s.sim.envelope import goal_arrival, scenario_domain
 from l2s.sim.tracking import AUTO, TRACKING_MODES, resolve_tracking, track_single_track
 
 D_NORM = 5.0
@@ -203,9 +203,14 @@ class Episode:
             domain = scenario_domain(self.path, self.road, self.frenet[0], self.frenet[3],
                                      (self.frenet[1], v_des, cruise),
                                      self.planner.config.vehicle.half_width)
+        arrival = None
+        if self.scenario.commonroad is not None:   # the run ends in the goal (envelope.py)
+            meta = self.scenario.meta
+            arrival = goal_arrival(self.goal, meta.get("goal_kind"), meta.get("goal_velocity"),
+                                   self.t)
         return PlanningProblem(path=self.path, road=self.road, ego=FrenetState(*self.frenet),
                                obstacles=obstacles, desired_speed=v_des,
-                               max_proposal_speed=max_proposal, domain=domain)
+                               max_proposal_speed=max_proposal, domain=domain, arrival=arrival)
 
     def desired_speed(self) -> float:
         """The scenario's desired speed; for a goal with a time window opening later

@@ -116,10 +116,13 @@ def planning_config(config: PlannerConfig) -> PlannerConfig:
     (about d'' / v^2 for its lateral move) and its rate grow without bound while the car
     covers under 0.15 m per step: every lateral correction fails the rate limit, so the
     planner could only stop (it did, in Flensburg's corner); the executor clips the steering
-    there and the deviation stays small."""
+    there and the deviation stays small. The margin may be eaten where the start already eats
+    it (`start_boundary_slack`, checks.py): recorded cars drive closer than 15 cm to a road
+    edge, and with the full margin four pool files failed at their first cycle."""
     return replace(config, vehicle=planning_vehicle(),
                    min_speed_for_curvature=max(config.min_speed_for_curvature,
-                                               CURVATURE_MIN_SPEED))
+                                               CURVATURE_MIN_SPEED),
+                   start_boundary_slack=TRACKING_MARGIN)
 
 
 def rear_axle(state: dict) -> tuple[float, float]:

@@ -29,7 +29,7 @@ from l2s.core.setting import SettingError, needs_goal, parse_setting
 from l2s.planner.config import PlannerConfig
 from l2s.planner.footprint import footprint_trajectory
 from l2s.planner.planner import Planner, view_steps
-from l2s.planner.problem import FrenetState, Obstacles, PlanningProblem
+from l2s.planner.problem import Arrival, FrenetState, Obstacles, PlanningProblem
 
 GOAL_TIMEOUT = 1.5          # s; L2S_GOAL_TIMEOUT overrides
 GOAL_PATIENCE = 20.0        # s; L2S_GOAL_PATIENCE: the wait while a world model stays alive
@@ -258,7 +258,9 @@ class PlannerService:
                 max_proposal_speed=(None if msg.get("max_proposal_speed") is None
                                     else float(msg["max_proposal_speed"])),
                 domain=(PAPER_DOMAIN if msg.get("action_domain") is None
-                        else ActionDomain.from_array(msg["action_domain"])))
+                        else ActionDomain.from_array(msg["action_domain"])),
+                arrival=(None if msg.get("arrival") is None
+                         else Arrival.from_array(msg["arrival"])))
             # one generator per run (the `random` setting): seeded by the scene, else the id
             rng = self.rngs.get(run_id)
             if rng is None:
