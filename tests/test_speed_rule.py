@@ -56,3 +56,16 @@ def test_a_closing_window_raises_the_speed_to_make_it_in_time():
     signed = SpeedRule(cruise=14.0, limits=((0.0, 800.0, 16.0),))
     assert signed.desired(300.0, 40.0, far) == pytest.approx(16.0)  # a sign is a sign
     assert GOAL.t_hi == 30.0 and rule.desired(0.0, 0.0, GOAL) == pytest.approx(14.0)
+
+
+def test_a_window_that_opens_later_may_be_met_faster_than_the_cruise_speed():
+    """USA_US101-27_1: 104 m to the goal's middle in 7.5 s needs 13.9 m/s; behind its leader
+    it still had 34 m to go at 6 s, 22.7 m/s: above the 14 m/s cruise speed, but at most
+    1.5 x cruise and never above a signed limit."""
+    goal = Goal(s_lo=131.6, s_hi=133.8, d_lo=-1.0, d_hi=0.75, t_lo=7.0, t_hi=8.0)
+    rule = SpeedRule(cruise=14.0)
+    assert rule.desired(28.6, 0.0, goal, 13.9) == pytest.approx(104.1 / 7.5)
+    assert rule.desired(112.7, 6.0, goal, 14.8) == pytest.approx(20.0 / 1.5)
+    assert rule.desired(98.7, 6.0, goal, 14.8) == pytest.approx(DEADLINE_FACTOR * 14.0)
+    signed = SpeedRule(cruise=14.0, limits=((0.0, 500.0, 18.0),))
+    assert signed.desired(98.7, 6.0, goal, 14.8) == pytest.approx(18.0)

@@ -2,14 +2,16 @@
 
 A CommonRoad goal states where and when to be, and sometimes how fast: its velocity interval
 is a condition *at the goal*, not a cruise speed. So the planner's desired speed each cycle is
-the lowest of
+the lowest of (except where a bullet says it replaces one)
 - the cruise speed: the speed limit of the file's MAX_SPEED signs where Gamma runs on a
   signed lanelet, else the larger of the ego's start speed (the recorded traffic around it
   drove that fast and does not react) and DEFAULT_CRUISE; a lower limit ahead is met by a
   gentle braking (LIMIT_DECEL) that reaches it where its lanelet begins;
 - the arrival speed (goal windows that open later): the speed that reaches the goal region's
-  middle at the window's middle; once in the region before the window opens, the current
-  speed (no reason to overtake), capped so as not to leave the region before it closes;
+  middle at the window's middle, bounded like the deadline speed below (it replaces the
+  cruise speed there: a recorded car that was faster than the cruise speed is followed);
+  once in the region before the window opens, the current speed (no reason to overtake),
+  capped so as not to leave the region before it closes;
 - the deadline speed (goal windows already open): where the cruise speed would enter the
   goal region after its window closes, the speed that enters it DEADLINE_SLACK_S before
   that (re-planned every cycle, so a slow start is made up later), at most DEADLINE_FACTOR
@@ -71,6 +73,17 @@ class SpeedRule:
         limit = self.signed_limit(s)
         return float(min(need, cap, np.inf if limit is None else limit))
 
+    def arrival_speed(self, s: float, t: float, goal) -> float:
+        """The speed that reaches the goal region's middle at its window's middle (a window
+        that opens later), at most DEADLINE_FACTOR times the cruise speed and never above a
+        signed limit: the cruise speed alone left USA_US101-27_1 (104 m in 7-8 s, cruise
+        14 m/s, a leader in between) 8 m short when the window closed."""
+        dt_left = max(0.5 * (goal.t_lo + goal.t_hi) - t, 0.5)
+        need = max((0.5 * (goal.s_lo + goal.s_hi) - s) / dt_left, 0.0)
+        limit = self.signed_limit(s)
+        return float(min(need, DEADLINE_FACTOR * self.cruise_at(s),
+                         np.inf if limit is None else limit))
+
     def target_speed(self, s: float) -> float | None:
         """The speed to enter the goal region with (None without a velocity interval)."""
         if self.goal_velocity is None:
@@ -88,8 +101,7 @@ class SpeedRule:
             # in the region before its window: keep the speed, but do not leave it early
             v = min(v, v_now, max((goal.s_hi - 1.0 - s) / max(goal.t_hi - t, 0.5), 0.0))
         elif goal.t_lo > t:
-            dt_left = max(0.5 * (goal.t_lo + goal.t_hi) - t, 0.5)
-            v = min(v, max((0.5 * (goal.s_lo + goal.s_hi) - s) / dt_left, 0.0))
+            v = self.arrival_speed(s, t, goal)
         v_goal = self.target_speed(s)
         if v_goal is not None:
             lo, hi = self.goal_velocity
