@@ -211,11 +211,12 @@ def _classes(problem, goals, planner=None):
     return ev.classes
 
 
-def test_a_candidate_is_checked_up_to_its_arrival_and_not_after():
+def test_a_candidates_road_checks_end_at_its_arrival_its_limits_do_not():
     """At 10 m/s, 20 m before Gamma's end, a 3 s keep-speed candidate leaves the grid
     (invalid). With the goal box ahead of the end it arrives first and is feasible; a box it
-    enters too slowly, too early or not at all does not help."""
-    from l2s.core.outcomes import FEASIBLE, INVALID
+    enters too slowly, too early or not at all does not help. A candidate that swerves
+    after arriving still breaks the car's limits."""
+    from l2s.core.outcomes import FEASIBLE, INVALID, KINEMATIC
     from l2s.planner.problem import Arrival
 
     path, road = _straight(100.0)
@@ -231,6 +232,24 @@ def test_a_candidate_is_checked_up_to_its_arrival_and_not_after():
         problem = PlanningProblem(path=path, road=road, ego=ego, desired_speed=10.0,
                                   arrival=arrival)
         assert _classes(problem, keep)[0] == expected, arrival
+    early = Arrival(ego.s, ego.s + 5.0, -5.0, 5.0, 0.0, 5.0, 0.0, 15.0)   # at once
+    problem = PlanningProblem(path=path, road=road, ego=ego, desired_speed=10.0, arrival=early)
+    assert list(_classes(problem, [[0.0, 10.0, 1.5], [3.0, 10.0, 0.3]])) == [FEASIBLE,
+                                                                          KINEMATIC]
+
+
+def test_the_arrival_box_lies_inside_the_goal_and_a_time_only_goal_has_none():
+    from l2s.sim.envelope import ARRIVAL_MARGIN_S, goal_arrival
+    from l2s.sim.scenario import Goal
+
+    goal = Goal(s_lo=40.0, s_hi=50.0, d_lo=-1.5, d_hi=1.5, t_lo=2.0, t_hi=3.1)
+    a = goal_arrival(goal, "Rectangle", (5.0, 15.0), 1.0)
+    assert (a.s_lo, a.s_hi) == (40.0 + ARRIVAL_MARGIN_S, 50.0 - ARRIVAL_MARGIN_S)
+    assert (a.t_lo, a.t_hi) == pytest.approx((1.0, 2.1))
+    assert goal.d_lo < a.d_lo < a.d_hi < goal.d_hi and 5.0 < a.v_lo < a.v_hi < 15.0
+    short = goal_arrival(Goal(40.0, 41.0, -1.0, 1.0, 0.0, 1.0), "Rectangle", None, 0.0)
+    assert (short.s_lo, short.s_hi) == (40.25, 40.75)       # at most a quarter each side
+    assert goal_arrival(goal, "time", None, 0.0) is None
 
 
 @pytest.mark.parametrize("values, match", [
@@ -284,3 +303,4 @@ def test_a_goal_at_the_end_of_the_map_is_entered_at_its_velocity(tmp_path, monke
     monkeypatch.setattr(episode_module, "goal_arrival", lambda *a: None)
     ep = run_episode(sc, EpisodeConfig("B800"), Planner())
     assert ep.outcome != "success"
+

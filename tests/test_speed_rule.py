@@ -69,3 +69,11 @@ def test_a_window_that_opens_later_may_be_met_faster_than_the_cruise_speed():
     assert rule.desired(98.7, 6.0, goal, 14.8) == pytest.approx(DEADLINE_FACTOR * 14.0)
     signed = SpeedRule(cruise=14.0, limits=((0.0, 500.0, 18.0),))
     assert signed.desired(98.7, 6.0, goal, 14.8) == pytest.approx(18.0)
+
+
+def test_a_time_only_goal_is_not_raced_to():
+    """A time-only goal's region is only the end of the survival route: its arrival speed
+    stays below the cruise speed (DEU_A9-1_2 left the road at 25 m/s racing there)."""
+    goal = Goal(s_lo=200.0, s_hi=220.0, d_lo=-2.0, d_hi=2.0, t_lo=4.0, t_hi=4.0)
+    assert SpeedRule(cruise=20.0, positioned=False).desired(28.6, 0.0, goal, 20.0) == 20.0
+    assert SpeedRule(cruise=20.0).desired(28.6, 0.0, goal, 20.0) == pytest.approx(30.0)

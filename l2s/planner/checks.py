@@ -23,8 +23,12 @@ failing check in that order, so each candidate gets exactly one class.
   the car's own footprint stays on the road;
 - obstacle: collision.py.
 
-With an arrival box (`problem.Arrival`, CommonRoad runs: the goal), a candidate is checked up
-to and including its first step inside the box and not after: the run ends there.
+With an arrival box (`problem.Arrival`, CommonRoad runs: a positioned goal), a candidate's
+steps after its first one inside the box are not checked against Gamma's grid and the road
+edges (the run ends there; the map may end just after the goal). The car's limits are still
+checked to the horizon: the KS car's preview steering follows the whole plan, and a plan
+that swerves after its arrival pulled it off the road before it (DEU_A9-1_2, where a
+time-only goal made the box all of Gamma).
 """
 from __future__ import annotations
 
@@ -64,17 +68,18 @@ def _check(buf, road, s0, inv_ds, lim, flags):
         mv_prev = False
         mv0 = False
         slack = 0.0
+        arrived = False
         for j in range(buf.shape[2]):
             s, d, omkd, kap = buf[S, i, j], buf[D, i, j], buf[OMKD, i, j], buf[KAPPA, i, j]
-            if j > 0:
+            if j > 0 and not arrived:
                 tp = (j - 1) * dt        # the previous step arrived: the run ends there
                 sp, dp, vp = buf[S, i, j - 1], buf[D, i, j - 1], buf[V, i, j - 1]
-                if (sp >= a_slo and sp <= a_shi and dp >= a_dlo and dp <= a_dhi
-                        and tp >= a_tlo - _TOL and tp <= a_thi + _TOL
-                        and vp >= a_vlo and vp <= a_vhi):
-                    break
-            if not (s >= s_min and s <= s_max and abs(d) <= dom_hw and omkd >= min_rf
-                    and np.isfinite(kap) and np.isfinite(buf[COS, i, j])):
+                arrived = (sp >= a_slo and sp <= a_shi and dp >= a_dlo and dp <= a_dhi
+                           and tp >= a_tlo - _TOL and tp <= a_thi + _TOL
+                           and vp >= a_vlo and vp <= a_vhi)
+            if not arrived and not (s >= s_min and s <= s_max and abs(d) <= dom_hw
+                                    and omkd >= min_rf and np.isfinite(kap)
+                                    and np.isfinite(buf[COS, i, j])):
                 invalid = True
             v, alon, alat = buf[V, i, j], buf[ALON, i, j], buf[ALAT, i, j]
             drive = a_max if v <= v_switch else a_max * v_switch / v
@@ -95,6 +100,8 @@ def _check(buf, road, s0, inv_ds, lim, flags):
                     kin = True
             k_prev = kap
             mv_prev = mv
+            if arrived:
+                continue
             # road boundary: the four footprint corners in curvilinear coordinates
             kr, cr, sr = buf[KREF, i, j], buf[CREL, i, j], buf[SREL, i, j]
             a2, l2 = hw * sr, hw * cr

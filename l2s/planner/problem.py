@@ -74,10 +74,10 @@ UNBOUNDED = 1e9      # an Arrival bound that does not bind (finite, so it travel
 class Arrival:
     """Where, when and how fast the run ends (its goal box on Gamma; times from this cycle's
     start). A candidate's steps after the first one inside the box are not checked against
-    Gamma's grid, the road edges or the car's limits: the run is over there. Without it, a
-    goal just before the end of a map (RUS_Bicycle) could only be entered at a speed that
-    stops before the map ends, below the goal's velocity interval. Obstacles are still
-    screened over the whole horizon (conservative, and the exact check stays one call)."""
+    Gamma's grid or the road edges: the run is over there. Without it, a goal just before
+    the end of a map (RUS_Bicycle) could only be entered at a speed that stops before the
+    map ends, below the goal's velocity interval. The car's limits and the obstacles are
+    still checked over the whole horizon (checks.py says why)."""
 
     s_lo: float
     s_hi: float

@@ -21,8 +21,9 @@ CommonRoad run samples, each cycle:
 Generated scenarios keep the paper's domain (their table is the paper's), and so do the
 settings that plan around the agent's proposal (`Episode.problem`).
 
-A CommonRoad cycle also carries its goal as an arrival box (`goal_arrival`): candidates are
-checked up to the step they enter the goal, where the run ends. Every setting gets it.
+A CommonRoad cycle with a positioned goal also carries it as an arrival box
+(`goal_arrival`): candidates are checked against the road up to the step they enter the
+goal, where the run ends (the car's limits still to the horizon). Every setting gets it.
 """
 from __future__ import annotations
 
@@ -32,6 +33,11 @@ from l2s.core.action import ACTION_HIGH, ACTION_LOW, ActionDomain
 from l2s.planner.problem import UNBOUNDED, Arrival
 
 SPEED_FACTOR = 1.25          # headroom above the fastest relevant speed
+# an arrival counts this far inside the goal box: the KS car lags its plan by centimetres,
+# and a plan arriving at the box's far end left CHN_Sha-15_3 past its goal lanelet
+ARRIVAL_MARGIN_S = 1.0       # m
+ARRIVAL_MARGIN_D = 0.2       # m
+ARRIVAL_MARGIN_V = 0.5       # m/s
 
 
 def scenario_domain(path, road, ego_s: float, ego_d: float, speeds: tuple[float, ...],
@@ -46,14 +52,23 @@ def scenario_domain(path, road, ego_s: float, ego_d: float, speeds: tuple[float,
     return ActionDomain([d_lo, ACTION_LOW[1], ACTION_LOW[2]], [d_hi, v_hi, ACTION_HIGH[2]])
 
 
-def goal_arrival(goal, kind: str | None, velocity, t_now: float) -> Arrival:
-    """The goal box a CommonRoad cycle's candidates may end their checks in
+def goal_arrival(goal, kind: str | None, velocity, t_now: float) -> Arrival | None:
+    """The goal box a CommonRoad cycle's candidates may end their road checks in
     (`l2s.planner.problem.Arrival`): the target's s/d box on Gamma, its time window from
-    `t_now` and the goal state's velocity interval. A time-only goal (kind "time") is met
-    anywhere once its window opens, so its box spans all of Gamma."""
+    `t_now` and the goal state's velocity interval. None for a time-only goal (kind
+    "time"): it is met anywhere once its window opens, so the box would be all of Gamma,
+    and a plan unchecked beyond the window pulled DEU_A9-1_2 off the road before it."""
+    if kind == "time":
+        return None
     t_lo, t_hi = goal.t_lo - t_now, goal.t_hi - t_now
     v_lo, v_hi = (0.0, UNBOUNDED) if velocity is None else (float(velocity[0]), float(velocity[1]))
-    if kind == "time":
-        return Arrival(-UNBOUNDED, UNBOUNDED, -UNBOUNDED, UNBOUNDED, t_lo, t_hi, v_lo, v_hi)
-    return Arrival(float(goal.s_lo), float(goal.s_hi), float(goal.d_lo), float(goal.d_hi),
-                   t_lo, t_hi, v_lo, v_hi)
+    s_lo, s_hi = _shrunk(goal.s_lo, goal.s_hi, ARRIVAL_MARGIN_S)
+    d_lo, d_hi = _shrunk(goal.d_lo, goal.d_hi, ARRIVAL_MARGIN_D)
+    v_lo, v_hi = _shrunk(v_lo, v_hi, ARRIVAL_MARGIN_V)
+    return Arrival(s_lo, s_hi, d_lo, d_hi, t_lo, t_hi, v_lo, v_hi)
+
+
+def _shrunk(lo: float, hi: float, margin: float) -> tuple[float, float]:
+    """[lo, hi] less `margin` at each end, at most a quarter of its width each."""
+    m = min(margin, 0.25 * (hi - lo))
+    return float(lo + m), float(hi - m)

@@ -46,6 +46,9 @@ class SpeedRule:
     cruise: float
     limits: tuple[tuple[float, float, float], ...] = ()
     goal_velocity: tuple[float, float] | None = None
+    # False for a time-only goal (be safe until its window; its region is only the end of
+    # the survival route l2s drives towards), whose arrival speed stays below the cruise
+    positioned: bool = True
 
     def cruise_at(self, s: float) -> float:
         """The signed limit at s (else the cruise speed), and no faster than a braking at
@@ -77,9 +80,13 @@ class SpeedRule:
         """The speed that reaches the goal region's middle at its window's middle (a window
         that opens later), at most DEADLINE_FACTOR times the cruise speed and never above a
         signed limit: the cruise speed alone left USA_US101-27_1 (104 m in 7-8 s, cruise
-        14 m/s, a leader in between) 8 m short when the window closed."""
+        14 m/s, a leader in between) 8 m short when the window closed. A time-only goal's
+        stays below the cruise speed (racing to the end of the survival route at 25 m/s
+        took DEU_A9-1_2 off the road)."""
         dt_left = max(0.5 * (goal.t_lo + goal.t_hi) - t, 0.5)
         need = max((0.5 * (goal.s_lo + goal.s_hi) - s) / dt_left, 0.0)
+        if not self.positioned:
+            return float(min(need, self.cruise_at(s)))
         limit = self.signed_limit(s)
         return float(min(need, DEADLINE_FACTOR * self.cruise_at(s),
                          np.inf if limit is None else limit))
