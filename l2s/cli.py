@@ -81,6 +81,8 @@ def cmd_bench(args) -> int:
         return 0
     if args.what == "peers":
         return bench_peers(args)
+    if args.what == "learning":
+        return bench_learning(args)
     if args.what == "upload":
         from l2s.tools import bench_upload
 
@@ -119,6 +121,25 @@ def bench_peers(args) -> int:
         raise CliError(f"--peer {args.peer}: {exc}") from None
     print(bench.format_table(res["table"]))
     print(json.dumps(res["ratios"]))
+    return 0
+
+
+def bench_learning(args) -> int:
+    """`l2s bench learning`: per-cycle compute, success, cost and clearance of the learned
+    and the uniform settings on the same CommonRoad files."""
+    from l2s.tools import bench_learning as bench
+
+    if not args.scenario:
+        raise CliError("--scenario is required for bench learning: a CommonRoad FILE.xml or "
+                       "a folder of them")
+    if args.limit is not None:
+        _at_least("--limit", args.limit, 1)
+    try:
+        res = bench.main(args.scenario, args.json, args.settings, args.limit,
+                         args.planning_problem, args.replan_steps, args.checkpoint)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    print(bench.format_table(res["learning"]))
     return 0
 
 
@@ -412,7 +433,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     b = sub.add_parser("bench", help="benchmarks with JSON output")
     b.add_argument("what", choices=["planner", "env", "stack", "world-model", "peers", "soak",
-                                    "upload"])
+                                    "upload", "learning"])
     b.add_argument("--json", help="write the full result here")
     b.add_argument("--reps", type=int, default=200, help="planner: repetitions per setting")
     b.add_argument("--warmup", type=int, default=20)
@@ -425,11 +446,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="upload: static obstacles added to the crowded document")
     b.add_argument("--checkpoint", default=DEFAULT_CHECKPOINT)
     b.add_argument("--device", default=None, help="world-model: cpu or cuda")
-    b.add_argument("--scenario", help="peers: a CommonRoad FILE.xml or a folder of them")
-    b.add_argument("--settings", default="B800,RL2,RLA", help="peers: l2s settings")
+    b.add_argument("--scenario", help="peers, learning: a CommonRoad FILE.xml or a folder of "
+                   "them")
+    b.add_argument("--settings", default=None, help="peers: l2s settings (default B800,RL2,"
+                   "RLA); learning: default B800,B125,RL,RL2,RLA")
     b.add_argument("--peer", default="reactive", help="peers: the peer planner "
                    "(reactive: commonroad-reactive-planner; needs pip install -e '.[peers]')")
-    b.add_argument("--limit", type=int, default=None, help="peers: the first N files by name")
+    b.add_argument("--limit", type=int, default=None,
+                   help="peers, learning: the first N files by name")
     b.add_argument("--planning-problem", type=int, default=None, dest="planning_problem",
                    help="peers: CommonRoad planning problem id (default: each file's first)")
     b.add_argument("--replan-steps", type=int, default=1, dest="replan_steps",

@@ -103,3 +103,41 @@ def test_scenario_is_required_and_checked(tmp_path, capsys):
     assert "no CommonRoad .xml file" in capsys.readouterr().err
     assert main(["bench", "peers", "--scenario", str(tmp_path / "none.xml")]) == 2
     assert "--scenario: no file" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------- l2s bench learning
+def test_bench_learning_reports_compute_success_cost_and_clearance(short_file, tmp_path):
+    """B800, B125 and RL on the shortest pool file, every 2nd step re-planned: the learned
+    setting's compute includes the world model's inference, each line carries the strict
+    metric, the candidates, the chosen cost and the clearance, and a rerun resumes."""
+    out = tmp_path / "learning.json"
+    argv = ["bench", "learning", "--scenario", short_file, "--settings", "B800,B125,RL",
+            "--replan-steps", "2", "--json", str(out)]
+    assert main(argv) == 0
+    res = json.loads(out.read_text())
+    lines = {t["setting"]: t for t in res["learning"]}
+    assert list(lines) == ["B800", "B125", "RL"] and res["ratios"] == {}
+    assert {r["planner"] for r in res["rows"]} == {"l2s B800", "l2s B125", "l2s RL"}
+    for name, t in lines.items():
+        assert t["driven"] == 1 and t["cycles"] >= 1
+        assert t["planner_ms"]["median"] > 0.0
+        assert t["chosen_cost_mean"] is not None and t["clearance_m_mean"] > 0.0
+        assert t["success_no_fallback"] <= t["success"] <= 1
+    assert lines["B800"]["compute_over_B800"] == 1.0
+    assert lines["B800"]["candidates_per_cycle_mean"] >= 800.0
+    assert lines["B125"]["inference_ms"] is None
+    rl = lines["RL"]
+    assert rl["inference_ms"]["median"] > 0.0
+    assert rl["compute_ms"]["median"] > rl["planner_ms"]["median"]
+    assert rl["candidates_per_cycle_mean"] >= 1.0
+    before = out.read_text()
+    assert main(argv) == 0                                      # resumed: same rows, same table
+    again = json.loads(out.read_text())
+    assert again["learning"] == res["learning"] and len(before) > 0
+
+
+def test_bench_learning_needs_a_scenario_and_good_settings(capsys):
+    assert main(["bench", "learning"]) != 0
+    assert "--scenario is required for bench learning" in capsys.readouterr().err
+    assert main(["bench", "learning", "--scenario", "x.txt"]) != 0
+    assert "--scenario" in capsys.readouterr().err

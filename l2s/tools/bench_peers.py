@@ -128,6 +128,12 @@ def l2s_row(path: str, setting: str, replan_steps: int, planning_problem, propos
     row["file"] = name
     if proposer is not None:
         row["inference_ms"] = [round(t, 4) for t in proposer.ms]
+    # what each cycle chose: its analytic cost and its exact clearance to the obstacles
+    row["chosen_cost"] = [round(float(c["chosen_cost"]["total"]), 4) for c in ep.cycles]
+    row["clearance_m"] = [round(float(c["min_obstacle_distance"]), 4) for c in ep.cycles
+                          if c.get("min_obstacle_distance") is not None]
+    row["candidates_per_cycle"] = [int(c["candidates"]) + int(c.get("fallback_candidates", 0))
+                                   for c in ep.cycles]
     return row
 
 
@@ -185,6 +191,10 @@ def summarize(planner: str, rows: list[dict]) -> dict:
         both = [a + b for r in driven
                 for a, b in zip(r.get("runtime_ms", []), r.get("inference_ms", []))]
         out["cycle_with_inference_ms"] = _stats(both)
+    for field in ("chosen_cost", "clearance_m", "candidates_per_cycle"):
+        values = [v for r in driven for v in r.get(field, [])]
+        if values:
+            out[field] = _stats(values)
     setup = [r["setup_ms"] for r in driven if r.get("setup_ms") is not None]
     if setup:
         out["setup_ms"] = _stats(setup)
@@ -239,15 +249,19 @@ def format_table(table: list[dict]) -> str:
 
 
 # ------------------------------------------------------------------------------ run
-def run(files: list[str], settings: list[str], peer_name: str = "reactive",
+def run(files: list[str], settings: list[str], peer_name: str | None = "reactive",
         json_path: str | None = None, planning_problem: int | None = None,
         replan_steps: int = 1, checkpoint: str | None = None, progress=None) -> dict:
-    """Every file: each l2s setting, then the peer. Resumable through `<json>.rows.jsonl`."""
+    """Every file: each l2s setting, then the peer (None: l2s alone, `l2s bench learning`).
+    Resumable through `<json>.rows.jsonl`."""
     from l2s.core.setting import needs_goal
     from l2s.sim.episode import EpisodeConfig
-    from l2s.tools.peers import load_peer
 
-    peer = load_peer(peer_name)           # first: a missing extra fails before any work
+    peer = None
+    if peer_name is not None:
+        from l2s.tools.peers import load_peer
+
+        peer = load_peer(peer_name)       # first: a missing extra fails before any work
     say = progress or (lambda msg: None)
     proposers = {}
     for setting in settings:
@@ -260,7 +274,7 @@ def run(files: list[str], settings: list[str], peer_name: str = "reactive",
     from l2s.planner.buffers import set_planner_threads
 
     threads = set_planner_threads()       # after torch is loaded (see l2s.cli.planner_threads)
-    peer_version = peer.version()
+    peer_version = peer.version() if peer is not None else None
     config_dicts = {s: EpisodeConfig(setting=s, replan_steps=replan_steps).validate()
                     for s in settings}
     jsonl = f"{json_path}.rows.jsonl" if json_path else None
@@ -274,7 +288,9 @@ def run(files: list[str], settings: list[str], peer_name: str = "reactive",
     try:
         for i, path in enumerate(files, 1):
             name, digest = os.path.basename(path), _digest(path)
-            jobs = [(f"l2s {s}", s) for s in settings] + [(peer_name, None)]
+            jobs = [(f"l2s {s}", s) for s in settings]
+            if peer is not None:
+                jobs.append((peer_name, None))
             for label, setting in jobs:
                 if setting is not None:
                     prop = proposers.get(setting)
@@ -309,12 +325,12 @@ def run(files: list[str], settings: list[str], peer_name: str = "reactive",
     finally:
         if out:
             out.close()
-    labels = [f"l2s {s}" for s in settings] + [peer_name]
+    labels = [f"l2s {s}" for s in settings] + ([peer_name] if peer is not None else [])
     table = [summarize(label, [r for r in rows if r["planner"] == label]) for label in labels]
     peer_config = next((r["config"] for r in rows if r["planner"] == peer_name
                         and "config" in r), None)
     result = {
-        "table": table, "ratios": ratios(table, peer_name),
+        "table": table, "ratios": ratios(table, peer_name) if peer is not None else {},
         "files": [os.path.basename(f) for f in files],
         "rows": [brief(r) for r in rows],
         "run": {"settings": settings, "peer": peer_name, "peer_version": peer_version,
@@ -336,7 +352,7 @@ def run(files: list[str], settings: list[str], peer_name: str = "reactive",
 
 def main(spec: str, json_path: str | None, settings: str, peer: str, limit: int | None,
          planning_problem: int | None, replan_steps: int, checkpoint: str | None) -> dict:
-    names = parse_settings(settings)
+    names = parse_settings(settings or ",".join(DEFAULT_SETTINGS))
     files = scenario_files(spec, limit)
     if not 1 <= replan_steps <= 10:
         raise ValueError(f"--replan-steps must be in [1, 10], got {replan_steps}")
