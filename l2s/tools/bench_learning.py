@@ -73,7 +73,8 @@ def main(spec: str, json_path: str | None, settings: str | None, limit: int | No
 
     from l2s.core.results import write_json
 
-    names = bench_peers.parse_settings(settings or ",".join(DEFAULT_SETTINGS))
+    names = bench_peers.parse_settings(",".join(DEFAULT_SETTINGS) if settings is None
+                                       else settings)
     files = bench_peers.scenario_files(spec, limit)
     if not 1 <= replan_steps <= 10:
         raise ValueError(f"--replan-steps must be in [1, 10], got {replan_steps}")

@@ -352,7 +352,7 @@ def run(files: list[str], settings: list[str], peer_name: str | None = "reactive
 
 def main(spec: str, json_path: str | None, settings: str, peer: str, limit: int | None,
          planning_problem: int | None, replan_steps: int, checkpoint: str | None) -> dict:
-    names = parse_settings(settings or ",".join(DEFAULT_SETTINGS))
+    names = parse_settings(",".join(DEFAULT_SETTINGS) if settings is None else settings)
     files = scenario_files(spec, limit)
     if not 1 <= replan_steps <= 10:
         raise ValueError(f"--replan-steps must be in [1, 10], got {replan_steps}")
