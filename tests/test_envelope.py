@@ -185,12 +185,16 @@ def test_generated_scenarios_keep_the_paper_domain():
 
 def test_on_commonroad_files_uniform_settings_get_the_scene_domain_rl_settings_the_papers(
         tmp_path):
-    """The shipped agent and its fallback stay in the domain it was trained in (issue 12's
-    training on real scenes is what moves them)."""
+    """The shipped agent and its first fallback stay in the domain it was trained in (issue
+    12's training on real scenes is what moves them); the scene's domain is their second."""
     sc = _straight_file(tmp_path, 30.0, (150.0, 190.0), 80)
     assert Episode(sc, EpisodeConfig("B800")).problem().domain.high[1] == pytest.approx(37.5)
+    scene = Episode(sc, EpisodeConfig("B800")).problem().domain
+    assert Episode(sc, EpisodeConfig("B800")).problem().fallback_domain is None
     for setting in ("RL", "RL2", "RLA"):
-        assert Episode(sc, EpisodeConfig(setting)).problem().domain == PAPER_DOMAIN
+        problem = Episode(sc, EpisodeConfig(setting)).problem()
+        assert problem.domain == PAPER_DOMAIN
+        assert problem.fallback_domain == scene          # their second fallback
 
 
 # ------------------------------------------------------------------ where a run ends
@@ -304,3 +308,27 @@ def test_a_goal_at_the_end_of_the_map_is_entered_at_its_velocity(tmp_path, monke
     ep = run_episode(sc, EpisodeConfig("B800"), Planner())
     assert ep.outcome != "success"
 
+
+
+def test_the_fallback_tries_the_second_domain_only_where_the_first_has_nothing():
+    """A 30 m/s highway start: the paper's domain (speeds to 15 m/s) has no feasible
+    candidate, so RL's proposal and the first fallback fail; the scene's domain, tried
+    second, has one (1600 fallback candidates). Where the first fallback succeeds the
+    second is never evaluated."""
+    from l2s.planner.scenes import BENCH_GOAL
+
+    path, road = _straight(400.0)
+    ego = FrenetState(s=20.0, s_dot=30.0)
+    scene = scenario_domain(path, road, ego.s, ego.d, (30.0, 30.0, 30.0), 0.9)
+    fast = PlanningProblem(path=path, road=road, ego=ego, desired_speed=30.0,
+                           fallback_domain=scene)
+    res = Planner().plan(fast, "RL", list(BENCH_GOAL))
+    assert res.stats.fallback == "uniform" and res.stats.fallback_candidates == 1600
+    assert res.stats.chosen_goal[1] > 25.0
+    alone = Planner().plan(PlanningProblem(path=path, road=road, ego=ego, desired_speed=30.0),
+                           "RL", list(BENCH_GOAL))
+    assert alone.stats.fallback == "brake"
+    slow = PlanningProblem(path=path, road=road, ego=FrenetState(s=20.0, s_dot=10.0),
+                           desired_speed=10.0, fallback_domain=scene)
+    res = Planner().plan(slow, "RL", [4.9, 0.0, 0.3])          # a proposal that fails
+    assert res.stats.fallback == "uniform" and res.stats.fallback_candidates == 800

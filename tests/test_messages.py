@@ -67,7 +67,8 @@ CASES["start"].append({**CASES["start"][0], "keep_candidates": True})
 # a CommonRoad cycle's own action domain (l2s.sim.envelope)
 CASES["observation"].append({**CASES["observation"][0], "max_proposal_speed": 6.0,
                              "action_domain": [[-0.4, 0.0, 0.3], [2.6, 37.5, 3.0]],
-                             "arrival": [40.0, 50.0, -1.5, 1.5, 2.0, 3.1, 5.0, 15.0]})
+                             "arrival": [40.0, 50.0, -1.5, 1.5, 2.0, 3.1, 5.0, 15.0],
+                             "fallback_domain": [[-0.4, 0.0, 0.3], [2.6, 37.5, 1.5]]})
 BUILT = [(name, i) for name, forms in CASES.items() for i in range(len(forms))]
 
 
@@ -158,6 +159,8 @@ def test_the_world_models_reader_accepts_the_builders_observation():
      "observation.action_domain has shape"),
     (messages.read_observation, "observation", {"arrival": np.zeros(7)},
      "observation.arrival has shape"),
+    (messages.read_observation, "observation", {"fallback_domain": np.zeros(3)},
+     "observation.fallback_domain has shape"),
     (messages.read_goal, "goal", {"goal": np.zeros(2)}, "goal.goal has shape"),
     (messages.read_goal, "goal", {"planner": None}, "goal.planner"),
     (messages.read_plan, "plan", {"ok": 1}, "plan.ok"),

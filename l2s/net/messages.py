@@ -168,12 +168,12 @@ def observation(*, run_id: str, cycle: int, t: float, setting: str, simulator: s
                 planner: str, reward: float, ego_frenet, desired_speed: float,
                 poses: np.ndarray, dims: np.ndarray, obs: Mapping[str, np.ndarray],
                 sent_at: float, max_proposal_speed: float | None = None,
-                action_domain=None, arrival=None) -> bytes:
+                action_domain=None, arrival=None, fallback_domain=None) -> bytes:
     """simulator -> planner, world model, every cycle: the planning problem (ego_frenet
     (s, s_dot, s_ddot, d, d_dot, d_ddot), obstacle predictions, the scenario's bound on an
     RL proposal's speed where it has one, the cycle's action domain (2, 3) where it is not
-    the paper's, the goal's arrival box (8,) where the run has one) and the features
-    `obs`."""
+    the paper's, the goal's arrival box (8,) where the run has one, a second domain (2, 3)
+    for the uniform fallback where the run has one) and the features `obs`."""
     return wire.encode("observation", _optional({
         "run_id": str(run_id), "cycle": int(cycle), "t": float(t), "setting": str(setting),
         "simulator": str(simulator), "planner": str(planner), "is_first": int(cycle) == 0,
@@ -183,7 +183,8 @@ def observation(*, run_id: str, cycle: int, t: float, setting: str, simulator: s
         "obs": dict(obs), "sent_at": float(sent_at),
     }, max_proposal_speed=None if max_proposal_speed is None else float(max_proposal_speed),
         action_domain=None if action_domain is None else np.asarray(action_domain, float),
-        arrival=None if arrival is None else np.asarray(arrival, float)))
+        arrival=None if arrival is None else np.asarray(arrival, float),
+        fallback_domain=None if fallback_domain is None else np.asarray(fallback_domain, float)))
 
 
 @_builder
@@ -392,6 +393,8 @@ def read_observation(msg: Mapping) -> Mapping:
         _array(msg, "action_domain", "observation", (2, 3))
     if msg.get("arrival") is not None:
         _array(msg, "arrival", "observation", (8,))
+    if msg.get("fallback_domain") is not None:
+        _array(msg, "fallback_domain", "observation", (2, 3))
     pred = _get(msg, "predictions", Mapping, "a map", "observation")
     _array(pred, "poses", "observation.predictions")
     _array(pred, "dims", "observation.predictions")

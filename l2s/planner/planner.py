@@ -221,14 +221,19 @@ class Planner:
         counts = checks.class_counts(ev.classes)
         fallback, fb_n, fb_feasible = "none", 0, 0
         if chosen is None and cfg.fallback_setting and setting != cfg.fallback_setting:
-            fb_goals = np.asarray(uniform_goals(parse_setting(cfg.fallback_setting).size, domain,
-                                                problem.desired_speed), float)
-            fb = self.evaluate(problem, fb_goals, timer, obs_table)
-            fb_chosen, fb_traj = self._select(problem, fb, timer, obs_table)
-            fallback, fb_n = "uniform", int(fb_goals.shape[0])
-            fb_feasible = int(fb.feasible().size)
-            if fb_chosen is not None:
-                ev, chosen, traj = fb, fb_chosen, fb_traj
+            # the setting's own domain first, then the problem's second one (if any)
+            for fb_domain in (domain, problem.fallback_domain):
+                if fb_domain is None:
+                    continue
+                fb_goals = np.asarray(uniform_goals(parse_setting(cfg.fallback_setting).size,
+                                                    fb_domain, problem.desired_speed), float)
+                fb = self.evaluate(problem, fb_goals, timer, obs_table)
+                fb_chosen, fb_traj = self._select(problem, fb, timer, obs_table)
+                fallback, fb_n = "uniform", fb_n + int(fb_goals.shape[0])
+                fb_feasible += int(fb.feasible().size)
+                if fb_chosen is not None:
+                    ev, chosen, traj = fb, fb_chosen, fb_traj
+                    break
         if chosen is None:
             fallback = "brake"
             ego = problem.ego

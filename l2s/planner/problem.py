@@ -131,6 +131,9 @@ class PlanningProblem:
     domain: ActionDomain = PAPER_DOMAIN
     # where the run ends (CommonRoad runs: the goal box); None: checked to the horizon
     arrival: Arrival | None = None
+    # a second domain the uniform fallback samples when `domain` has nothing feasible
+    # (CommonRoad runs of the RL settings: the scene's); None: no second try
+    fallback_domain: ActionDomain | None = None
 
     def validate(self, steps: int) -> "PlanningProblem":
         self.ego.validate()
@@ -146,6 +149,10 @@ class PlanningProblem:
             self.arrival.validate()
         if not isinstance(self.domain, ActionDomain):
             raise ProblemError(f"domain must be an ActionDomain, got {type(self.domain).__name__}")
+        if self.fallback_domain is not None and not isinstance(self.fallback_domain,
+                                                                ActionDomain):
+            raise ProblemError("fallback_domain must be an ActionDomain, got "
+                               f"{type(self.fallback_domain).__name__}")
         if self.road.d_left.shape != self.path.s.shape:
             raise ProblemError("road bounds must be sampled on the path's grid")
         return self

@@ -192,17 +192,22 @@ class Episode:
         if self._proposal_caps is not None:      # KS: the agent's speed within the corners
             max_proposal = ks_model.max_proposal_speed(
                 v_des, float(np.interp(self.frenet[0], self.path.s, self._proposal_caps)))
-        domain = PAPER_DOMAIN
-        if self.tracking == "ks" and not needs_goal(self.config.setting):
+        domain, fallback_domain = PAPER_DOMAIN, None
+        if self.tracking == "ks":
             # CommonRoad, uniform settings: the action domain follows the scene. Settings that
-            # plan around the agent's proposal (and their uniform fallback) stay in the
-            # paper's domain, the one the shipped agent was trained in: with the scene's
-            # domain for its fallback, RL2 lost DEU_Flensburg (docs/commonroad.md)
+            # plan around the agent's proposal (and their first uniform fallback) stay in the
+            # paper's domain, the one the shipped agent was trained in (with the scene's
+            # domain for its fallback, RL2 lost DEU_Flensburg); the scene's domain is their
+            # second fallback, tried only where the first finds nothing (docs/commonroad.md)
             rule = self.scenario.speed_rule
             cruise = rule.cruise_at(self.frenet[0]) if rule is not None else v_des
-            domain = scenario_domain(self.path, self.road, self.frenet[0], self.frenet[3],
-                                     (self.frenet[1], v_des, cruise),
-                                     self.planner.config.vehicle.half_width)
+            scene = scenario_domain(self.path, self.road, self.frenet[0], self.frenet[3],
+                                    (self.frenet[1], v_des, cruise),
+                                    self.planner.config.vehicle.half_width)
+            if needs_goal(self.config.setting):
+                fallback_domain = scene
+            else:
+                domain = scene
         arrival = None
         if self.scenario.commonroad is not None:   # the run ends in the goal (envelope.py)
             meta = self.scenario.meta
@@ -210,7 +215,8 @@ class Episode:
                                    self.t)
         return PlanningProblem(path=self.path, road=self.road, ego=FrenetState(*self.frenet),
                                obstacles=obstacles, desired_speed=v_des,
-                               max_proposal_speed=max_proposal, domain=domain, arrival=arrival)
+                               max_proposal_speed=max_proposal, domain=domain, arrival=arrival,
+                               fallback_domain=fallback_domain)
 
     def desired_speed(self) -> float:
         """The scenario's desired speed; for a goal with a time window opening later

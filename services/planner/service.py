@@ -260,7 +260,9 @@ class PlannerService:
                 domain=(PAPER_DOMAIN if msg.get("action_domain") is None
                         else ActionDomain.from_array(msg["action_domain"])),
                 arrival=(None if msg.get("arrival") is None
-                         else Arrival.from_array(msg["arrival"])))
+                         else Arrival.from_array(msg["arrival"])),
+                fallback_domain=(None if msg.get("fallback_domain") is None
+                                 else ActionDomain.from_array(msg["fallback_domain"])))
             # one generator per run (the `random` setting): seeded by the scene, else the id
             rng = self.rngs.get(run_id)
             if rng is None:

@@ -105,7 +105,9 @@ def observation_message(run: Run, simulator: str, sent_at: float | None = None) 
         sent_at=time.time() if sent_at is None else sent_at,
         max_proposal_speed=problem.max_proposal_speed,
         action_domain=None if problem.domain.is_paper else problem.domain.as_array(),
-        arrival=None if problem.arrival is None else problem.arrival.as_array())
+        arrival=None if problem.arrival is None else problem.arrival.as_array(),
+        fallback_domain=(None if problem.fallback_domain is None
+                         else problem.fallback_domain.as_array()))
 
 
 def latency_breakdown(sent: float, timing: dict, received: float, applied: float) -> dict:
