@@ -139,6 +139,28 @@ def test_a_commonroad_upload_gets_commonroads_verdict_through_the_stack(stack):
     assert np.allclose(run["trajectory"]["x"], [r["x"] for r in ref.ego_log], atol=1e-6)
 
 
+def test_an_rl_commonroad_upload_drives_as_in_process_second_fallback_included(stack):
+    """RL2 on RUS_Bicycle-9_1: every cycle needs the scene's domain as the second uniform
+    fallback (the agent's and the paper's domain have nothing feasible); that domain travels
+    with each observation, so the stack drives the in-process run cycle for cycle."""
+    from l2s.sim.commonroad_io import load_commonroad
+    from l2s.world_model.inference import load_proposer
+
+    path = (Path(__file__).resolve().parents[2]
+            / "shared/scenarios/commonroad-pool/RUS_Bicycle-9_1_T-1.xml")
+    r = httpx.post(f"{stack.url}/scenarios", json={"setting": "RL2", "scenario": {
+        "commonroad_xml": path.read_text(), "name": path.name}}, timeout=30)
+    assert r.status_code == 202, r.text
+    run = wait_run(stack.url, r.json()["run_id"], timeout=180)
+    ref = run_episode(load_commonroad(str(path)), EpisodeConfig("RL2"), Planner(),
+                      load_proposer(str(CHECKPOINT), "cpu"))
+    second = [c["fallback_candidates"] > 800 for c in ref.cycles]
+    assert len(second) >= 2 and all(second)
+    assert run["outcome"] == ref.outcome
+    assert run["summary"]["cycles"] == len(ref.cycles)
+    assert np.allclose(run["trajectory"]["x"], [r["x"] for r in ref.ego_log], atol=1e-4)
+
+
 def test_random_setting_reproduces_through_the_stack(stack):
     """`random` draws from a generator seeded like a suite evaluation (seed + index), so two
     submissions and the in-process run agree."""
