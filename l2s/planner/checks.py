@@ -49,7 +49,7 @@ def _check(buf, road, s0, inv_ds, lim, flags):
     """lim: s_min, s_max, domain half width, min radius factor, a_max, v_switch, kappa_max,
     kappa_dot_max, yaw_rate_max, min_speed, dt, half_length, half_width, no_slip_offset,
     start_boundary_slack, then the arrival box (problem.Arrival's fields, times from the
-    cycle's start): the steps after the first inside it are not checked."""
+    cycle's start): the steps after the first inside it skip the grid and road checks."""
     n_grid = road.shape[1] - 1
     s_min, s_max, dom_hw, min_rf = lim[0], lim[1], lim[2], lim[3]
     a_max = lim[4] * (1.0 + _TOL)
