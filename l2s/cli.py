@@ -104,16 +104,21 @@ def cmd_bench(args) -> int:
     raise CliError(f"unknown benchmark {args.what!r}")
 
 
+def _commonroad_files_args(args, what: str) -> None:
+    """--scenario (required) and --limit of the benchmarks that drive CommonRoad files."""
+    if not args.scenario:
+        raise CliError(f"--scenario is required for bench {what}: a CommonRoad FILE.xml or a "
+                       "folder of them")
+    if args.limit is not None:
+        _at_least("--limit", args.limit, 1)
+
+
 def bench_peers(args) -> int:
     """`l2s bench peers`: l2s settings and a peer planner on the same CommonRoad files."""
     from l2s.tools import bench_peers as bench
     from l2s.tools.peers import PeerUnavailable
 
-    if not args.scenario:
-        raise CliError("--scenario is required for bench peers: a CommonRoad FILE.xml or a "
-                       "folder of them")
-    if args.limit is not None:
-        _at_least("--limit", args.limit, 1)
+    _commonroad_files_args(args, "peers")
     try:
         res = bench.main(args.scenario, args.json, args.settings, args.peer, args.limit,
                          args.planning_problem, args.replan_steps, args.checkpoint)
@@ -129,11 +134,7 @@ def bench_learning(args) -> int:
     and the uniform settings on the same CommonRoad files."""
     from l2s.tools import bench_learning as bench
 
-    if not args.scenario:
-        raise CliError("--scenario is required for bench learning: a CommonRoad FILE.xml or "
-                       "a folder of them")
-    if args.limit is not None:
-        _at_least("--limit", args.limit, 1)
+    _commonroad_files_args(args, "learning")
     try:
         res = bench.main(args.scenario, args.json, args.settings, args.limit,
                          args.planning_problem, args.replan_steps, args.checkpoint)
