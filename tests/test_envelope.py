@@ -104,6 +104,16 @@ def test_scenario_domain_follows_road_width_and_speed():
 
 
 # ------------------------------------------------------------------ standing cars
+def _straight(length: float = 100.0, half: float = 1.75):
+    """A straight Gamma along x from -20 m to `length` (0.5 m apart) on a road `half` wide
+    each side."""
+    from l2s.core.geometry import reference_path
+
+    x = np.linspace(-20.0, length, int((length + 20.0) * 2) + 1)
+    path = reference_path(np.column_stack([x, np.zeros_like(x)]), smoothing_m=0.0)
+    return path, RoadBounds.constant(path, half, -half)
+
+
 def test_a_standing_car_neither_brakes_backwards_nor_slides():
     assert at_rest((5.0, 0.007, -0.09, 0.1, 0.002, 0.001)) == (5.0, 0.007, 0.0, 0.1, 0.0, 0.0)
     moving = (5.0, STANDSTILL_SPEED, -0.09, 0.1, 0.002, 0.001)
@@ -113,12 +123,9 @@ def test_a_standing_car_neither_brakes_backwards_nor_slides():
 def test_a_car_stopped_behind_traffic_can_wait():
     """From 0.007 m/s still braking at 0.09 m/s^2 every "stay" candidate of the raw state
     dips below zero speed (a reversal); from the standing state a stay is feasible."""
-    from l2s.core.geometry import reference_path
     from l2s.planner.collision import obstacle_table
 
-    x = np.linspace(-20.0, 100.0, 241)
-    path = reference_path(np.column_stack([x, np.zeros_like(x)]), smoothing_m=0.0)
-    road = RoadBounds.constant(path, 1.75, -1.75)
+    path, road = _straight(100.0)
     planner = Planner()
     stay = np.array([[0.0, 0.0, 1.5], [0.0, 0.0, 3.0]])
     raw = (20.0, 0.007, -0.09, 0.0, 0.0, 0.0)
@@ -198,14 +205,6 @@ def test_on_commonroad_files_uniform_settings_get_the_scene_domain_rl_settings_t
 
 
 # ------------------------------------------------------------------ where a run ends
-def _straight(length: float = 100.0, half: float = 1.75):
-    from l2s.core.geometry import reference_path
-
-    x = np.linspace(-20.0, length, int((length + 20.0) * 2) + 1)
-    path = reference_path(np.column_stack([x, np.zeros_like(x)]), smoothing_m=0.0)
-    return path, RoadBounds.constant(path, half, -half)
-
-
 def _classes(problem, goals, planner=None):
     from l2s.planner.collision import obstacle_table
 
@@ -247,13 +246,13 @@ def test_the_arrival_box_lies_inside_the_goal_and_a_time_only_goal_has_none():
     from l2s.sim.scenario import Goal
 
     goal = Goal(s_lo=40.0, s_hi=50.0, d_lo=-1.5, d_hi=1.5, t_lo=2.0, t_hi=3.1)
-    a = goal_arrival(goal, "Rectangle", (5.0, 15.0), 1.0)
+    a = goal_arrival(goal, True, (5.0, 15.0), 1.0)
     assert (a.s_lo, a.s_hi) == (40.0 + ARRIVAL_MARGIN_S, 50.0 - ARRIVAL_MARGIN_S)
     assert (a.t_lo, a.t_hi) == pytest.approx((1.0, 2.1))
     assert goal.d_lo < a.d_lo < a.d_hi < goal.d_hi and 5.0 < a.v_lo < a.v_hi < 15.0
-    short = goal_arrival(Goal(40.0, 41.0, -1.0, 1.0, 0.0, 1.0), "Rectangle", None, 0.0)
+    short = goal_arrival(Goal(40.0, 41.0, -1.0, 1.0, 0.0, 1.0), True, None, 0.0)
     assert (short.s_lo, short.s_hi) == (40.25, 40.75)       # at most a quarter each side
-    assert goal_arrival(goal, "time", None, 0.0) is None
+    assert goal_arrival(goal, False, None, 0.0) is None
 
 
 @pytest.mark.parametrize("values, match", [

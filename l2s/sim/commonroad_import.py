@@ -225,7 +225,6 @@ def build_scenario(cr, pps, pid: int, name: str, tables: bool = True) -> Scenari
         meta={"source": "commonroad", "file": name, "route": ids,
               "goal_lanelets": sorted(target.lanelets), "goal_state": target.index,
               "goal_kind": target.kind, "planning_problem_id": int(pid),
-              "goal_velocity": None if target.velocity is None else list(target.velocity),
               "planning_problems": sorted(int(k) for k in pps.planning_problem_dict),
               "initial_time_step": t0, "lane_changes": crroute.lane_changes(net, ids)},
         commonroad=CommonRoadSource(cr, pps, int(pid), t0), path=path,

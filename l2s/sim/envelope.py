@@ -52,13 +52,14 @@ def scenario_domain(path, road, ego_s: float, ego_d: float, speeds: tuple[float,
     return ActionDomain([d_lo, ACTION_LOW[1], ACTION_LOW[2]], [d_hi, v_hi, ACTION_HIGH[2]])
 
 
-def goal_arrival(goal, kind: str | None, velocity, t_now: float) -> Arrival | None:
+def goal_arrival(goal, positioned: bool, velocity, t_now: float) -> Arrival | None:
     """The goal box a CommonRoad cycle's candidates may end their road checks in
     (`l2s.planner.problem.Arrival`): the target's s/d box on Gamma, its time window from
-    `t_now` and the goal state's velocity interval. None for a time-only goal (kind
-    "time"): it is met anywhere once its window opens, so the box would be all of Gamma,
-    and a plan unchecked beyond the window pulled DEU_A9-1_2 off the road before it."""
-    if kind == "time":
+    `t_now` and the goal state's velocity interval (the speed rule's `positioned` and
+    `goal_velocity`). None for a time-only goal: it is met anywhere once its window opens,
+    so the box would be all of Gamma, and a plan unchecked beyond the window pulled
+    DEU_A9-1_2 off the road before it."""
+    if not positioned:
         return None
     t_lo, t_hi = goal.t_lo - t_now, goal.t_hi - t_now
     v_lo, v_hi = (0.0, UNBOUNDED) if velocity is None else (float(velocity[0]), float(velocity[1]))

@@ -192,6 +192,7 @@ class Episode:
         if self._proposal_caps is not None:      # KS: the agent's speed within the corners
             max_proposal = ks_model.max_proposal_speed(
                 v_des, float(np.interp(self.frenet[0], self.path.s, self._proposal_caps)))
+        rule = self.scenario.speed_rule
         domain, fallback_domain = PAPER_DOMAIN, None
         if self.tracking == "ks":
             # CommonRoad, uniform settings: the action domain follows the scene. Settings that
@@ -199,7 +200,6 @@ class Episode:
             # paper's domain, the one the shipped agent was trained in (with the scene's
             # domain for its fallback, RL2 lost DEU_Flensburg); the scene's domain is their
             # second fallback, tried only where the first finds nothing (docs/commonroad.md)
-            rule = self.scenario.speed_rule
             cruise = rule.cruise_at(self.frenet[0]) if rule is not None else v_des
             scene = scenario_domain(self.path, self.road, self.frenet[0], self.frenet[3],
                                     (self.frenet[1], v_des, cruise),
@@ -209,10 +209,9 @@ class Episode:
             else:
                 domain = scene
         arrival = None
-        if self.scenario.commonroad is not None:   # the run ends in the goal (envelope.py)
-            meta = self.scenario.meta
-            arrival = goal_arrival(self.goal, meta.get("goal_kind"), meta.get("goal_velocity"),
-                                   self.t)
+        if self.scenario.commonroad is not None and rule is not None:
+            # the run ends in the goal (envelope.py); the rule knows its kind and velocity
+            arrival = goal_arrival(self.goal, rule.positioned, rule.goal_velocity, self.t)
         return PlanningProblem(path=self.path, road=self.road, ego=FrenetState(*self.frenet),
                                obstacles=obstacles, desired_speed=v_des,
                                max_proposal_speed=max_proposal, domain=domain, arrival=arrival,

@@ -67,20 +67,14 @@ def format_table(lines: list[dict]) -> str:
 
 
 def main(spec: str, json_path: str | None, settings: str | None, limit: int | None,
-         planning_problem: int | None, replan_steps: int, checkpoint: str | None,
-         progress=None) -> dict:
-    import sys
-
+         planning_problem: int | None, replan_steps: int, checkpoint: str | None) -> dict:
+    """`bench peers` with no peer (its checks of the arguments, its resumable rows), then
+    the learning table beside its own."""
     from l2s.core.results import write_json
 
-    names = bench_peers.parse_settings(",".join(DEFAULT_SETTINGS) if settings is None
-                                       else settings)
-    files = bench_peers.scenario_files(spec, limit)
-    if not 1 <= replan_steps <= 10:
-        raise ValueError(f"--replan-steps must be in [1, 10], got {replan_steps}")
-    say = progress or (lambda m: print(m, file=sys.stderr, flush=True))
-    res = bench_peers.run(files, names, None, json_path, planning_problem, replan_steps,
-                          checkpoint, progress=say)
+    res = bench_peers.main(spec, json_path, ",".join(DEFAULT_SETTINGS) if settings is None
+                           else settings, None, limit, planning_problem, replan_steps,
+                           checkpoint)
     res["learning"] = learning_table(res["table"])
     if json_path:
         write_json(json_path, res)

@@ -350,8 +350,9 @@ def run(files: list[str], settings: list[str], peer_name: str | None = "reactive
     return result
 
 
-def main(spec: str, json_path: str | None, settings: str, peer: str, limit: int | None,
-         planning_problem: int | None, replan_steps: int, checkpoint: str | None) -> dict:
+def main(spec: str, json_path: str | None, settings: str | None, peer: str | None,
+         limit: int | None, planning_problem: int | None, replan_steps: int,
+         checkpoint: str | None) -> dict:
     names = parse_settings(",".join(DEFAULT_SETTINGS) if settings is None else settings)
     files = scenario_files(spec, limit)
     if not 1 <= replan_steps <= 10:
