@@ -176,6 +176,42 @@ def _digest(paths: list[str]) -> str:
     return h.hexdigest()[:12]
 
 
+def _split_side(files: list[str], side: str) -> list[str]:
+    """One side of the folder's map-disjoint split (sim/pool_split.py)."""
+    from l2s.sim.pool_split import split_files
+
+    try:
+        chosen = split_files(files)[side]
+    except ValueError as exc:
+        raise CliError(f"--split: {exc}") from None
+    if not chosen:
+        raise CliError(f"--split {side}: no file of the folder is on that side")
+    return chosen
+
+
+def cmd_pool_split(args) -> int:
+    """`l2s pool-split`: the map-disjoint split of a folder (printed; --json writes it)."""
+    from l2s.sim.pool_split import describe
+
+    if not os.path.isdir(args.scenario):
+        raise CliError(f"--scenario: {args.scenario} is not a folder")
+    names = sorted(f for f in os.listdir(args.scenario) if f.endswith(".xml"))
+    if not names:
+        raise CliError(f"--scenario: no CommonRoad .xml file in {args.scenario}")
+    try:
+        record = describe(names)
+    except ValueError as exc:
+        raise CliError(f"--scenario: {exc}") from None
+    for side in ("train", "validation"):
+        print(f"{side}: {len(record[side]['files'])} files on {len(record[side]['maps'])} maps: "
+              + " ".join(record[side]["maps"]))
+    if args.json:
+        from l2s.core.results import write_json
+
+        write_json(args.json, record)
+    return 0
+
+
 def scenario_factories(args):
     """(factories, source, total, keys) from --scenario FILE.xml|DIR|suite:seed:index or
     --suite/--n/--seed. A folder is a suite of its CommonRoad files (sorted by name; each
@@ -184,14 +220,20 @@ def scenario_factories(args):
     from l2s.sim.generator import SUITE_ID, generate_scenario
 
     problem = getattr(args, "planning_problem", None)
+    split = getattr(args, "split", None)
+    if split and not (getattr(args, "scenario", None) and os.path.isdir(args.scenario)):
+        raise CliError("--split: needs --scenario DIR (a folder of CommonRoad files to split)")
     if getattr(args, "scenario", None):
         spec = args.scenario
         if os.path.isdir(spec):
             files = sorted(os.path.join(spec, f) for f in os.listdir(spec) if f.endswith(".xml"))
             if not files:
                 raise CliError(f"--scenario: no CommonRoad .xml file in {spec}")
+            if split:
+                files = _split_side(files, split)
             facs = [(lambda f=f: load_commonroad(f, planning_problem=problem)) for f in files]
-            source = f"dir:{os.path.abspath(spec)}:{_digest(files)}:pp={problem}"
+            source = (f"dir:{os.path.abspath(spec)}:{_digest(files)}:pp={problem}"
+                      + (f":split={split}" if split else ""))
             return facs, source, len(files), [os.path.basename(f) for f in files]
         if spec.endswith(".xml"):
             return ([lambda: load_commonroad(spec, planning_problem=problem)],
@@ -219,9 +261,14 @@ def episode_config(args):
     from l2s.core.setting import parse_setting
     from l2s.sim.episode import EpisodeConfig
 
+    from l2s.core.setting import needs_goal
+    from l2s.world_model.checkpoints import agent_domain_of
+
     parse_setting(args.setting)
+    # an agent proposes in the domain it was trained in (its checkpoint says which)
+    domain = agent_domain_of(args.checkpoint) if needs_goal(args.setting) else "paper"
     return EpisodeConfig(setting=args.setting, replan_steps=args.replan_steps,
-                         tracking=args.tracking).validate()
+                         tracking=args.tracking, agent_domain=domain).validate()
 
 
 def proposer_for(args):
@@ -307,6 +354,7 @@ def cmd_scenarios(args) -> int:
 def cmd_train(args) -> int:
     from l2s.world_model import train
     from l2s.world_model.config import ConfigError, WMConfig
+    from l2s.world_model.train_data import RealTraffic, TrainDataError
 
     overrides = {}
     for item in args.set or []:
@@ -318,12 +366,29 @@ def cmd_train(args) -> int:
         except json.JSONDecodeError:
             raise CliError(f"--set {key}: value must be a JSON number/bool, got {value!r}") from None
     try:
-        config = WMConfig().with_overrides(overrides)       # the config checks the values
+        base = train.init_config(args.init) if args.init else WMConfig()
+        config = base.with_overrides(overrides)       # the config checks the values
     except ConfigError as exc:
         raise CliError(f"--set {exc}" if exc.field else f"--set: {exc}") from None
+    except TrainDataError as exc:
+        raise CliError(str(exc)) from None
     if args.minutes <= 0:
         raise CliError(f"--minutes must be positive, got {args.minutes}")
-    train.main(args.minutes, args.out, args.device, args.seed, args.resume, config)
+    real = None
+    if args.commonroad:
+        real = RealTraffic(args.commonroad, args.real_envs)
+    elif args.real_envs is not None:
+        raise CliError("--real-envs: needs --commonroad DIR (the real files to drive)")
+    if real is not None and real.envs is None:
+        real = RealTraffic(real.directory, max(1, config.envs // 4))
+    try:
+        if real is not None:
+            real.validate(config.envs)
+            real.train_files()
+        train.main(args.minutes, args.out, args.device, args.seed, args.resume, config,
+                   real, args.init)
+    except TrainDataError as exc:
+        raise CliError(str(exc)) from None
     return 0
 
 
@@ -490,6 +555,15 @@ def build_parser() -> argparse.ArgumentParser:
                        help="auto: ks (CommonRoad's KS model) for CommonRoad files, "
                             "perfect for generated scenarios")
         q.add_argument("--replan-steps", type=int, default=1, dest="replan_steps")
+        q.add_argument("--split", default=None, choices=["train", "validation"],
+                       help="with --scenario DIR: one side of its map-disjoint split "
+                            "(l2s pool-split)")
+
+    ps = sub.add_parser("pool-split", help="the map-disjoint train/validation split of a "
+                        "folder of CommonRoad benchmark files")
+    ps.add_argument("--scenario", required=True, help="the folder")
+    ps.add_argument("--json", default=None, help="also write the split here")
+    ps.set_defaults(func=cmd_pool_split)
 
     ev = sub.add_parser("eval", help="closed-loop evaluation with the paper's metrics")
     scenario_args(ev)
@@ -527,6 +601,12 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--resume", action="store_true")
     tr.add_argument("--set", action="append", help="override a WMConfig field, key=value")
+    tr.add_argument("--commonroad", default=None, help="also drive the train side of this "
+                    "folder's map-disjoint split of CommonRoad files (l2s pool-split)")
+    tr.add_argument("--real-envs", type=int, default=None, dest="real_envs",
+                    help="environments that drive the real files (default: a quarter)")
+    tr.add_argument("--init", default=None, help="start from this checkpoint's weights "
+                    "(its world-model config; fresh optimisers and replay)")
     tr.set_defaults(func=cmd_train)
 
     up = sub.add_parser("up", help="the main job: the whole stack as local processes")

@@ -204,6 +204,31 @@ def test_on_commonroad_files_uniform_settings_get_the_scene_domain_rl_settings_t
         assert problem.fallback_domain == scene          # their second fallback
 
 
+def test_an_agent_trained_in_the_scene_domain_proposes_there_without_a_second_fallback(
+        tmp_path):
+    """agent_domain "scene" (an agent trained on real files): the scene's domain is the
+    agent's and its fallback's; the same as the paper agent's problem turned by for_agent
+    (what the planner service does with the goal message's agent_domain)."""
+    from l2s.planner.problem import ProblemError
+
+    sc = _straight_file(tmp_path, 30.0, (150.0, 190.0), 80)
+    scene = Episode(sc, EpisodeConfig("B800")).problem().domain
+    for setting in ("RL", "RL2", "RLA"):
+        ep = Episode(sc, EpisodeConfig(setting, agent_domain="scene"))
+        problem = ep.problem()
+        assert problem.domain == scene and problem.fallback_domain is None
+        turned = ep.problem(for_agent=False).for_agent("scene")
+        assert (turned.domain, turned.fallback_domain) == (scene, None)
+        assert ep.problem(for_agent=False).for_agent("paper").domain == PAPER_DOMAIN
+    # uniform settings and generated scenarios have no agent, so nothing turns
+    b800 = Episode(sc, EpisodeConfig("B800", agent_domain="scene")).problem()
+    assert b800.domain == scene and b800.fallback_domain is None
+    with pytest.raises(ProblemError, match="agent_domain must be one of"):
+        b800.for_agent("lane")
+    with pytest.raises(ValueError, match="agent_domain must be one of"):
+        EpisodeConfig("RL2", agent_domain="lane").validate()
+
+
 # ------------------------------------------------------------------ where a run ends
 def _classes(problem, goals, planner=None):
     from l2s.planner.collision import obstacle_table

@@ -43,7 +43,10 @@ CASES = {
     "goal": [dict(run_id=RUN, cycle=3, planner="plan0", goal=[0.5, 11.0, 1.5],
                   checkpoint="000000000000", batch=1, inference_ms=0.5),
              dict(run_id=RUN, cycle=3, planner="plan0", goal=np.array([0.5, 11.0, 1.5]),
-                  checkpoint="abc", batch=8, inference_ms=1.2, received_at=1.0, sent_at=1.1)],
+                  checkpoint="abc", batch=8, inference_ms=1.2, received_at=1.0, sent_at=1.1),
+             # an agent trained on real files proposes in the scene's domain
+             dict(run_id=RUN, cycle=3, planner="plan0", goal=[0.5, 11.0, 1.5],
+                  checkpoint="abc", batch=1, inference_ms=0.5, agent_domain="scene")],
     "plan": [dict(run_id=RUN, cycle=3, planner="plan0", trajectory=TRAJ, stats=STATS,
                   timing={"observation_received_at": 1.0, "sent_at": 1.01}),
              dict(run_id=RUN, cycle=3, planner="plan0", error="no goal from world_model")],
@@ -89,6 +92,9 @@ def test_each_builders_output_validates_against_its_schema(name, i):
 def test_optional_fields_left_at_none_are_not_sent():
     assert "timing" not in build("plan", 1) and "timing" in build("plan", 0)
     assert "sent_at" not in build("goal", 0) and build("goal", 1)["sent_at"] == 1.1
+    assert "agent_domain" not in build("goal", 0) and build("goal", 2)["agent_domain"] == "scene"
+    assert "agent_domain" not in wire.decode(messages.goal(**{**CASES["goal"][2],
+                                                              "agent_domain": "paper"}), "goal")
     assert "held" not in build("results", 0) and build("results", 1)["held"] == [RUN]
     assert "keep_candidates" not in build("start", 0) and build("start", 2)["keep_candidates"]
     assert "keep_candidates" not in build("scene", 0) and build("scene", 2)["keep_candidates"]
@@ -163,6 +169,7 @@ def test_the_world_models_reader_accepts_the_builders_observation():
      "observation.fallback_domain has shape"),
     (messages.read_goal, "goal", {"goal": np.zeros(2)}, "goal.goal has shape"),
     (messages.read_goal, "goal", {"planner": None}, "goal.planner"),
+    (messages.read_goal, "goal", {"agent_domain": "lane"}, "goal.agent_domain must be one of"),
     (messages.read_plan, "plan", {"ok": 1}, "plan.ok"),
     (messages.read_plan, "plan", {"trajectory": {"x": "a"}}, "plan.trajectory.x"),
     (messages.read_plan, "plan", {"stats": None}, "plan.stats"),

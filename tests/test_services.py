@@ -1,5 +1,6 @@
 """Integration: the four services as real processes over real Zenoh on loopback."""
 import contextlib
+import json
 import signal
 import socket
 import time
@@ -139,26 +140,60 @@ def test_a_commonroad_upload_gets_commonroads_verdict_through_the_stack(stack):
     assert np.allclose(run["trajectory"]["x"], [r["x"] for r in ref.ego_log], atol=1e-6)
 
 
-def test_an_rl_commonroad_upload_drives_as_in_process_second_fallback_included(stack):
-    """RL2 on RUS_Bicycle-9_1: every cycle needs the scene's domain as the second uniform
-    fallback (the agent's and the paper's domain have nothing feasible); that domain travels
-    with each observation, so the stack drives the in-process run cycle for cycle."""
+BICYCLE = Path(__file__).resolve().parents[2] / "shared/scenarios/commonroad-pool/RUS_Bicycle-9_1_T-1.xml"
+
+
+def _rl2_upload_matches_in_process(url: str, checkpoint: Path, agent_domain: str):
+    """RL2 on RUS_Bicycle-9_1 through the stack and in-process with the same agent: the same
+    drive cycle for cycle; the in-process run's episodes, for the caller's checks."""
     from l2s.sim.commonroad_io import load_commonroad
     from l2s.world_model.inference import load_proposer
 
-    path = (Path(__file__).resolve().parents[2]
-            / "shared/scenarios/commonroad-pool/RUS_Bicycle-9_1_T-1.xml")
-    r = httpx.post(f"{stack.url}/scenarios", json={"setting": "RL2", "scenario": {
-        "commonroad_xml": path.read_text(), "name": path.name}}, timeout=30)
+    r = httpx.post(f"{url}/scenarios", json={"setting": "RL2", "scenario": {
+        "commonroad_xml": BICYCLE.read_text(), "name": BICYCLE.name}}, timeout=30)
     assert r.status_code == 202, r.text
-    run = wait_run(stack.url, r.json()["run_id"], timeout=180)
-    ref = run_episode(load_commonroad(str(path)), EpisodeConfig("RL2"), Planner(),
-                      load_proposer(str(CHECKPOINT), "cpu"))
-    second = [c["fallback_candidates"] > 800 for c in ref.cycles]
-    assert len(second) >= 2 and all(second)
+    run = wait_run(url, r.json()["run_id"], timeout=180)
+    ref = run_episode(load_commonroad(str(BICYCLE)),
+                      EpisodeConfig("RL2", agent_domain=agent_domain), Planner(),
+                      load_proposer(str(checkpoint), "cpu"))
     assert run["outcome"] == ref.outcome
     assert run["summary"]["cycles"] == len(ref.cycles)
     assert np.allclose(run["trajectory"]["x"], [r["x"] for r in ref.ego_log], atol=1e-4)
+    return ref
+
+
+def _with_agent_domain(tmp: Path, agent_domain: str) -> Path:
+    """The shipped checkpoint's weights with its record saying `agent_domain`."""
+    from l2s.world_model.checkpoints import agent_domain_of
+
+    out = tmp / f"agent-{agent_domain}"
+    out.mkdir()
+    (out / "model.pt").write_bytes((CHECKPOINT / "model.pt").read_bytes())
+    config = json.loads((CHECKPOINT / "config.json").read_text())
+    config["env"]["agent_domain"] = agent_domain
+    (out / "config.json").write_text(json.dumps(config))
+    assert agent_domain_of(str(out)) == agent_domain
+    return out
+
+
+@pytest.mark.parametrize("agent_domain", ["paper", "scene"])
+def test_an_rl_commonroad_upload_plans_in_the_agents_domain_as_in_process(tmp_path,
+                                                                        agent_domain):
+    """The simulator sends the problem built for an agent of the paper's domain (the scene's
+    domain its second fallback); the world model's goal says where its agent proposes, and
+    the planner service turns the problem so (PlanningProblem.for_agent). On RUS_Bicycle-9_1
+    a paper agent needs that second fallback every cycle; a scene agent never has one."""
+    checkpoint = _with_agent_domain(tmp_path, agent_domain)
+    st = Stack(zenoh_port=free_port(), http_port=free_port(), db_path=str(tmp_path / "l2s.db"),
+               log_dir=str(tmp_path / "logs"), checkpoint=str(checkpoint)).start()
+    try:
+        st.wait_ready(timeout=120)
+        ref = _rl2_upload_matches_in_process(st.url, checkpoint, agent_domain)
+    finally:
+        st.stop()
+    second = [c["fallback_candidates"] > 800 for c in ref.cycles]
+    assert len(second) >= 2
+    assert all(second) if agent_domain == "paper" else not any(second)
 
 
 def test_random_setting_reproduces_through_the_stack(stack):

@@ -140,3 +140,8 @@ class ActionDomain:
 
 
 PAPER_DOMAIN = ActionDomain(ACTION_LOW, ACTION_HIGH)
+
+
+# where an agent proposes on a CommonRoad run: the paper's domain (an agent trained on the
+# synthetic suite alone) or the scene's (an agent trained on real files); checkpoints record it
+AGENT_DOMAINS = ("paper", "scene")

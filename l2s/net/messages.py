@@ -21,6 +21,7 @@ from collections.abc import Callable, Mapping
 
 import numpy as np
 
+from l2s.core.action import AGENT_DOMAINS
 from l2s.core.outcomes import CANDIDATE_CLASSES
 from l2s.net import wire
 
@@ -190,13 +191,15 @@ def observation(*, run_id: str, cycle: int, t: float, setting: str, simulator: s
 @_builder
 def goal(*, run_id: str, cycle: int, planner: str, goal: np.ndarray, checkpoint: str,
          batch: int, inference_ms: float, received_at: float | None = None,
-         sent_at: float | None = None) -> bytes:
-    """world model -> planner, every RL cycle: the goal (d, s_dot, tau)."""
+         sent_at: float | None = None, agent_domain: str | None = None) -> bytes:
+    """world model -> planner, every RL cycle: the goal (d, s_dot, tau); `agent_domain`:
+    where the agent proposes on CommonRoad runs ("scene"; absent: the paper's domain)."""
     return wire.encode("goal", _optional(
         {"run_id": str(run_id), "cycle": int(cycle), "planner": str(planner),
          "goal": np.asarray(goal, float), "checkpoint": str(checkpoint), "batch": int(batch),
          "inference_ms": float(inference_ms)},
-        received_at=received_at, sent_at=sent_at))
+        received_at=received_at, sent_at=sent_at,
+        agent_domain=None if agent_domain in (None, "paper") else str(agent_domain)))
 
 
 @_builder
@@ -416,6 +419,9 @@ def read_observation_features(msg: Mapping, shapes: Mapping[str, tuple]) -> Mapp
 def read_goal(msg: Mapping) -> Mapping:
     _header(msg, "goal")
     _array(msg, "goal", "goal", (3,))
+    if msg.get("agent_domain") is not None:
+        _get(msg, "agent_domain", lambda v: v in AGENT_DOMAINS, f"one of {AGENT_DOMAINS}",
+             "goal")
     return msg
 
 

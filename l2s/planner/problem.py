@@ -1,11 +1,11 @@
 """What the planner needs for one cycle, independent of how a scenario is represented."""
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from l2s.core.action import PAPER_DOMAIN, ActionDomain
+from l2s.core.action import AGENT_DOMAINS, PAPER_DOMAIN, ActionDomain
 from l2s.core.geometry import ReferencePath, RoadBounds
 
 
@@ -156,3 +156,16 @@ class PlanningProblem:
         if self.road.d_left.shape != self.path.s.shape:
             raise ProblemError("road bounds must be sampled on the path's grid")
         return self
+
+    def for_agent(self, agent_domain: str) -> "PlanningProblem":
+        """The problem as an agent of `agent_domain` plans it. A problem is built for an
+        agent of the paper's domain (its proposal there, the scene's domain a second
+        fallback); an agent trained in the scene's domain ("scene") proposes in that second
+        domain, which then is the only one. The simulator and `l2s eval` build the first, and
+        the world model's goal message says which agent answers, so both plan alike."""
+        if agent_domain not in AGENT_DOMAINS:
+            raise ProblemError(f"agent_domain must be one of {AGENT_DOMAINS}, "
+                               f"got {agent_domain!r}")
+        if agent_domain == "paper" or self.fallback_domain is None:
+            return self
+        return replace(self, domain=self.fallback_domain, fallback_domain=None)

@@ -33,8 +33,9 @@ def observation_space(spec: ObservationSpec = om.SPEC) -> spaces.Dict:
 def training_config(setting: str = "RL") -> EpisodeConfig:
     """The environment's default: an infeasible proposal costs -1 (the paper's "error"
     reward) and the planner's uniform fallback drives that cycle, so episodes continue and
-    the agent also sees the later, evasive part of every scenario."""
-    return EpisodeConfig(setting=setting, fallback_penalty=1.0)
+    the agent also sees the later, evasive part of every scenario. On real CommonRoad files
+    the agent proposes in the scene's domain (generated scenarios have only the paper's)."""
+    return EpisodeConfig(setting=setting, fallback_penalty=1.0, agent_domain="scene")
 
 
 class L2SEnv(gym.Env):
@@ -51,7 +52,8 @@ class L2SEnv(gym.Env):
         base = config or training_config(setting)
         self.config = EpisodeConfig(setting=setting, replan_steps=base.replan_steps,
                                     tracking=base.tracking, planner=base.planner,
-                                    fallback_penalty=base.fallback_penalty).validate()
+                                    fallback_penalty=base.fallback_penalty,
+                                    agent_domain=base.agent_domain).validate()
         self.needs_goal = needs_goal(setting)
         self.planner = planner or Planner(self.config.planner)
         self.suite, self.suite_seed = suite, int(seed)
@@ -90,8 +92,15 @@ class BatchedEnv:
     slot already holds the next episode's first observation."""
 
     def __init__(self, num_envs: int, suite: str = "train", seed: int = 0, setting: str = "RL",
-                 config: EpisodeConfig | None = None, scenarios: list[Scenario] | None = None):
-        self.envs = [L2SEnv(suite, seed, setting, scenarios, config) for _ in range(num_envs)]
+                 config: EpisodeConfig | None = None, scenarios: list[Scenario] | None = None,
+                 pools: list[list[Scenario]] | None = None):
+        """`scenarios`: one list every environment samples from; `pools`: one list per
+        environment instead (training mixes real CommonRoad files into some of them)."""
+        if pools is not None and len(pools) != num_envs:
+            raise ValueError(f"pools: one scenario list per environment ({num_envs}), "
+                             f"got {len(pools)}")
+        pools = pools or [scenarios] * num_envs
+        self.envs = [L2SEnv(suite, seed, setting, pool, config) for pool in pools]
         self.num_envs = num_envs
         self.seed = seed
 

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from l2s.core.action import PAPER_DOMAIN
+from l2s.core.action import AGENT_DOMAINS, PAPER_DOMAIN
 from l2s.core.boxes import box_corners, box_distance, footprint_collides
 from l2s.core.geometry import cartesian_to_frenet_state
 from l2s.core.outcomes import CANDIDATE_CLASSES, ERROR
@@ -58,11 +58,18 @@ class EpisodeConfig:
     # back to uniform sampling): the paper's "error" penalty without ending the episode.
     # 0 in evaluation (the paper's reward); the training environment uses 1.
     fallback_penalty: float = 0.0
+    # where the agent's proposal lives on a CommonRoad run: "paper" (the paper's fixed domain,
+    # what an agent trained on the synthetic suite alone knows) or "scene" (the scene's
+    # domain, for an agent trained on real files; checkpoints record which)
+    agent_domain: str = "paper"
 
     def validate(self) -> "EpisodeConfig":
         if self.tracking not in (AUTO, *TRACKING_MODES):
             raise ValueError(f"tracking must be one of {(AUTO, *TRACKING_MODES)}, "
                              f"got {self.tracking!r}")
+        if self.agent_domain not in AGENT_DOMAINS:
+            raise ValueError(f"agent_domain must be one of {AGENT_DOMAINS}, "
+                             f"got {self.agent_domain!r}")
         if not 1 <= self.replan_steps <= 10:
             raise ValueError(f"replan_steps must be in [1, 10], got {self.replan_steps}")
         return self
@@ -174,8 +181,10 @@ class Episode:
         return self.step_index * self.scenario.dt
 
     # ------------------------------------------------------------ interfaces
-    def problem(self) -> PlanningProblem:
-        """The planning problem for the current cycle (nearby obstacles only)."""
+    def problem(self, for_agent: bool = True) -> PlanningProblem:
+        """The planning problem for the current cycle (nearby obstacles only), as the
+        episode's agent plans it; `for_agent=False`: as built for an agent of the paper's
+        domain (what the simulator service sends; the goal message names the agent's)."""
         poses, present = self.scenario.obstacle_window(self.step_index, self.n_plan)
         dims = self.scenario.obstacle_dims
         if poses.shape[0]:
@@ -196,10 +205,11 @@ class Episode:
         domain, fallback_domain = PAPER_DOMAIN, None
         if self.tracking == "ks":
             # CommonRoad, uniform settings: the action domain follows the scene. Settings that
-            # plan around the agent's proposal (and their first uniform fallback) stay in the
-            # paper's domain, the one the shipped agent was trained in (with the scene's
-            # domain for its fallback, RL2 lost DEU_Flensburg); the scene's domain is their
-            # second fallback, tried only where the first finds nothing (docs/commonroad.md)
+            # plan around the proposal of an agent of the paper's domain (the synthetic
+            # suite's) keep that domain with their first uniform fallback (with the scene's
+            # domain for that fallback, RL2 lost DEU_Flensburg); the scene's domain is their
+            # second fallback, tried only where the first finds nothing (docs/commonroad.md).
+            # An agent trained in the scene's domain proposes there (PlanningProblem.for_agent)
             cruise = rule.cruise_at(self.frenet[0]) if rule is not None else v_des
             scene = scenario_domain(self.path, self.road, self.frenet[0], self.frenet[3],
                                     (self.frenet[1], v_des, cruise),
@@ -212,10 +222,11 @@ class Episode:
         if self.scenario.commonroad is not None and rule is not None:
             # the run ends in the goal (envelope.py); the rule knows its kind and velocity
             arrival = goal_arrival(self.goal, rule.positioned, rule.goal_velocity, self.t)
-        return PlanningProblem(path=self.path, road=self.road, ego=FrenetState(*self.frenet),
-                               obstacles=obstacles, desired_speed=v_des,
-                               max_proposal_speed=max_proposal, domain=domain, arrival=arrival,
-                               fallback_domain=fallback_domain)
+        problem = PlanningProblem(path=self.path, road=self.road, ego=FrenetState(*self.frenet),
+                                  obstacles=obstacles, desired_speed=v_des,
+                                  max_proposal_speed=max_proposal, domain=domain,
+                                  arrival=arrival, fallback_domain=fallback_domain)
+        return problem.for_agent(self.config.agent_domain) if for_agent else problem
 
     def desired_speed(self) -> float:
         """The scenario's desired speed; for a goal with a time window opening later

@@ -106,17 +106,17 @@ def _stats(values) -> dict:
 
 
 # ------------------------------------------------------------------------------ l2s
-def l2s_row(path: str, setting: str, replan_steps: int, planning_problem, proposer) -> dict:
-    """One l2s episode on one file, as `l2s eval` drives and judges it."""
+def l2s_row(path: str, config, planning_problem, proposer) -> dict:
+    """One l2s episode on one file with `config` (an EpisodeConfig), as `l2s eval` drives
+    and judges it."""
     from l2s.planner.planner import Planner
     from l2s.sim.commonroad_io import load_commonroad
     from l2s.sim.commonroad_verdict import commonroad_fields
-    from l2s.sim.episode import EpisodeConfig
     from l2s.sim.evaluate import refused_row, run_episode, suite_rng
     from l2s.sim.scenario import ScenarioError
 
     name = os.path.basename(path)
-    config = EpisodeConfig(setting=setting, replan_steps=replan_steps).validate()
+    setting = config.setting
     try:
         scenario = load_commonroad(path, planning_problem=planning_problem)
     except ScenarioError as exc:
@@ -275,8 +275,12 @@ def run(files: list[str], settings: list[str], peer_name: str | None = "reactive
 
     threads = set_planner_threads()       # after torch is loaded (see l2s.cli.planner_threads)
     peer_version = peer.version() if peer is not None else None
-    config_dicts = {s: EpisodeConfig(setting=s, replan_steps=replan_steps).validate()
-                    for s in settings}
+    from l2s.world_model.checkpoints import DEFAULT_CHECKPOINT, agent_domain_of
+
+    agent_domain = agent_domain_of(checkpoint or DEFAULT_CHECKPOINT)   # where it proposes
+    config_dicts = {s: EpisodeConfig(setting=s, replan_steps=replan_steps,
+                                     agent_domain=agent_domain if needs_goal(s) else "paper")
+                    .validate() for s in settings}
     jsonl = f"{json_path}.rows.jsonl" if json_path else None
     done: dict[str, dict] = {rec["key"]: rec["row"] for rec in read_jsonl(jsonl)}
     load_start = os.getloadavg()
@@ -307,7 +311,7 @@ def run(files: list[str], settings: list[str], peer_name: str | None = "reactive
                     continue
                 t0 = time.time()
                 if setting is not None:
-                    row = l2s_row(path, setting, replan_steps, planning_problem,
+                    row = l2s_row(path, config_dicts[setting], planning_problem,
                                   proposers.get(setting))
                 else:
                     row = peer.run_file(path, planning_problem, replan_steps)

@@ -11,3 +11,15 @@ import os
 
 REPOSITORY = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 DEFAULT_CHECKPOINT = os.path.join(REPOSITORY, "checkpoints", "default")
+
+
+def agent_domain_of(checkpoint: str) -> str:
+    """Where the checkpoint's agent proposes on CommonRoad runs ("paper" or "scene"), from
+    the environment its config.json records; "paper" for runs before the choice existed."""
+    import json
+
+    path = os.path.join(checkpoint, "config.json")
+    if not os.path.exists(path):
+        return "paper"
+    with open(path) as fh:
+        return json.load(fh).get("env", {}).get("agent_domain", "paper")

@@ -6,6 +6,10 @@ and critic on rollouts imagined from its posterior states). Logs go to train_log
 learning curve to curve.png; checkpoints (weights, optimisers, replay, counters) every few
 minutes and at the end, so `--resume` continues where a run stopped. `--minutes` is the total
 wall-clock budget of the run, resumed parts included.
+
+`--commonroad DIR --real-envs K`: K of the environments drive the train side of DIR's
+map-disjoint split (train_data.py) instead of the synthetic suite. `--init CKPT` starts from
+another run's weights (fresh optimisers and replay; the actor collects from the first step).
 """
 from __future__ import annotations
 
@@ -33,6 +37,7 @@ from l2s.world_model.config import WMConfig
 from l2s.world_model.device import select_device, to_torch
 from l2s.world_model.replay import Replay
 from l2s.world_model.rssm import RSSM
+from l2s.world_model.train_data import RealTraffic, TrainDataError
 
 CHECKPOINT_EVERY_S = 300.0
 FINAL_SAVE_RESERVE_S = 15.0      # stop this early so the final checkpoint fits the budget
@@ -83,10 +88,22 @@ class Every:
         return False
 
 
+def init_config(checkpoint: str) -> WMConfig:
+    """The world-model config a run started from `checkpoint` (a folder with model.pt) must
+    keep: the checkpoint's, so its weights fit."""
+    path = os.path.join(checkpoint, "model.pt")
+    if not os.path.exists(path):
+        raise TrainDataError("--init", f"no model.pt in {checkpoint}")
+    return WMConfig(**torch.load(path, map_location="cpu", weights_only=False)["config"])
+
+
 class Trainer:
     def __init__(self, cfg: WMConfig, out: str, seed: int = 0, device: str | None = None,
-                 minutes: float = 60.0, command: str = ""):
+                 minutes: float = 60.0, command: str = "", real: RealTraffic | None = None,
+                 init: str | None = None):
         self.cfg, self.out, self.seed, self.minutes = cfg, out, seed, minutes
+        self.real = real.validate(cfg.envs) if real is not None else None
+        self.init = init
         self.t_start = time.time()        # the budget covers set-up (scenario pool) too
         self.device = select_device(device)
         self.spec = om.SPEC                 # the observation the environments build
@@ -98,17 +115,23 @@ class Trainer:
         self.opt_wm = torch.optim.Adam(self.wm.parameters(), cfg.lr_model, eps=1e-8)
         self.opt_actor = torch.optim.Adam(self.ac.actor.parameters(), cfg.lr_actor, eps=1e-5)
         self.opt_critic = torch.optim.Adam(self.ac.critic.parameters(), cfg.lr_critic, eps=1e-5)
+        self.init_record = None          # set by run(): the weights the run started from
         self.replay = Replay(cfg.envs, cfg.replay_capacity, seed, self.spec)
         t0 = time.time()
         pool = [generate_scenario("train", seed, i).prepare() for i in range(cfg.scenario_pool)]
         print(f"generated {len(pool)} train scenarios in {time.time() - t0:.1f} s",
               file=sys.stderr, flush=True)
+        pools, self.real_record = [pool] * cfg.envs, None
+        if self.real is not None:     # the first real.envs environments drive real files
+            real_pool, self.real_record = self.real.load()
+            pools = [real_pool] * self.real.envs + [pool] * (cfg.envs - self.real.envs)
+        self.is_real = np.array([p is not pool for p in pools])
         self.envs = BatchedEnv(cfg.envs, suite="train", seed=seed, setting="RL",
-                               config=training_config("RL"), scenarios=pool)
+                               config=training_config("RL"), pools=pools)
         self.rng = np.random.default_rng(seed + 1)
         self.env_steps = self.updates = self.episodes = 0
         self.elapsed_before = 0.0
-        self.recent = deque(maxlen=200)          # (outcome, return, length, feasible share)
+        self.recent = deque(maxlen=200)   # (outcome, return, length, feasible share, real)
         self.ep_return = np.zeros(cfg.envs)
         self.ep_len = np.zeros(cfg.envs, np.int64)
         self.ep_feasible = np.zeros(cfg.envs)
@@ -116,6 +139,18 @@ class Trainer:
         os.makedirs(out, exist_ok=True)
 
     # ---------------------------------------------------------------- state
+    def _load_init(self, init: str) -> dict:
+        """Another run's weights (the architecture must be this run's); its record."""
+        model = torch.load(os.path.join(init, "model.pt"), map_location=self.device,
+                           weights_only=False)
+        try:
+            self.wm.load_state_dict(model["wm"])
+            self.ac.load_state_dict(model["ac"])
+        except RuntimeError as exc:
+            raise TrainDataError("--init", f"its weights do not fit this config "
+                                 f"({str(exc).splitlines()[0]})") from None
+        return {"checkpoint": os.path.abspath(init), "counters": model.get("counters", {})}
+
     def save(self) -> None:
         torch.save({"wm": self.wm.state_dict(), "ac": self.ac.state_dict(),
                     "config": self.cfg.to_dict(), "observation": self.spec.to_dict(),
@@ -133,6 +168,7 @@ class Trainer:
                        "minutes": self.minutes, "device": str(self.device),
                        "suite": "train", "setting": "RL",
                        "env": asdict(training_config("RL")),
+                       "real_traffic": self.real_record, "init": self.init_record,
                        "counters": {"env_steps": self.env_steps, "updates": self.updates,
                                     "episodes": self.episodes,
                                     "elapsed_s": round(self.elapsed(), 1)}},
@@ -205,8 +241,12 @@ class Trainer:
         checkpoint when due; until the budget is spent, then a final checkpoint."""
         if resume:
             self.load()
+            with open(os.path.join(self.out, "config.json")) as fh:
+                self.init_record = json.load(fh).get("init")
             print(f"resumed at {self.env_steps} env steps, {self.updates} updates, "
                   f"{self.elapsed_before / 60:.1f} min", file=sys.stderr)
+        elif self.init:
+            self.init_record = self._load_init(self.init)
         with open(os.path.join(self.out, "command.txt"), "w") as fh:
             fh.write(self.command + "\n")
         log_path = os.path.join(self.out, "train_log.csv")
@@ -240,9 +280,10 @@ class Trainer:
     def collect(self, r: Rollout) -> Rollout:
         """One step in every environment: random actions around the initial mean until the
         replay holds `prefill` steps (the posterior is filtered all the same), then the
-        actor's samples."""
+        actor's samples; a run started from other weights (--init) uses its actor from the
+        first step."""
         n = self.cfg.envs
-        if len(self.replay) < self.cfg.prefill:
+        if len(self.replay) < self.cfg.prefill and self.init is None:
             action = torch.as_tensor(self.rng.normal(0, 0.15, (n, 3)) + INIT_MEAN,
                                      dtype=torch.float32)
             state, _ = self.policy(r.obs, r.state, r.prev, r.is_first)
@@ -271,7 +312,7 @@ class Trainer:
         self._record(i, info["final_observation"], action, reward, 0.0 if term else 1.0, 0.0)
         self._record(i, obs, np.zeros(3), 0.0, 1.0, 1.0)
         self.recent.append((info["outcome"], self.ep_return[i], self.ep_len[i],
-                            self.ep_feasible[i] / max(self.ep_len[i], 1)))
+                            self.ep_feasible[i] / max(self.ep_len[i], 1), self.is_real[i]))
         self.episodes += 1
         self.ep_return[i] = self.ep_len[i] = self.ep_feasible[i] = 0
         return 1.0
@@ -305,6 +346,9 @@ class Trainer:
                "return": round(float(np.mean([r[1] for r in rec])), 4) if rec else 0.0,
                "episode_length": round(float(np.mean([r[2] for r in rec])), 1) if rec else 0.0,
                "feasible_share": round(float(np.mean([r[3] for r in rec])), 4) if rec else 0.0}
+        real = [r[0] for r in rec if r[4]]
+        row["real_episodes"] = len(real)      # of the last 200, and their success rate
+        row["real_success_rate"] = round(real.count("success") / len(real), 4) if real else 0.0
         for k in ("wm_loss", "wm_ego", "wm_obstacles_card", "wm_obstacles_elems",
                   "wm_lanelets_card", "wm_reward", "wm_cont", "wm_dyn", "wm_rep", "actor_loss",
                   "critic_loss", "imag_return", "entropy", "ret_scale"):
@@ -329,6 +373,9 @@ class Trainer:
         ax[0].plot(x, [float(r["success_rate"]) for r in rows], label="success")
         ax[0].plot(x, [float(r["feasible_share"]) for r in rows], label="feasible share")
         ax[0].plot(x, [float(r["planner_failure_rate"]) for r in rows], label="planner failure")
+        if self.real is not None:
+            ax[0].plot(x, [float(r.get("real_success_rate") or 0) for r in rows],
+                       label="success, real files")
         ax[0].set_ylim(0, 1.02)
         ax[0].legend()
         ax[1].plot(x, [float(r["return"]) for r in rows])
@@ -338,21 +385,28 @@ class Trainer:
         ax[2].set_title("world-model loss")
         for a in ax:
             a.set_xlabel("environment steps")
-        fig.suptitle("l2s training (train suite, setting RL, last 200 episodes)")
+        mix = (f" + real files in {self.real.envs} of {self.cfg.envs} envs" if self.real
+               else "")
+        fig.suptitle(f"l2s training (train suite{mix}, setting RL, last 200 episodes)")
         fig.tight_layout()
         fig.savefig(os.path.join(self.out, "curve.png"), dpi=100)
         plt.close(fig)
 
 
 def main(minutes: float, out: str, device: str | None, seed: int, resume: bool,
-         config: WMConfig | None = None) -> None:
-    """Train with `config` (default WMConfig()); a resumed run keeps the config it started
-    with."""
+         config: WMConfig | None = None, real: RealTraffic | None = None,
+         init: str | None = None) -> None:
+    """Train with `config` (default WMConfig()); a resumed run keeps the config, the real
+    traffic and the starting weights it started with."""
     cfg = config or WMConfig()
     command = "l2s train " + " ".join(shlex.quote(a) for a in sys.argv[2:])
     if resume and os.path.exists(os.path.join(out, "config.json")):
         with open(os.path.join(out, "config.json")) as fh:
-            cfg = WMConfig(**json.load(fh)["world_model"])
-    Trainer(cfg, out, seed, device, minutes, command).run(resume=resume)
+            saved = json.load(fh)
+        cfg = WMConfig(**saved["world_model"])
+        rec = saved.get("real_traffic")
+        real = RealTraffic(rec["directory"], rec["envs"]) if rec else None
+        init = (saved.get("init") or {}).get("checkpoint")
+    Trainer(cfg, out, seed, device, minutes, command, real, init).run(resume=resume)
 
 

@@ -263,6 +263,8 @@ class PlannerService:
                          else Arrival.from_array(msg["arrival"])),
                 fallback_domain=(None if msg.get("fallback_domain") is None
                                  else ActionDomain.from_array(msg["fallback_domain"])))
+            if goal_msg is not None:      # an agent trained in the scene's domain proposes there
+                problem = problem.for_agent(goal_msg.get("agent_domain") or "paper")
             # one generator per run (the `random` setting): seeded by the scene, else the id
             rng = self.rngs.get(run_id)
             if rng is None:

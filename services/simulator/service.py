@@ -96,7 +96,7 @@ def scene_message(run: Run, simulator: str) -> bytes:
 
 def observation_message(run: Run, simulator: str, sent_at: float | None = None) -> bytes:
     ep = run.episode
-    problem = ep.problem()
+    problem = ep.problem(for_agent=False)     # the goal message names the agent's domain
     return messages.observation(
         run_id=run.run_id, cycle=run.cycle, t=ep.t, setting=run.setting, simulator=simulator,
         planner=run.planner, reward=run.reward, ego_frenet=problem.ego.as_tuple(),

@@ -25,7 +25,7 @@ from l2s.net import messages
 from l2s.net.bus import Bus, env_number, run_key_parts, run_keys, run_service
 from l2s.net.owners import RunOwners
 from l2s.net.peers import PeerView
-from l2s.world_model.checkpoints import DEFAULT_CHECKPOINT
+from l2s.world_model.checkpoints import DEFAULT_CHECKPOINT, agent_domain_of
 from l2s.world_model.device import set_torch_threads
 from l2s.world_model.inference import BatchProposer
 
@@ -61,13 +61,14 @@ class WorldModelService:
         self.owners = RunOwners(bus, 4 * self.max_runs, "observation_refused")
         self.proposer = BatchProposer(checkpoint, device)
         self.proposer.warm_up()
+        self.agent_domain = agent_domain_of(checkpoint)   # named in every goal message
         self.queue: queue.Queue = queue.Queue()
         self.finished = _RecentSet(4096)
         self.obs_shapes = self.proposer.spec.shapes()
         bus.subscribe(run_keys()["observation"], self.on_observation, "observation")
         bus.subscribe(run_keys()["result"], self.on_result, "result")
         bus.log("checkpoint_loaded", checkpoint=checkpoint, id=self.proposer.checkpoint_id,
-                device=str(self.proposer.device))
+                device=str(self.proposer.device), agent_domain=self.agent_domain)
 
     def on_observation(self, key: str, msg: dict) -> None:
         # one malformed observation must not fail a whole batch: refused here, alone
@@ -150,7 +151,8 @@ class WorldModelService:
             self.bus.publish(run_keys(str(msg["run_id"]), self.bus.replica)["goal"], messages.goal(
                 run_id=msg["run_id"], cycle=msg["cycle"], planner=msg["planner"], goal=goal,
                 checkpoint=self.proposer.checkpoint_id, batch=len(batch),
-                inference_ms=round(ms, 3), received_at=msg["_received"], sent_at=time.time()))
+                inference_ms=round(ms, 3), received_at=msg["_received"], sent_at=time.time(),
+                agent_domain=self.agent_domain))
 
 
 def main() -> None:
