@@ -6,6 +6,7 @@ import json
 import os
 import sys
 
+from l2s.core.action import AGENT_DOMAINS
 from l2s.net.stack import StackError
 from l2s.world_model.checkpoints import DEFAULT_CHECKPOINT
 
@@ -379,6 +380,9 @@ def cmd_train(args) -> int:
         real = RealTraffic(args.commonroad, args.real_envs)
     elif args.real_envs is not None:
         raise CliError("--real-envs: needs --commonroad DIR (the real files to drive)")
+    if args.agent_domain is not None and real is None:
+        raise CliError("--agent-domain: needs --commonroad DIR (generated scenarios have only "
+                       "the paper's domain)")
     if real is not None and real.envs is None:
         real = RealTraffic(real.directory, max(1, config.envs // 4))
     try:
@@ -386,7 +390,7 @@ def cmd_train(args) -> int:
             real.validate(config.envs)
             real.train_files()
         train.main(args.minutes, args.out, args.device, args.seed, args.resume, config,
-                   real, args.init)
+                   real, args.init, args.agent_domain or "scene")
     except TrainDataError as exc:
         raise CliError(str(exc)) from None
     return 0
@@ -607,6 +611,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="environments that drive the real files (default: a quarter)")
     tr.add_argument("--init", default=None, help="start from this checkpoint's weights "
                     "(its world-model config; fresh optimisers and replay)")
+    tr.add_argument("--agent-domain", choices=AGENT_DOMAINS, default=None,
+                    dest="agent_domain", help="the action domain the agent proposes in on "
+                    "the real files (default: scene; docs/world_model.md)")
     tr.set_defaults(func=cmd_train)
 
     up = sub.add_parser("up", help="the main job: the whole stack as local processes")

@@ -92,3 +92,18 @@ def test_a_folder_of_files_without_benchmark_ids_cannot_be_split(tmp_path):
     (tmp_path / "upload.xml").write_bytes((POOL / FILES[0]).read_bytes())
     res = l2s("pool-split", "--scenario", str(tmp_path))
     assert res.returncode == 2 and "upload.xml: not a CommonRoad benchmark ID" in res.stderr
+
+
+def test_the_real_traffic_checkpoint_saw_the_train_side_alone():
+    """checkpoints/mixed (docs/world_model.md): every pool file it drove, or refused, is on
+    the train side, every train file is accounted for, and it proposes in the scene domain."""
+    from l2s.world_model.checkpoints import agent_domain_of
+
+    with open(REPO / "checkpoints" / "mixed" / "config.json") as fh:
+        record = json.load(fh)
+    real = record["real_traffic"]
+    assert real["split"] == "train" and real["envs"] == 4
+    assert not set(real["files"]) & set(real["refused"])
+    assert set(real["files"]) | set(real["refused"]) == set(split_files(FILES)["train"])
+    assert agent_domain_of(str(REPO / "checkpoints" / "mixed")) == "scene"
+    assert record["init"]["checkpoint"].endswith("checkpoints/default")

@@ -69,7 +69,8 @@ REAL = ("DEU_Gar-1_1_T-1.xml", "ZAM_Merge-1_1_T-1.xml")     # single-map locatio
 
 def test_real_traffic_drives_some_environments_and_a_resume_keeps_it(tmp_path, step_clock):
     """One of two environments drives the train side of a folder of real files; the run
-    records which files, and `main(resume=True)` goes on with them from config.json."""
+    records which files and the agent's domain, and `main(resume=True)` goes on with both
+    from config.json (its own default domain, "scene", does not replace the run's)."""
     pool = tmp_path / "pool"
     pool.mkdir()
     for name in REAL:
@@ -77,13 +78,16 @@ def test_real_traffic_drives_some_environments_and_a_resume_keeps_it(tmp_path, s
     out = tmp_path / "run"
     minutes = (train.FINAL_SAVE_RESERVE_S + 1.0) / 60
     train.Trainer(SMALL, str(out), seed=3, device="cpu", minutes=minutes,
-                  real=RealTraffic(str(pool), 1)).run()
+                  real=RealTraffic(str(pool), 1), agent_domain="paper").run()
     with open(out / "config.json") as fh:
-        record = json.load(fh)["real_traffic"]
+        saved = json.load(fh)
+    record = saved["real_traffic"]
     assert record["files"] == list(REAL) and record["envs"] == 1 and not record["refused"]
+    assert saved["env"]["agent_domain"] == "paper"
     train.main((train.FINAL_SAVE_RESERVE_S + 1.5) / 60, str(out), "cpu", 3, resume=True)
     with open(out / "config.json") as fh:
-        assert json.load(fh)["real_traffic"] == record
+        saved = json.load(fh)
+    assert saved["real_traffic"] == record and saved["env"]["agent_domain"] == "paper"
     with open(out / "train_log.csv") as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == 2 and int(rows[0]["real_episodes"]) >= 1
@@ -114,6 +118,8 @@ def test_a_run_started_from_other_weights_keeps_them_until_its_first_update(tmp_
     (["--real-envs", "2"], "--real-envs: needs --commonroad DIR"),
     (["--commonroad", str(POOL), "--real-envs", "16"], "--real-envs: must be in [1, 15]"),
     (["--init", "/no/such/dir"], "--init: no model.pt in /no/such/dir"),
+    (["--agent-domain", "paper"], "--agent-domain: needs --commonroad DIR"),
+    (["--commonroad", str(POOL), "--agent-domain", "lane"], "invalid choice: 'lane'"),
 ])
 def test_bad_training_data_options_are_refused_naming_the_option(tmp_path, args, message):
     res = subprocess.run([sys.executable, "-m", "l2s.cli", "train", "--minutes", "1", "--out",

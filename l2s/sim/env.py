@@ -30,12 +30,13 @@ def observation_space(spec: ObservationSpec = om.SPEC) -> spaces.Dict:
         for key, (shape, dtype) in spec.fields().items()})
 
 
-def training_config(setting: str = "RL") -> EpisodeConfig:
+def training_config(setting: str = "RL", agent_domain: str = "scene") -> EpisodeConfig:
     """The environment's default: an infeasible proposal costs -1 (the paper's "error"
     reward) and the planner's uniform fallback drives that cycle, so episodes continue and
     the agent also sees the later, evasive part of every scenario. On real CommonRoad files
-    the agent proposes in the scene's domain (generated scenarios have only the paper's)."""
-    return EpisodeConfig(setting=setting, fallback_penalty=1.0, agent_domain="scene")
+    the agent proposes in the scene's domain unless `agent_domain` says "paper" (generated
+    scenarios have only the paper's)."""
+    return EpisodeConfig(setting=setting, fallback_penalty=1.0, agent_domain=agent_domain)
 
 
 class L2SEnv(gym.Env):

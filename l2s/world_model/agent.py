@@ -131,7 +131,8 @@ class ActorCritic(nn.Module):
         metrics = {"actor_loss": float(actor_loss.detach()), "critic_loss": float(critic_loss.detach()),
                    "imag_return": float(ret[0].detach().mean()),
                    "imag_reward": float(reward.detach().mean()),
-                   "ret_scale": float(scale), "entropy": float(traj["entropy"].mean())}
+                   "ret_scale": float(torch.as_tensor(scale).detach()),
+                   "entropy": float(traj["entropy"].detach().mean())}
         return actor_loss, critic_loss, metrics
 
     def update_slow(self) -> None:

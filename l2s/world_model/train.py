@@ -14,6 +14,7 @@ another run's weights (fresh optimisers and replay; the actor collects from the 
 from __future__ import annotations
 
 import csv
+import gc
 import json
 import os
 import shlex
@@ -100,8 +101,9 @@ def init_config(checkpoint: str) -> WMConfig:
 class Trainer:
     def __init__(self, cfg: WMConfig, out: str, seed: int = 0, device: str | None = None,
                  minutes: float = 60.0, command: str = "", real: RealTraffic | None = None,
-                 init: str | None = None):
+                 init: str | None = None, agent_domain: str = "scene"):
         self.cfg, self.out, self.seed, self.minutes = cfg, out, seed, minutes
+        self.env_config = training_config("RL", agent_domain).validate()
         self.real = real.validate(cfg.envs) if real is not None else None
         self.init = init
         self.t_start = time.time()        # the budget covers set-up (scenario pool) too
@@ -127,7 +129,7 @@ class Trainer:
             pools = [real_pool] * self.real.envs + [pool] * (cfg.envs - self.real.envs)
         self.is_real = np.array([p is not pool for p in pools])
         self.envs = BatchedEnv(cfg.envs, suite="train", seed=seed, setting="RL",
-                               config=training_config("RL"), pools=pools)
+                               config=self.env_config, pools=pools)
         self.rng = np.random.default_rng(seed + 1)
         self.env_steps = self.updates = self.episodes = 0
         self.elapsed_before = 0.0
@@ -167,7 +169,7 @@ class Trainer:
             json.dump({"world_model": self.cfg.to_dict(), "seed": self.seed,
                        "minutes": self.minutes, "device": str(self.device),
                        "suite": "train", "setting": "RL",
-                       "env": asdict(training_config("RL")),
+                       "env": asdict(self.env_config),
                        "real_traffic": self.real_record, "init": self.init_record,
                        "counters": {"env_steps": self.env_steps, "updates": self.updates,
                                     "episodes": self.episodes,
@@ -395,9 +397,9 @@ class Trainer:
 
 def main(minutes: float, out: str, device: str | None, seed: int, resume: bool,
          config: WMConfig | None = None, real: RealTraffic | None = None,
-         init: str | None = None) -> None:
+         init: str | None = None, agent_domain: str = "scene") -> None:
     """Train with `config` (default WMConfig()); a resumed run keeps the config, the real
-    traffic and the starting weights it started with."""
+    traffic, the starting weights and the agent's domain it started with."""
     cfg = config or WMConfig()
     command = "l2s train " + " ".join(shlex.quote(a) for a in sys.argv[2:])
     if resume and os.path.exists(os.path.join(out, "config.json")):
@@ -407,6 +409,14 @@ def main(minutes: float, out: str, device: str | None, seed: int, resume: bool,
         rec = saved.get("real_traffic")
         real = RealTraffic(rec["directory"], rec["envs"]) if rec else None
         init = (saved.get("init") or {}).get("checkpoint")
-    Trainer(cfg, out, seed, device, minutes, command, real, init).run(resume=resume)
+        agent_domain = saved["env"].get("agent_domain", "paper")   # older runs: the paper's
+    trainer = Trainer(cfg, out, seed, device, minutes, command, real, init, agent_domain)
+    try:
+        trainer.run(resume=resume)
+    finally:
+        # the real environments hold the drivability checker's objects in reference cycles;
+        # freed before the interpreter exits, nanobind has no "leaked instance" to report
+        trainer = None
+        gc.collect()
 
 
