@@ -11,7 +11,9 @@ die() { echo "engine: FAILED: $*" >&2; exit 1; }
 say() { echo "engine: $*" >&2; }
 
 need=()
-for pair in podman:podman runc:runc debootstrap:debootstrap netavark:netavark aardvark-dns:aardvark-dns; do
+# netavark sets up container networks by running iptables (not a dependency of Debian's
+# package; a machine without it fails a build's first RUN with "netavark: No such file")
+for pair in podman:podman runc:runc debootstrap:debootstrap netavark:netavark aardvark-dns:aardvark-dns iptables:iptables; do
   pkg=${pair%%:*}; dpkg -s "$pkg" >/dev/null 2>&1 || need+=("$pkg")
 done
 if [ ${#need[@]} -gt 0 ]; then
