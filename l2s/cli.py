@@ -192,15 +192,12 @@ def _split_side(files: list[str], side: str) -> list[str]:
 
 def cmd_pool_split(args) -> int:
     """`l2s pool-split`: the map-disjoint split of a folder (printed; --json writes it)."""
-    from l2s.sim.pool_split import describe
+    from l2s.sim.pool_split import describe, xml_names
 
     if not os.path.isdir(args.scenario):
         raise CliError(f"--scenario: {args.scenario} is not a folder")
-    names = sorted(f for f in os.listdir(args.scenario) if f.endswith(".xml"))
-    if not names:
-        raise CliError(f"--scenario: no CommonRoad .xml file in {args.scenario}")
     try:
-        record = describe(names)
+        record = describe(xml_names(args.scenario))
     except ValueError as exc:
         raise CliError(f"--scenario: {exc}") from None
     for side in ("train", "validation"):
@@ -227,9 +224,12 @@ def scenario_factories(args):
     if getattr(args, "scenario", None):
         spec = args.scenario
         if os.path.isdir(spec):
-            files = sorted(os.path.join(spec, f) for f in os.listdir(spec) if f.endswith(".xml"))
-            if not files:
-                raise CliError(f"--scenario: no CommonRoad .xml file in {spec}")
+            from l2s.sim.pool_split import xml_names
+
+            try:
+                files = [os.path.join(spec, f) for f in xml_names(spec)]
+            except ValueError as exc:
+                raise CliError(f"--scenario: {exc}") from None
             if split:
                 files = _split_side(files, split)
             facs = [(lambda f=f: load_commonroad(f, planning_problem=problem)) for f in files]
@@ -261,15 +261,13 @@ def scenario_factories(args):
 def episode_config(args):
     from l2s.core.setting import parse_setting
     from l2s.sim.episode import EpisodeConfig
-
-    from l2s.core.setting import needs_goal
-    from l2s.world_model.checkpoints import agent_domain_of
+    from l2s.world_model.checkpoints import agent_domain_for
 
     parse_setting(args.setting)
     # an agent proposes in the domain it was trained in (its checkpoint says which)
-    domain = agent_domain_of(args.checkpoint) if needs_goal(args.setting) else "paper"
     return EpisodeConfig(setting=args.setting, replan_steps=args.replan_steps,
-                         tracking=args.tracking, agent_domain=domain).validate()
+                         tracking=args.tracking,
+                         agent_domain=agent_domain_for(args.setting, args.checkpoint)).validate()
 
 
 def proposer_for(args):
@@ -377,18 +375,14 @@ def cmd_train(args) -> int:
         raise CliError(f"--minutes must be positive, got {args.minutes}")
     real = None
     if args.commonroad:
-        real = RealTraffic(args.commonroad, args.real_envs)
+        envs = args.real_envs if args.real_envs is not None else max(1, config.envs // 4)
+        real = RealTraffic(args.commonroad, envs)
     elif args.real_envs is not None:
         raise CliError("--real-envs: needs --commonroad DIR (the real files to drive)")
     if args.agent_domain is not None and real is None:
         raise CliError("--agent-domain: needs --commonroad DIR (generated scenarios have only "
                        "the paper's domain)")
-    if real is not None and real.envs is None:
-        real = RealTraffic(real.directory, max(1, config.envs // 4))
-    try:
-        if real is not None:
-            real.validate(config.envs)
-            real.train_files()
+    try:       # the trainer validates `real` first, before it generates the synthetic pool
         train.main(args.minutes, args.out, args.device, args.seed, args.resume, config,
                    real, args.init, args.agent_domain or "scene")
     except TrainDataError as exc:

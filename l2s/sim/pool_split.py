@@ -32,6 +32,14 @@ def map_of(file_name: str) -> tuple[str, str]:
     return m["location"], f"{m['location']}-{m['map']}"
 
 
+def xml_names(directory: str) -> list[str]:
+    """The CommonRoad files of a folder, by name (sorted); ValueError if there is none."""
+    names = sorted(f for f in os.listdir(directory) if f.endswith(".xml"))
+    if not names:
+        raise ValueError(f"no CommonRoad .xml file in {directory}")
+    return names
+
+
 def _order(map_id: str) -> str:
     return hashlib.sha256(map_id.encode()).hexdigest()
 

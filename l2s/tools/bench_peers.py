@@ -275,12 +275,11 @@ def run(files: list[str], settings: list[str], peer_name: str | None = "reactive
 
     threads = set_planner_threads()       # after torch is loaded (see l2s.cli.planner_threads)
     peer_version = peer.version() if peer is not None else None
-    from l2s.world_model.checkpoints import DEFAULT_CHECKPOINT, agent_domain_of
+    from l2s.world_model.checkpoints import agent_domain_for
 
-    agent_domain = agent_domain_of(checkpoint or DEFAULT_CHECKPOINT)   # where it proposes
     config_dicts = {s: EpisodeConfig(setting=s, replan_steps=replan_steps,
-                                     agent_domain=agent_domain if needs_goal(s) else "paper")
-                    .validate() for s in settings}
+                                     agent_domain=agent_domain_for(s, checkpoint)).validate()
+                    for s in settings}
     jsonl = f"{json_path}.rows.jsonl" if json_path else None
     done: dict[str, dict] = {rec["key"]: rec["row"] for rec in read_jsonl(jsonl)}
     load_start = os.getloadavg()

@@ -23,3 +23,11 @@ def agent_domain_of(checkpoint: str) -> str:
         return "paper"
     with open(path) as fh:
         return json.load(fh).get("env", {}).get("agent_domain", "paper")
+
+
+def agent_domain_for(setting: str, checkpoint: str | None) -> str:
+    """The agent domain a run of `setting` records: its checkpoint's where the setting asks
+    the agent (default checkpoint if None), the paper's where no agent takes part."""
+    from l2s.core.setting import needs_goal
+
+    return agent_domain_of(checkpoint or DEFAULT_CHECKPOINT) if needs_goal(setting) else "paper"

@@ -12,7 +12,7 @@ import sys
 import time
 from dataclasses import dataclass
 
-from l2s.sim.pool_split import split_files
+from l2s.sim.pool_split import split_files, xml_names
 from l2s.sim.scenario import Scenario, ScenarioError
 
 
@@ -31,20 +31,20 @@ class RealTraffic:
     envs: int
 
     def validate(self, total_envs: int) -> "RealTraffic":
+        """Refuses what cannot work before the run spends time on it (the folder, the
+        environment count, a train side with files)."""
         if not os.path.isdir(self.directory):
             raise TrainDataError("--commonroad", f"{self.directory} is not a folder")
         if not 1 <= self.envs < total_envs:
             raise TrainDataError("--real-envs", f"must be in [1, {total_envs - 1}] (the run "
                                  f"has {total_envs} environments and keeps synthetic ones), "
                                  f"got {self.envs}")
+        self.train_files()
         return self
 
     def train_files(self) -> list[str]:
-        names = sorted(f for f in os.listdir(self.directory) if f.endswith(".xml"))
-        if not names:
-            raise TrainDataError("--commonroad", f"no CommonRoad .xml file in {self.directory}")
         try:
-            train = split_files(names)["train"]
+            train = split_files(xml_names(self.directory))["train"]
         except ValueError as exc:
             raise TrainDataError("--commonroad", str(exc)) from None
         if not train:
