@@ -312,6 +312,9 @@ async function runPage() {
 
   async function drawCycle(cycle) {
     cycleInfo(cycle);
+    // unset until this cycle is drawn: what waits on it must not read an earlier cycle's set
+    // while this one's candidates are still being fetched
+    view.dataset.candidates = "";
     const candG = $("#cands"), chosenG = $("#chosen"), note = $("#cand-note");
     let c = st.cands.get(cycle);
     if (!c && st.candCycles.has(cycle)) {
