@@ -266,7 +266,7 @@ def episode_config(args):
     parse_setting(args.setting)
     # an agent proposes in the domain it was trained in (its checkpoint says which)
     return EpisodeConfig(setting=args.setting, replan_steps=args.replan_steps,
-                         tracking=args.tracking,
+                         tracking=args.tracking, hold_cycles=getattr(args, "hold_cycles", None),
                          agent_domain=agent_domain_for(args.setting, args.checkpoint)).validate()
 
 
@@ -553,6 +553,10 @@ def build_parser() -> argparse.ArgumentParser:
                        help="auto: ks (CommonRoad's KS model) for CommonRoad files, "
                             "perfect for generated scenarios")
         q.add_argument("--replan-steps", type=int, default=1, dest="replan_steps")
+        q.add_argument("--hold-cycles", type=int, default=None, dest="hold_cycles",
+                       help="cycles in a row that may execute the rest of the last plan where "
+                            "the planner finds none (default: 10 on CommonRoad files, 0 on "
+                            "generated scenarios; docs/commonroad.md)")
         q.add_argument("--split", default=None, choices=["train", "validation"],
                        help="with --scenario DIR: one side of its map-disjoint split "
                             "(l2s pool-split)")

@@ -356,3 +356,60 @@ def test_the_fallback_tries_the_second_domain_only_where_the_first_has_nothing()
                            desired_speed=10.0, fallback_domain=scene)
     res = Planner().plan(slow, "RL", [4.9, 0.0, 0.3])          # a proposal that fails
     assert res.stats.fallback == "uniform" and res.stats.fallback_candidates == 800
+
+
+# ------------------------------------------------------------------ holding the last plan
+def _walled_after(ep: Episode, cycles: int):
+    """Plan `cycles` cycles normally, then hand the episode the planner's "nothing
+    feasible" answer (its braking plan, flagged `brake`) until the run ends."""
+    for _ in range(cycles):
+        ep.run_cycle()
+    n = 0
+    while not ep.done:
+        res = ep.planner.plan(ep.problem(), ep.config.setting, None, ep.rng)
+        res.stats.fallback = "brake"
+        ep.apply(res)
+        n += 1
+    return n
+
+
+def test_a_cycle_with_nothing_feasible_holds_the_last_plan_for_a_second(tmp_path):
+    """On a CommonRoad file a cycle whose planner finds nothing executes the rest of the
+    last plan (flagged `held`, counted as a fallback cycle); after HOLD_CYCLES held cycles
+    in a row the next one ends the run in a planner failure."""
+    from l2s.sim.episode import HELD, HOLD_CYCLES
+
+    sc = _straight_file(tmp_path, 10.0, (180.0, 190.0), 150)
+    ep = Episode(sc, EpisodeConfig("B800"))
+    plans = []
+    ep.run_cycle()
+    plans.append(dict(ep._plan))
+    s_before = ep.frenet[0]
+    n = _walled_after(ep, 0)
+    assert ep.outcome == "planner_failure" and n == HOLD_CYCLES + 1
+    assert [c["fallback"] for c in ep.cycles[1:]] == [HELD] * HOLD_CYCLES + ["brake"]
+    assert ep.summary()["fallback_cycles"] == HOLD_CYCLES + 1
+    # the held cycles drove on along the plan (10 m/s for 1 s), not the braking answer
+    held_s = plans[0]["s"][1 + HOLD_CYCLES]
+    assert ep.frenet[0] == pytest.approx(held_s, abs=0.3) and ep.frenet[0] > s_before + 9.0
+
+
+def test_holding_ends_when_the_planner_finds_a_plan_again_and_is_off_for_generated_runs(
+        tmp_path):
+    sc = _straight_file(tmp_path, 10.0, (180.0, 190.0), 150)
+    ep = Episode(sc, EpisodeConfig("B800"))
+    ep.run_cycle()
+    for _ in range(3):
+        res = ep.planner.plan(ep.problem(), "B800", None, ep.rng)
+        res.stats.fallback = "brake"
+        ep.apply(res)
+    ep.run_cycle()                                   # found one: the count starts again
+    assert ep.cycles[-1]["fallback"] == "none" and ep._held == 0
+    off = Episode(sc, EpisodeConfig("B800", hold_cycles=0))
+    assert _walled_after(off, 1) == 1 and off.outcome == "planner_failure"
+    from l2s.sim.generator import generate_scenario
+
+    gen = Episode(generate_scenario("test", 0, 4), EpisodeConfig("B800"))
+    assert _walled_after(gen, 1) == 1 and gen.outcome == "planner_failure"
+    with pytest.raises(ValueError, match="hold_cycles"):
+        EpisodeConfig("B800", hold_cycles=30).validate()

@@ -15,7 +15,12 @@ this order):
 - timelimit: the time limit is reached without any of the above (truncation, not failure
   of the agent's choice);
 - planner_failure: the planner found no feasible candidate even after its uniform fallback
-  (its braking trajectory is not executed; the episode ends before the step).
+  (its braking trajectory is not executed; the episode ends before the step). On a
+  CommonRoad run such a cycle first holds the last plan: it executes the rest of the plan
+  it found last (flagged `held`, a fallback cycle like the uniform one), at most
+  HOLD_CYCLES cycles in a row; that plan was checked to its 3 s horizon against the same
+  recorded traffic, so its next second is as safe as when it was chosen. Generated
+  scenarios keep the paper's rule (`EpisodeConfig.hold_cycles`, docs/commonroad.md).
 A CommonRoad import is judged by CommonRoad's own code instead (collision checker, road
 boundary, `GoalRegion.is_reached`; `commonroad_verdict.py`, docs/commonroad.md).
 Reward (paper): r = ds * (1 - |d|)^2 + {+1 success, -1 collision/boundary/planner_failure},
@@ -62,6 +67,9 @@ class EpisodeConfig:
     # what an agent trained on the synthetic suite alone knows) or "scene" (the scene's
     # domain, for an agent trained on real files; checkpoints record which)
     agent_domain: str = "paper"
+    # cycles in a row that may execute the rest of the last plan where the planner found
+    # none (None: HOLD_CYCLES for CommonRoad runs, 0 for generated ones)
+    hold_cycles: int | None = None
 
     def validate(self) -> "EpisodeConfig":
         if self.tracking not in (AUTO, *TRACKING_MODES):
@@ -70,10 +78,15 @@ class EpisodeConfig:
         if self.agent_domain not in AGENT_DOMAINS:
             raise ValueError(f"agent_domain must be one of {AGENT_DOMAINS}, "
                              f"got {self.agent_domain!r}")
+        if self.hold_cycles is not None and not 0 <= self.hold_cycles <= 29:
+            raise ValueError(f"hold_cycles must be in [0, 29], got {self.hold_cycles}")
         if not 1 <= self.replan_steps <= 10:
             raise ValueError(f"replan_steps must be in [1, 10], got {self.replan_steps}")
         return self
 
+
+HELD = "held"               # a cycle's fallback: it executed the rest of the last plan
+HOLD_CYCLES = 10            # CommonRoad runs: at most this many cycles in a row hold a plan
 
 STANDSTILL_SPEED = 0.1      # m/s; below it the car is taken to stand (see at_rest)
 
@@ -138,6 +151,10 @@ class Episode:
         self.ego_log = [self._log_row()]
         self.cycles: list[dict] = []
         self.min_obstacle_distance = np.inf
+        # the last plan the planner found (held where a cycle finds none; hold_plan)
+        self._plan: dict[str, np.ndarray] | None = None
+        self._plan_age = 0          # steps of it already executed
+        self._held = 0              # consecutive cycles that held it
 
     # ----------------------------------------------------------- precompute
     def _precompute_obstacles(self):
@@ -276,9 +293,16 @@ class Episode:
             raise RuntimeError("episode is over; reset before stepping")
         self.cycles.append(stats)
         s_before = self.frenet[0]
-        if stats["fallback"] == "brake":
-            return self._finish("planner_failure", s_before, stats)
         k_max = self.config.replan_steps
+        if stats["fallback"] == "brake":
+            held = self._held_plan(k_max)
+            if held is None:
+                return self._finish("planner_failure", s_before, stats)
+            traj = held
+            stats["fallback"] = HELD      # in place: a service adds its timings to this dict
+        else:
+            self._plan, self._plan_age, self._held = traj, 0, 0
+        self._plan_age += k_max
         tracked = None
         if self.tracking == "single_track":
             tracked = track_single_track(self.cart, traj, k_max, self.scenario.dt, self.vehicle)
@@ -304,6 +328,23 @@ class Episode:
             if outcome is not None:
                 return self._finish(outcome, s_before, stats)
         return self._finish(None, s_before, stats)
+
+    def _held_plan(self, steps: int) -> dict[str, np.ndarray] | None:
+        """The rest of the last plan, from where the car should be on it now, or None where
+        holding is off, there is none, or it has been held HOLD_CYCLES cycles already."""
+        limit = self.config.hold_cycles
+        if limit is None:
+            limit = HOLD_CYCLES if self.tracking == "ks" else 0
+        if self._plan is None or self._held >= limit:
+            return None
+        n = self._plan["t"].shape[0]
+        if n - self._plan_age <= steps:
+            return None
+        self._held += 1
+        o = self._plan_age
+        rest = {k: np.asarray(v)[o:] for k, v in self._plan.items()}
+        rest["t"] = rest["t"] - rest["t"][0]
+        return rest
 
     def _planned_point(self) -> tuple[float, float]:
         """Where the planned point of `cart` (the centre state) is: the rear axle for the KS
@@ -428,5 +469,6 @@ class Episode:
             "counts": {k: int(sum(c["counts"][k] for c in cyc))
                        for k in CANDIDATE_CLASSES},
             "fallback_cycles": int(sum(c["fallback"] != "none" for c in cyc)),
+            "held_cycles": int(sum(c["fallback"] == HELD for c in cyc)),
             "runtime_ms": [c["runtime_ms"]["total"] for c in cyc],
         }

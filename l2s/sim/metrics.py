@@ -25,7 +25,8 @@ def error_summary(scenario: str, setting: str, reason: str) -> dict:
     return {"scenario": scenario, "setting": setting, "outcome": ERROR, "reason": reason,
             "cycles": 0, "time": 0.0, "speed_at_s": {"3": None, "5": None, "7": None},
             "min_obstacle_distance_m": None, "candidates": 0,
-            "counts": {k: 0 for k in CANDIDATE_CLASSES}, "fallback_cycles": 0, "runtime_ms": []}
+            "counts": {k: 0 for k in CANDIDATE_CLASSES}, "fallback_cycles": 0, "held_cycles": 0,
+            "runtime_ms": []}
 
 
 REFUSED = "refused"     # a CommonRoad file l2s did not drive (the reason names the feature)
@@ -59,6 +60,9 @@ def aggregate(setting: str, details: list[dict]) -> dict:
         if cycles else 0.0,
         "episodes_with_fallback_rate": (sum(d["fallback_cycles"] > 0 for d in details) / n
                                         if n else 0.0),
+        # of all cycles, those that held the last plan (CommonRoad runs; in the fallback rate)
+        "held_cycle_rate": round(sum(d.get("held_cycles", 0) for d in details) / cycles, 5)
+        if cycles else 0.0,
         "min_obstacle_distance_m": _stats([d["min_obstacle_distance_m"] for d in details],
                                           ("mean", "median", "p5")),
         "runtime_ms": _stats(runtimes),
