@@ -1,8 +1,10 @@
 """Outcome classes per candidate (`l2s.core.outcomes`): invalid, kinematic, boundary, obstacle,
 feasible.
 
-Every check runs on every candidate and step (no early exit); the class is the first
-failing check in that order, so each candidate gets exactly one class.
+The class is the first failing check in that order, so each candidate gets exactly one
+class. A check that can no longer change it is skipped: nothing after an invalid step, no
+road-edge corners once a candidate broke a limit or an edge (on real files most candidates
+break a limit, and the corners are most of the kernel's work).
 
 - invalid: some step leaves D_Gamma (s off the grid, |d| > the path's half width,
   1 - kappa d below its min_radius_factor) or is not finite;
@@ -81,6 +83,7 @@ def _check(buf, road, s0, inv_ds, lim, flags):
                                     and omkd >= min_rf and np.isfinite(kap)
                                     and np.isfinite(buf[COS, i, j])):
                 invalid = True
+                break                 # the first class: nothing later can change it
             v, alon, alat = buf[V, i, j], buf[ALON, i, j], buf[ALAT, i, j]
             drive = a_max if v <= v_switch else a_max * v_switch / v
             if alon > drive or alon < -a_max or alon * alon + alat * alat > a_max * a_max:
@@ -100,8 +103,8 @@ def _check(buf, road, s0, inv_ds, lim, flags):
                     kin = True
             k_prev = kap
             mv_prev = mv
-            if arrived:
-                continue
+            if arrived or kin or bnd:
+                continue              # the corners cannot change the class any more
             # road boundary: the four footprint corners in curvilinear coordinates
             kr, cr, sr = buf[KREF, i, j], buf[CREL, i, j], buf[SREL, i, j]
             a2, l2 = hw * sr, hw * cr

@@ -1,7 +1,10 @@
 """Obstacle screening for all candidates, exact verification and clearance.
 
-The screening kernel visits every (candidate, step, obstacle) triple: a circle test rules
-out far pairs, the obstacle's own two axes give the clearance gap (the gap between the
+The screening kernel visits every (candidate, step, obstacle) triple that can matter: per
+step, obstacles beyond reach of all candidates' bounding box are dropped at once (on real
+traffic most of the obstacles within 100 m are), and candidates that an earlier check already
+rejected are not screened (their class is decided; the planner's choice never reads their
+cost). For the rest a circle test rules out far pairs, the obstacle's own two axes give the clearance gap (the gap between the
 obstacle box and the ego's obstacle-aligned bounding box, a lower bound of the true gap)
 and, where both overlap, the ego's two axes complete the separating-axis test. The SAT is
 the same compiled function as `l2s.core.boxes.sat_overlap`, which a property test checks
@@ -17,17 +20,46 @@ from l2s.core.vehicle import Vehicle
 from l2s.planner.buffers import COS, SIN, X, Y, pick
 
 
-def _screen(buf, obs, ehl, ehw, margin, collide, penalty):
-    """obs: (K, T, 6) x, y, cos, sin, half length, half width."""
-    n_obs = obs.shape[0]
+def _near_obstacles(buf, obs, todo, reach0):
+    """Per step, the obstacles that can come within reach of any screened candidate: those
+    whose circle meets the candidates' bounding box grown by the ego's reach. (T, K) indices
+    and a count per step; the rest cannot touch or cost anything at that step."""
+    n_steps, n_obs = buf.shape[2], obs.shape[0]
+    idx = np.empty((n_steps, n_obs), dtype=np.int64)
+    cnt = np.zeros(n_steps, dtype=np.int64)
+    for j in range(n_steps):
+        x_lo, x_hi, y_lo, y_hi = np.inf, -np.inf, np.inf, -np.inf
+        for i in range(buf.shape[1]):
+            if todo[i]:
+                x, y = buf[X, i, j], buf[Y, i, j]
+                x_lo, x_hi = min(x_lo, x), max(x_hi, x)
+                y_lo, y_hi = min(y_lo, y), max(y_hi, y)
+        for k in range(n_obs):
+            ox, oy = obs[k, j, 0], obs[k, j, 1]
+            reach = reach0 + np.sqrt(obs[k, j, 4] ** 2 + obs[k, j, 5] ** 2)
+            dx = max(x_lo - ox, 0.0, ox - x_hi)
+            dy = max(y_lo - oy, 0.0, oy - y_hi)
+            if dx * dx + dy * dy <= reach * reach:        # NaN boxes never pass: skipped
+                idx[j, cnt[j]] = k
+                cnt[j] += 1
+    return idx, cnt
+
+
+def _screen(buf, obs, todo, ehl, ehw, margin, collide, penalty):
+    """obs: (K, T, 6) x, y, cos, sin, half length, half width; `todo`: the candidates to
+    screen (the others keep collide False and penalty 0)."""
     reach0 = np.sqrt(ehl * ehl + ehw * ehw) + margin
     inv_m2 = 1.0 / (margin * margin)
+    near, n_near = _near_obstacles(buf, obs, todo, reach0)
     for i in prange(buf.shape[1]):
+        if not todo[i]:
+            continue
         hit = False
         pen = 0.0
         for j in range(buf.shape[2]):
             x, y, c, s = buf[X, i, j], buf[Y, i, j], buf[COS, i, j], buf[SIN, i, j]
-            for k in range(n_obs):
+            for q in range(n_near[j]):
+                k = near[j, q]
                 ox, oy, oc, os_, ohl, ohw = (obs[k, j, 0], obs[k, j, 1], obs[k, j, 2],
                                              obs[k, j, 3], obs[k, j, 4], obs[k, j, 5])
                 reach = reach0 + np.sqrt(ohl * ohl + ohw * ohw)
@@ -45,6 +77,7 @@ def _screen(buf, obs, ehl, ehw, margin, collide, penalty):
         penalty[i] = pen
 
 
+_near_obstacles = njit(cache=True)(_near_obstacles)
 _screen_serial = njit(cache=True)(_screen)
 _screen_parallel = njit(cache=True, parallel=True)(_screen)
 
@@ -60,15 +93,17 @@ def obstacle_table(poses: np.ndarray, dims: np.ndarray) -> np.ndarray:
     return tab
 
 
-def screen(buf: np.ndarray, obs_table: np.ndarray, vehicle: Vehicle, margin: float
-           ) -> tuple[np.ndarray, np.ndarray]:
-    """Collision flag (N,) and summed clearance penalty (N,) (before the dt factor)."""
+def screen(buf: np.ndarray, obs_table: np.ndarray, vehicle: Vehicle, margin: float,
+           todo: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Collision flag (N,) and summed clearance penalty (N,) (before the dt factor) of the
+    candidates in `todo` (default: all); the others get False and 0."""
     n = buf.shape[1]
     collide = np.zeros(n, dtype=np.bool_)
     penalty = np.zeros(n)
-    if obs_table.shape[0]:
-        fn = pick(_screen_serial, _screen_parallel, n)
-        fn(buf, obs_table, vehicle.half_length, vehicle.half_width, float(margin),
+    todo = np.ones(n, dtype=np.bool_) if todo is None else np.ascontiguousarray(todo, np.bool_)
+    if obs_table.shape[0] and todo.any():
+        fn = pick(_screen_serial, _screen_parallel, int(todo.sum()))
+        fn(buf, obs_table, todo, vehicle.half_length, vehicle.half_width, float(margin),
            collide, penalty)
     return collide, penalty
 

@@ -67,7 +67,7 @@ class Evaluation:
     goals: np.ndarray                      # (N, 3) d, s_dot, tau
     states: np.ndarray                     # (F, N, T) per-step states, fields in buffers.FIELDS
     classes: np.ndarray                    # (N,) int8 codes of core.outcomes.CANDIDATE_CLASSES
-    terms: dict[str, np.ndarray]           # cost term name -> (N,)
+    terms: dict[str, np.ndarray]           # cost term name -> (N,); clearance 0 where unscreened
     cost: np.ndarray                       # (N,) weighted sum of the terms
 
     def feasible(self) -> np.ndarray:
@@ -124,8 +124,11 @@ class Planner:
         self.t = time_grid(self.config.horizon, self.config.dt)
 
     def evaluate(self, problem: PlanningProblem, goals: np.ndarray, timer: dict,
-                 obs_table: np.ndarray) -> Evaluation:
-        """Generate, check and cost every candidate (the argmin is taken by the caller)."""
+                 obs_table: np.ndarray, screen_all: bool = False) -> Evaluation:
+        """Generate, check and cost every candidate (the argmin is taken by the caller).
+        Only candidates that pass the earlier checks are screened against the obstacles
+        (the others' class is decided, and their cost has no clearance term) unless
+        `screen_all` (the braking answer reports its cost whatever its class)."""
         cfg, veh = self.config, self.config.vehicle
         ego = np.array(problem.ego.as_tuple())
         t0 = time.perf_counter()
@@ -134,7 +137,8 @@ class Planner:
         flags = checks.check(buf, problem.path, problem.road, self._limits(problem))
         to_footprint_centres(buf, veh)     # the screen sees the footprint where it stands
         t2 = time.perf_counter()
-        obstacle, penalty = screen(buf, obs_table, veh, cfg.clearance_margin)
+        obstacle, penalty = screen(buf, obs_table, veh, cfg.clearance_margin,
+                                   None if screen_all else ~flags.any(axis=1))
         t3 = time.perf_counter()
         classes = checks.classify(flags[:, 0], flags[:, 1], flags[:, 2], obstacle)
         terms = cost_terms(gen_terms, penalty, cfg.dt)
@@ -238,7 +242,8 @@ class Planner:
             fallback = "brake"
             ego = problem.ego
             tau = float(np.clip(ego.s_dot / cfg.brake_deceleration, 0.3, cfg.horizon))
-            ev = self.evaluate(problem, np.array([[ego.d, 0.0, tau]]), timer, obs_table)
+            ev = self.evaluate(problem, np.array([[ego.d, 0.0, tau]]), timer, obs_table,
+                               screen_all=True)
             chosen = 0
             traj = trajectory(problem.path, ego.as_tuple(), ev.goals[0], self.t)
         t0 = time.perf_counter()
