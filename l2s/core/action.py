@@ -104,6 +104,8 @@ class ActionDomain:
         g = np.asarray(goal, dtype=float)
         if g.shape != (3,):
             raise ActionError(f"goal must be (d, s_dot, tau), got shape {g.shape}")
+        if bool(np.all((g >= self.low - tol) & (g <= self.high + tol))):
+            return np.minimum(np.maximum(g, self.low), self.high)    # (NaN fails the test)
         for k, name in enumerate(ACTION_NAMES):
             lo, hi = self.low[k], self.high[k]
             if not np.isfinite(g[k]):

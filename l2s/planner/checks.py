@@ -160,8 +160,11 @@ def check(buf: np.ndarray, path: ReferencePath, road: RoadBounds, limits: np.nda
 
 def classify(invalid, kinematic, boundary, obstacle) -> np.ndarray:
     """One class per candidate, first failing check wins."""
-    return np.select([invalid, kinematic, boundary, obstacle],
-                     [INVALID, KINEMATIC, BOUNDARY, OBSTACLE], FEASIBLE).astype(np.int8)
+    classes = np.full(np.shape(invalid), FEASIBLE, dtype=np.int8)
+    for flags, code in ((obstacle, OBSTACLE), (boundary, BOUNDARY), (kinematic, KINEMATIC),
+                        (invalid, INVALID)):        # the last written (the first check) wins
+        classes[flags] = code
+    return classes
 
 
 def class_counts(classes: np.ndarray) -> dict[str, int]:

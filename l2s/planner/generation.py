@@ -130,6 +130,17 @@ def _frenet_series(ego, goal, t, out):
             out[m, j] = r[m]
 
 
+def _unwrap(angle: np.ndarray) -> np.ndarray:
+    """np.unwrap for one short series at a third of its cost (it runs once per cycle)."""
+    step = np.diff(angle)
+    step -= 2.0 * np.pi * np.round(step / (2.0 * np.pi))
+    out = np.empty_like(angle)
+    out[0] = angle[0]
+    np.cumsum(step, out=out[1:])
+    out[1:] += angle[0]
+    return out
+
+
 def trajectory(path: ReferencePath, ego, goal, t: np.ndarray) -> dict[str, np.ndarray]:
     """The full trajectory for one goal: Frenet series and Cartesian kinematics."""
     ego = np.asarray(ego, dtype=float)
@@ -140,7 +151,7 @@ def trajectory(path: ReferencePath, ego, goal, t: np.ndarray) -> dict[str, np.nd
     return {
         "t": t.copy(), "s": fr[0], "s_dot": fr[1], "s_ddot": fr[2],
         "d": fr[3], "d_dot": fr[4], "d_ddot": fr[5],
-        "x": cart["x"], "y": cart["y"], "psi": np.unwrap(cart["psi"]), "v": cart["v"],
+        "x": cart["x"], "y": cart["y"], "psi": _unwrap(cart["psi"]), "v": cart["v"],
         "a": cart["a_lon"], "a_lat": cart["a_lat"], "kappa": cart["kappa"],
         "yaw_rate": cart["yaw_rate"],
     }

@@ -36,8 +36,11 @@ def candidate_count(name: str) -> int:
     return parse_setting(name).candidates
 
 
+@lru_cache(maxsize=64)
 def grid_shape(n: int) -> tuple[int, int, int] | None:
-    """(n_d, n_sdot, n_tau) with n_d*n_sdot*n_tau == n and max/min <= 2.5, else None."""
+    """(n_d, n_sdot, n_tau) with n_d*n_sdot*n_tau == n and max/min <= 2.5, else None
+    (cached: the search is quadratic in n, 0.3 ms for 800, and a scene's grid is built
+    every cycle)."""
     if n == 1:
         return (1, 1, 1)
     best = None
