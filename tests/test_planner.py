@@ -276,3 +276,27 @@ def test_the_viewers_candidate_message_marks_the_proposal_in_both_rl_kinds(setti
     assert chosen.shape == (7, 2)
     assert np.allclose(chosen[-1], (result.trajectory["x"][-1], result.trajectory["y"][-1]),
                        atol=0.1)
+
+
+def test_trajectory_clearance_is_the_exact_minimum_over_every_pair():
+    """The compiled minimum (with its circle lower bound) equals the box-distance ufunc's
+    minimum over all (step, obstacle) pairs, overlaps (0) included."""
+    from l2s.core.boxes import box_distance
+    from l2s.core.vehicle import Vehicle
+    from l2s.planner.collision import trajectory_obstacle_distance
+
+    rng, veh = np.random.default_rng(1), Vehicle()
+    zeros = 0
+    for _ in range(300):
+        k, t = int(rng.integers(1, 8)), 31
+        poses = np.concatenate([rng.uniform(-30, 30, (k, t, 2)), rng.uniform(-3, 3, (k, t, 1))],
+                               axis=-1)
+        tab = obstacle_table(poses, rng.uniform(1.0, 6.0, (k, 2)))
+        tr = {"x": rng.uniform(-20, 20, t), "y": rng.uniform(-20, 20, t),
+              "psi": rng.uniform(-3, 3, t)}
+        ref = box_distance(tr["x"][None], tr["y"][None], np.cos(tr["psi"])[None],
+                           np.sin(tr["psi"])[None], veh.half_length, veh.half_width,
+                           *(tab[..., m] for m in range(6))).min()
+        assert trajectory_obstacle_distance(tr, tab, veh) == pytest.approx(ref, abs=1e-12)
+        zeros += ref == 0.0
+    assert 0 < zeros < 300

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from l2s.core.boxes import box_distance, fcl_overlap, sat_gaps
+from l2s.core.boxes import box_distance_scalar, fcl_overlap, sat_gaps
 from l2s.core.vehicle import Vehicle
 from l2s.planner.buffers import COS, SIN, X, Y, pick
 
@@ -145,14 +145,31 @@ def verify_trajectory_fcl(traj: dict, poses: np.ndarray, dims: np.ndarray, obs_t
     return not bool(hit.any())
 
 
+@njit(cache=True)
+def _min_box_distance(x, y, c, s, ehl, ehw, obs):
+    """The smallest exact box distance over all (step, obstacle) pairs; a pair whose centre
+    distance less both circumradii already exceeds the best so far cannot be nearer."""
+    best = np.inf
+    r_e = np.sqrt(ehl * ehl + ehw * ehw)
+    for k in range(obs.shape[0]):
+        for j in range(x.shape[0]):
+            ox, oy, ohl, ohw = obs[k, j, 0], obs[k, j, 1], obs[k, j, 4], obs[k, j, 5]
+            lower = np.sqrt((ox - x[j]) ** 2 + (oy - y[j]) ** 2) - r_e - np.sqrt(ohl * ohl + ohw * ohw)
+            if lower >= best:
+                continue
+            dist = box_distance_scalar(x[j], y[j], c[j], s[j], ehl, ehw, ox, oy, obs[k, j, 2],
+                                       obs[k, j, 3], ohl, ohw)
+            if dist < best:
+                best = dist
+    return best
+
+
 def trajectory_obstacle_distance(traj: dict, obs_table: np.ndarray, vehicle: Vehicle
                                  ) -> float | None:
     """Exact minimum distance (m) of one trajectory's footprint to any obstacle; None if none."""
     if obs_table.shape[0] == 0:
         return None
-    psi = traj["psi"]
-    o = obs_table
-    dist = box_distance(traj["x"][None], traj["y"][None], np.cos(psi)[None], np.sin(psi)[None],
-                        vehicle.half_length, vehicle.half_width,
-                        o[..., 0], o[..., 1], o[..., 2], o[..., 3], o[..., 4], o[..., 5])
-    return float(dist.min())
+    psi = np.asarray(traj["psi"], float)
+    return float(_min_box_distance(np.asarray(traj["x"], float), np.asarray(traj["y"], float),
+                                   np.cos(psi), np.sin(psi), vehicle.half_length,
+                                   vehicle.half_width, obs_table))
