@@ -92,25 +92,45 @@ def test_obstacle_screen_agrees_with_pairwise_sat(offset):
     assert hit.sum() > 10
 
 
+def _corner_entry_polyline() -> np.ndarray:
+    """20 m straight, then a 12 m-radius left turn: the curvature under a front corner is
+    not the planned point's (where a constant-curvature corner model was 0.3 m off)."""
+    straight = straight_polyline(20.0, step=1.0)
+    arc = arc_polyline(12.0, 25.0, origin=(20.0, 0.0))
+    return np.vstack([straight, arc[1:]])
+
+
+@pytest.mark.parametrize("shape", ["arc", "corner_entry"])
 @pytest.mark.parametrize("offset", NO_SLIP_OFFSETS)
-def test_boundary_check_agrees_with_exact_corner_projection(offset):
-    path = reference_path(arc_polyline(60.0, 150.0))
-    prob = problem(path=path, bounds=(3.0, -1.75))
+def test_boundary_check_agrees_with_exact_corner_projection(offset, shape):
+    """The check's corners against corners projected by `to_curvilinear`. At the corner
+    entry (the KS rear axle 4 m before a 12 m-radius turn, a 4 m road) a constant-curvature
+    corner model, without the projection, misjudged 7 of the 45 candidates it considered."""
+    if shape == "arc":
+        path = reference_path(arc_polyline(60.0, 150.0))
+        ego, left, right = FrenetState(s=10.0, s_dot=10.0), 3.0, -1.75
+    else:
+        path = reference_path(_corner_entry_polyline())
+        ego, left, right = FrenetState(s=16.0, s_dot=5.0), 2.0, -2.0
+    road = RoadBounds(np.full(path.s.shape, left), np.full(path.s.shape, right))
+    prob = replace(problem(path=path, ego=ego), road=road)
     planner = planner_for(offset)
     goals = np.array(planner.plan(prob, "B800").goals)
     ev = planner.evaluate(prob, goals, {}, obstacle_table(prob.obstacles.poses, prob.obstacles.dims))
     b, v = ev.states, planner.config.vehicle
     corners = box_corners(b[X], b[Y], b[COS], b[SIN], v.half_length, v.half_width)
     s, d = path.to_curvilinear(corners[..., 0], corners[..., 1])
-    exact = ((d > 3.0) | (d < -1.75)).any(axis=(1, 2))
+    lo, hi = road.at(path, s)
+    lo, hi = hi, lo                                   # at() gives (left, right)
+    exact = ((d > hi) | (d < lo)).any(axis=(1, 2))
     cls = ev.classes
     considered = ~np.isin(cls, [outcomes.INVALID, outcomes.KINEMATIC])
     ours = cls == outcomes.BOUNDARY
     disagree = (ours != exact) & considered
-    # second-order corner model: disagreements only within millimetres of the boundary
-    margin = np.minimum(np.abs(d - 3.0), np.abs(d + 1.75)).min(axis=(1, 2))
-    assert np.all(margin[disagree] < 5e-3)
-    assert considered.sum() > 50 and ours.sum() > 10
+    # corners projected exactly: disagreements only within micrometres of the boundary
+    margin = np.minimum(np.abs(d - hi), np.abs(d - lo)).min(axis=(1, 2))
+    assert np.all(margin[disagree] < 1e-6), (disagree.sum(), margin[disagree].max())
+    assert considered.sum() > 40 and ours.sum() >= 5
 
 
 def test_the_footprint_stands_no_slip_offset_ahead_of_the_planned_point():

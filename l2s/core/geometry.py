@@ -153,37 +153,43 @@ def lerp_row(table, row, i, f):
     return table[row, i] + f * (table[row, i + 1] - table[row, i])
 
 
-@njit(cache=True)
-def _project(table, s_min, inv_ds, px, py, s):
-    """Newton on f(s) = (P - r(s)) . t(s) with r, t linearly interpolated (exact inverse of
-    `to_cartesian`); then d = (P - r(s)) . n(s) / |n(s)|^2."""
+@njit(cache=True, inline="always")
+def project_point(table, s_min, inv_ds, px, py, s_guess, iters, tol):
+    """(s, d) of the point (px, py): Newton from `s_guess` on f(s) = (P - r(s)) . t(s) with r,
+    t linearly interpolated (the exact inverse of `to_cartesian`), at most `iters` steps;
+    then d = (P - r(s)) . n(s) / |n(s)|^2; it stops once a step is below `tol` m. Started
+    from a good guess (the planner's corners), one or two steps reach 0.1 mm."""
     n = table.shape[1] - 1
-    ds = 1.0 / inv_ds
-    s_hi = s_min + n * ds
-    d = np.empty_like(s)
-    for k in range(px.shape[0]):
-        sk = s[k]
-        for _ in range(20):
-            i, f = grid_cell((sk - s_min) * inv_ds, n)
-            rx, ry = lerp_row(table, 0, i, f), lerp_row(table, 1, i, f)
-            tc, ts = lerp_row(table, 2, i, f), lerp_row(table, 3, i, f)
-            ex, ey = px[k] - rx, py[k] - ry
-            resid = ex * tc + ey * ts
-            drx = (table[0, i + 1] - table[0, i]) * inv_ds
-            dry = (table[1, i + 1] - table[1, i]) * inv_ds
-            dtc = (table[2, i + 1] - table[2, i]) * inv_ds
-            dts = (table[3, i + 1] - table[3, i]) * inv_ds
-            deriv = -(drx * tc + dry * ts) + ex * dtc + ey * dts
-            step = resid / deriv if abs(deriv) > 1e-9 else -resid
-            step = min(max(step, -5.0), 5.0)
-            sk = min(max(sk - step, s_min), s_hi)
-            if abs(step) < 1e-12:
-                break
+    s_hi = s_min + n / inv_ds
+    sk = s_guess
+    for _ in range(iters):
         i, f = grid_cell((sk - s_min) * inv_ds, n)
         rx, ry = lerp_row(table, 0, i, f), lerp_row(table, 1, i, f)
-        nc, ns = lerp_row(table, 2, i, f), lerp_row(table, 3, i, f)
-        d[k] = ((px[k] - rx) * -ns + (py[k] - ry) * nc) / (nc * nc + ns * ns)
-        s[k] = sk
+        tc, ts = lerp_row(table, 2, i, f), lerp_row(table, 3, i, f)
+        ex, ey = px - rx, py - ry
+        resid = ex * tc + ey * ts
+        drx = (table[0, i + 1] - table[0, i]) * inv_ds
+        dry = (table[1, i + 1] - table[1, i]) * inv_ds
+        dtc = (table[2, i + 1] - table[2, i]) * inv_ds
+        dts = (table[3, i + 1] - table[3, i]) * inv_ds
+        deriv = -(drx * tc + dry * ts) + ex * dtc + ey * dts
+        step = resid / deriv if abs(deriv) > 1e-9 else -resid
+        step = min(max(step, -5.0), 5.0)
+        sk = min(max(sk - step, s_min), s_hi)
+        if abs(step) < tol:
+            break
+    i, f = grid_cell((sk - s_min) * inv_ds, n)
+    rx, ry = lerp_row(table, 0, i, f), lerp_row(table, 1, i, f)
+    nc, ns = lerp_row(table, 2, i, f), lerp_row(table, 3, i, f)
+    return sk, ((px - rx) * -ns + (py - ry) * nc) / (nc * nc + ns * ns)
+
+
+@njit(cache=True)
+def _project(table, s_min, inv_ds, px, py, s):
+    """`project_point` for arrays (20 Newton steps at most from the hints in `s`)."""
+    d = np.empty_like(s)
+    for k in range(px.shape[0]):
+        s[k], d[k] = project_point(table, s_min, inv_ds, px[k], py[k], s[k], 20, 1e-12)
     return s, d
 
 

@@ -15,9 +15,14 @@ break a limit, and the corners are most of the kernel's work).
   first step uses the second step's value);
 - boundary: a footprint corner leaves [d_right(s), d_left(s)]. The footprint centre stands
   `Vehicle.no_slip_offset` ahead of the planned point (0: the centre is the planned point;
-  CommonRoad's KS model plans the rear axle). A corner at offset (along, lat) from the
-  planned point lies at d + lat - kappa along^2 / (2 (1 - kappa (d + lat))) (exact to second
-  order for locally constant curvature) and at arc length s + along / (1 - kappa d). A
+  CommonRoad's KS model plans the rear axle). Each corner is placed in Cartesian
+  coordinates from the planned point's pose and projected onto Gamma (Newton, started at
+  the arc length s + along / (1 - kappa d) of the second-order estimate). The estimate
+  alone (lateral d + lat - kappa along^2 / (2 (1 - kappa (d + lat))), exact for constant
+  curvature) put a front corner 0.25-0.4 m and 0.5 m of arc length off in CHN_Sha-7's
+  12 m-radius corner entry, where the curvature under the front corner, 3.8 m ahead of the
+  rear axle, is twice the planned point's: plans it passed left the road by CommonRoad's
+  check. A
   footprint grown by a tracking margin may already stand beyond the edge at the start (a
   real car driving 10 cm from the kerb): every candidate shares that first step, so each
   may go as far beyond the edge as the start does, at most `start_boundary_slack` (the
@@ -37,17 +42,21 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from l2s.core.geometry import ReferencePath, RoadBounds, grid_cell, lerp_row
+from l2s.core.geometry import ReferencePath, RoadBounds, grid_cell, lerp_row, project_point
 from l2s.core.outcomes import BOUNDARY, CANDIDATE_CLASSES, FEASIBLE, INVALID, KINEMATIC, OBSTACLE
 from l2s.core.vehicle import Vehicle
-from l2s.planner.buffers import (ALAT, ALON, COS, CREL, D, KAPPA, KREF, OMKD, S, SD,
-                                      SREL, V, pick)
+from l2s.planner.buffers import (ALAT, ALON, COS, CREL, D, KAPPA, KREF, OMKD, S, SD, SIN,
+                                      SREL, V, X, Y, pick)
 from l2s.planner.problem import NO_ARRIVAL, Arrival
 
 _TOL = 1e-9
 
 
-def _check(buf, road, s0, inv_ds, lim, flags):
+CORNER_NEWTON_STEPS = 3     # Newton steps from the second-order estimate, at most
+CORNER_TOL = 1e-4           # m; a corner's arc length this close is close enough
+
+
+def _check(buf, road, path, s0, inv_ds, lim, flags):
     """lim: s_min, s_max, domain half width, min radius factor, a_max, v_switch, kappa_max,
     kappa_dot_max, yaw_rate_max, min_speed, dt, half_length, half_width, no_slip_offset,
     start_boundary_slack, then the arrival box (problem.Arrival's fields, times from the
@@ -105,19 +114,22 @@ def _check(buf, road, s0, inv_ds, lim, flags):
             mv_prev = mv
             if arrived or kin or bnd:
                 continue              # the corners cannot change the class any more
-            # road boundary: the four footprint corners in curvilinear coordinates
+            # road boundary: the four footprint corners, projected onto Gamma from the
+            # second-order estimate of where they lie (CORNER_NEWTON_STEPS Newton steps)
             kr, cr, sr = buf[KREF, i, j], buf[CREL, i, j], buf[SREL, i, j]
-            a2, l2 = hw * sr, hw * cr
+            px, py, hc, hs = buf[X, i, j], buf[Y, i, j], buf[COS, i, j], buf[SIN, i, j]
             inv_omkd = 1.0 / omkd if omkd != 0.0 else 1e12
             worst = -1e300                    # the corners' largest step beyond an edge
             for sa in (1.0, -1.0):
-                a1, l1 = (ahead + sa * hl) * cr, (ahead + sa * hl) * sr
+                lon = ahead + sa * hl
                 for sb in (1.0, -1.0):
-                    along = a1 - sb * a2
-                    dl = d + l1 + sb * l2
-                    den = 2.0 * (1.0 - kr * dl)
-                    dc = dl - (kr * along * along / den if den != 0.0 else 0.0)
-                    g, f = grid_cell((s + along * inv_omkd - s0) * inv_ds, n_grid)
+                    lat = sb * hw
+                    along = lon * cr - lat * sr
+                    s_c, dc = project_point(path, s0, inv_ds, px + lon * hc - lat * hs,
+                                            py + lon * hs + lat * hc,
+                                            s + along * inv_omkd, CORNER_NEWTON_STEPS,
+                                            CORNER_TOL)
+                    g, f = grid_cell((s_c - s0) * inv_ds, n_grid)
                     left, right = lerp_row(road, 0, g, f), lerp_row(road, 1, g, f)
                     beyond = max(dc - left, right - dc)
                     if beyond != beyond:          # NaN: beyond everything
@@ -154,7 +166,7 @@ def check(buf: np.ndarray, path: ReferencePath, road: RoadBounds, limits: np.nda
     n = buf.shape[1]
     flags = np.empty((n, 3), dtype=np.bool_)
     fn = pick(_check_serial, _check_parallel, n)
-    fn(buf, road.table, path.s_min, 1.0 / path.ds, limits, flags)
+    fn(buf, road.table, path.table, path.s_min, 1.0 / path.ds, limits, flags)
     return flags
 
 
