@@ -413,3 +413,19 @@ def test_holding_ends_when_the_planner_finds_a_plan_again_and_is_off_for_generat
     assert _walled_after(gen, 1) == 1 and gen.outcome == "planner_failure"
     with pytest.raises(ValueError, match="hold_cycles"):
         EpisodeConfig("B800", hold_cycles=30).validate()
+
+
+@pytest.mark.parametrize("shift, turn, holds", [(0.0, 0.0, True), (0.1, 0.0, False),
+                                                (0.0, 0.05, False)])
+def test_a_plan_is_held_only_while_the_car_is_on_it(tmp_path, shift, turn, holds):
+    """A car that has slid off its last plan (0.1 m, or 0.05 rad) does not hold it: the
+    plan's checks assumed a car on it."""
+    sc = _straight_file(tmp_path, 10.0, (180.0, 190.0), 150)
+    ep = Episode(sc, EpisodeConfig("B800"))
+    ep.run_cycle()
+    ep.cart = {**ep.cart, "y": ep.cart["y"] + shift, "psi": ep.cart["psi"] + turn}
+    res = ep.planner.plan(ep.problem(), "B800", None, ep.rng)
+    res.stats.fallback = "brake"
+    ep.apply(res)
+    assert (ep.outcome is None and ep.cycles[-1]["fallback"] == "held") is holds
+    assert (ep.outcome == "planner_failure") is not holds

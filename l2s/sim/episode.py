@@ -87,6 +87,8 @@ class EpisodeConfig:
 
 HELD = "held"               # a cycle's fallback: it executed the rest of the last plan
 HOLD_CYCLES = 10            # CommonRoad runs: at most this many cycles in a row hold a plan
+HOLD_MAX_OFFSET = 0.05      # m; a plan is held only while the car is this close to it
+HOLD_MAX_HEADING = 0.03     # rad; and heads this close to its heading
 
 STANDSTILL_SPEED = 0.1      # m/s; below it the car is taken to stand (see at_rest)
 
@@ -331,7 +333,10 @@ class Episode:
 
     def _held_plan(self, steps: int) -> dict[str, np.ndarray] | None:
         """The rest of the last plan, from where the car should be on it now, or None where
-        holding is off, there is none, or it has been held HOLD_CYCLES cycles already."""
+        holding is off, there is none, it has been held HOLD_CYCLES cycles already, or the
+        car has left it (more than HOLD_MAX_OFFSET or HOLD_MAX_HEADING away: the plan was
+        checked with the tracking margin, and a car that slid off it while braking hard at a
+        walking pace, CHN_Sha-9, went off the road on it)."""
         limit = self.config.hold_cycles
         if limit is None:
             limit = HOLD_CYCLES if self.tracking == "ks" else 0
@@ -340,10 +345,15 @@ class Episode:
         n = self._plan["t"].shape[0]
         if n - self._plan_age <= steps:
             return None
-        self._held += 1
         o = self._plan_age
         rest = {k: np.asarray(v)[o:] for k, v in self._plan.items()}
         rest["t"] = rest["t"] - rest["t"][0]
+        px, py = self._planned_point()
+        off = float(np.hypot(px - rest["x"][0], py - rest["y"][0]))
+        turn = abs(float(np.angle(np.exp(1j * (self.cart["psi"] - rest["psi"][0])))))
+        if off > HOLD_MAX_OFFSET or turn > HOLD_MAX_HEADING:
+            return None                   # the car is no longer on that plan
+        self._held += 1
         return rest
 
     def _planned_point(self) -> tuple[float, float]:
