@@ -24,6 +24,18 @@ class GeometryError(ValueError):
     """A reference path or frame request that cannot be honoured (bad input)."""
 
 
+SPREAD_WINDOW_M = 6.0      # m; beyond the farthest footprint corner of a planned point
+
+
+def curvature_spread(kappa: np.ndarray, ds: float, window: float = SPREAD_WINDOW_M
+                     ) -> np.ndarray:
+    """Per grid point, max |kappa(s') - kappa(s)| over |s' - s| <= window (on the grid)."""
+    w = max(int(np.ceil(window / ds)), 1)
+    padded = np.pad(np.asarray(kappa, float), w, mode="edge")
+    view = np.lib.stride_tricks.sliding_window_view(padded, 2 * w + 1)
+    return np.maximum(view.max(axis=1) - kappa, kappa - view.min(axis=1))
+
+
 @dataclass(frozen=True)
 class ReferencePath:
     """Gamma sampled on a uniform arc-length grid (extended straight at both ends).
@@ -31,7 +43,10 @@ class ReferencePath:
     s = 0 is the first point of the input polyline; the grid runs from -extension to
     length + extension so that obstacles slightly behind the start or past the goal still
     project. `cos`, `sin` are the unit tangent at each grid point. `table` stacks
-    x, y, cos, sin, kappa, dkappa, theta (rows in that order) for the compiled kernels.
+    x, y, cos, sin, kappa, dkappa, theta and the curvature spread (rows in that order) for
+    the compiled kernels; the spread at s is the largest |kappa(s') - kappa(s)| within
+    SPREAD_WINDOW_M of it (where the road check may trust its constant-curvature corner
+    estimate, `l2s.planner.checks`).
     """
 
     s: np.ndarray
@@ -51,7 +66,8 @@ class ReferencePath:
 
     def __post_init__(self):
         table = np.ascontiguousarray(np.stack([self.x, self.y, self.cos, self.sin, self.kappa,
-                                               self.dkappa, self.theta]))
+                                               self.dkappa, self.theta,
+                                               curvature_spread(self.kappa, self.ds)]))
         object.__setattr__(self, "table", table)
 
     # ------------------------------------------------------------------ lookup

@@ -52,8 +52,17 @@ from l2s.planner.problem import NO_ARRIVAL, Arrival
 _TOL = 1e-9
 
 
-CORNER_NEWTON_STEPS = 3     # Newton steps from the second-order estimate, at most
+CORNER_NEWTON_STEPS = 2     # Newton steps from the second-order estimate (a 0.6 m-off start in a
+                            # 12 m-radius turn: 12 um in arc length, 0.04 um laterally)
 CORNER_TOL = 1e-4           # m; a corner's arc length this close is close enough
+# where the second-order corner estimate is used as it is (reach: the farthest corner's
+# distance from the planned point): |kappa| reach <= ESTIMATE_MAX_BEND (its arc-length error,
+# R x^3 / 3 with x = reach / R, stays under 3 mm for R >= 80 m) and spread reach^2 <=
+# ESTIMATE_MAX_SPREAD (the curvature changing under the footprint moves a corner by about
+# spread reach^2 / 2: 1 mm). Straight roads and gentle arcs, the synthetic suite's, skip the
+# projection; real corners get it.
+ESTIMATE_MAX_BEND = 0.05
+ESTIMATE_MAX_SPREAD = 2e-3
 
 
 def _check(buf, road, path, s0, inv_ds, lim, flags):
@@ -68,6 +77,7 @@ def _check(buf, road, path, s0, inv_ds, lim, flags):
     kmax, kdmax, yawmax = lim[6] * (1 + _TOL), lim[7] * (1 + _TOL), lim[8] * (1 + _TOL)
     min_speed, dt, hl, hw = lim[9], lim[10], lim[11], lim[12]
     ahead = lim[13]
+    reach = abs(ahead) + hl + hw
     slack_cap = lim[14]
     a_slo, a_shi, a_dlo, a_dhi = lim[15], lim[16], lim[17], lim[18]
     a_tlo, a_thi, a_vlo, a_vhi = lim[19], lim[20], lim[21], lim[22]
@@ -114,21 +124,29 @@ def _check(buf, road, path, s0, inv_ds, lim, flags):
             mv_prev = mv
             if arrived or kin or bnd:
                 continue              # the corners cannot change the class any more
-            # road boundary: the four footprint corners, projected onto Gamma from the
-            # second-order estimate of where they lie (CORNER_NEWTON_STEPS Newton steps)
+            # road boundary: the four footprint corners; projected onto Gamma from their
+            # second-order estimate unless the estimate is good to millimetres here
             kr, cr, sr = buf[KREF, i, j], buf[CREL, i, j], buf[SREL, i, j]
             px, py, hc, hs = buf[X, i, j], buf[Y, i, j], buf[COS, i, j], buf[SIN, i, j]
             inv_omkd = 1.0 / omkd if omkd != 0.0 else 1e12
+            gp, fp = grid_cell((s - s0) * inv_ds, n_grid)
+            exact = (abs(kr) * reach > ESTIMATE_MAX_BEND
+                     or lerp_row(path, 7, gp, fp) * reach * reach > ESTIMATE_MAX_SPREAD)
             worst = -1e300                    # the corners' largest step beyond an edge
             for sa in (1.0, -1.0):
                 lon = ahead + sa * hl
                 for sb in (1.0, -1.0):
                     lat = sb * hw
                     along = lon * cr - lat * sr
-                    s_c, dc = project_point(path, s0, inv_ds, px + lon * hc - lat * hs,
-                                            py + lon * hs + lat * hc,
-                                            s + along * inv_omkd, CORNER_NEWTON_STEPS,
-                                            CORNER_TOL)
+                    s_c = s + along * inv_omkd
+                    if exact:
+                        s_c, dc = project_point(path, s0, inv_ds, px + lon * hc - lat * hs,
+                                                py + lon * hs + lat * hc, s_c,
+                                                CORNER_NEWTON_STEPS, CORNER_TOL)
+                    else:
+                        dl = d + lon * sr + lat * cr
+                        den = 2.0 * (1.0 - kr * dl)
+                        dc = dl - (kr * along * along / den if den != 0.0 else 0.0)
                     g, f = grid_cell((s_c - s0) * inv_ds, n_grid)
                     left, right = lerp_row(road, 0, g, f), lerp_row(road, 1, g, f)
                     beyond = max(dc - left, right - dc)
