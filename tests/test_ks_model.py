@@ -82,12 +82,40 @@ def test_clipped_inputs_respect_bounds_friction_and_no_reversing():
     x = np.array([0.0, 0.0, 0.15, 14.0, 0.0])
     rate, acc = ks_model.clip_inputs(x, 3.0, 20.0, DT)
     lateral = 14.0 ** 2 * math.tan(0.15) / (p.a + p.b)
-    assert rate == p.steering.v_max
+    assert abs(rate) <= p.steering.v_max
     assert acc <= lo.a_max * lo.v_switch / 14.0 + 1e-12
     assert acc ** 2 + lateral ** 2 <= lo.a_max ** 2
+    # ... and the steering may not go further in: the step would end beyond the circle
+    assert 0.15 + rate * DT <= ks_model.steering_angle_cap(14.0 + acc * DT) + 1e-12
+    # slow and straight: the steering may turn at its full rate
+    rate, _ = ks_model.clip_inputs(np.array([0.0, 0.0, 0.0, 5.0, 0.0]), 3.0, 0.0, DT)
+    assert rate == p.steering.v_max
     # nearly stopped: braking never drives the speed below zero within the step
     _, acc = ks_model.clip_inputs(np.array([0.0, 0.0, 0.0, 0.3, 0.0]), 0.0, -11.0, DT)
     assert acc == pytest.approx(-3.0)
+
+
+def test_a_step_never_ends_outside_the_friction_circle():
+    """Speeding up in a bend at the steering angle the start speed allows ends the step
+    beyond the friction circle, which CommonRoad's checker tests at the next step's start
+    (three RLA pool solutions were refused so); the clip steers out or lifts the pedal."""
+    from commonroad.common.solution import VehicleModel, VehicleType
+    from commonroad_dc.feasibility.vehicle_dynamics import VehicleDynamics
+
+    dyn = VehicleDynamics.from_model(VehicleModel.KS, VehicleType.BMW_320i)
+    cap = ks_model.steering_angle_cap
+    cases = [(-0.437, 7.7, 0.0, 3.0),                  # holds the angle and speeds up
+             (cap(7.0), 7.0, 0.4, 3.0),                # steers in at the cap and speeds up
+             (-cap(12.0), 12.0, -0.4, 0.5)]            # at the cap at speed
+    for delta, v, rate, acc in cases:
+        x = np.array([0.0, 0.0, delta, v, 0.3])
+        naive = ks_model.ks_step(x, (rate, acc), DT)
+        assert dyn.violates_friction_circle(naive, np.array([0.0, 0.0]))   # the case bites
+        u = ks_model.clip_inputs(x, rate, acc, DT)
+        assert not dyn.violates_friction_circle(x, np.array(u))
+        end = ks_model.ks_step(x, u, DT)
+        assert not dyn.violates_friction_circle(end, np.array([0.0, 0.0]))
+        assert abs(end[2]) <= cap(end[3]) + 1e-9
 
 
 def test_commonroad_accepts_an_executed_trajectory_as_ks_feasible():

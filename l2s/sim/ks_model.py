@@ -164,16 +164,52 @@ def clip_inputs(x: np.ndarray, steer_rate: float, acc: float, dt: float) -> tupl
     """The inputs the vehicle can apply from state x: steering rate within its limits,
     acceleration within [-a_max, a_max * min(1, v_switch / v)], inside the friction circle
     a^2 + (v psi_dot)^2 <= a_max^2 (the checker tests it at the step's start) and never so
-    hard that the speed would turn negative within the step (l2s does not reverse)."""
+    hard that the speed would turn negative within the step (l2s does not reverse).
+
+    The friction circle is kept at the NEXT step's start too: the steering angle and speed
+    the step ends with must leave v^2 tan|delta| / l inside MARGIN * a_max, or that step
+    fails the checker whatever its pedal (`_lateral_at_end`). A limit on the steering angle
+    from the speed at the step's start alone let a car that sped up in a long bend end a
+    step at 11.8 m/s^2 of lateral acceleration (a_max 11.5): three RLA solutions of the pool
+    were refused that way."""
     p = bmw_320i()
     st, lo = p.steering, p.longitudinal
     steer_rate = float(np.clip(steer_rate, st.v_min, st.v_max))
     v, delta = float(x[3]), float(x[2])
     drive = lo.a_max if v <= lo.v_switch else lo.a_max * lo.v_switch / v
-    lateral = v * v * math.tan(delta) / _wheelbase()
+    lateral = v * v * math.tan(abs(delta)) / _wheelbase()
     room = math.sqrt(max((MARGIN * lo.a_max) ** 2 - lateral * lateral, 0.0))
-    acc = float(np.clip(acc, max(-lo.a_max, -room, -v / dt), min(drive, room)))
-    return steer_rate, acc
+    acc_min = max(-lo.a_max, -room, -v / dt)
+    acc = float(np.clip(acc, acc_min, max(min(drive, room), acc_min)))
+    return _lateral_at_end(delta, v, steer_rate, acc, acc_min, dt)
+
+
+def steering_angle_cap(v: float) -> float:
+    """The largest steering angle at speed v inside MARGIN of the friction circle (lateral
+    acceleration v^2 tan(delta) / l) and of the steering limit."""
+    p = bmw_320i()
+    cap = MARGIN * p.steering.max
+    if v > 0.1:
+        cap = min(cap, math.atan(MARGIN * p.longitudinal.a_max * _wheelbase() / (v * v)))
+    return cap
+
+
+def _lateral_at_end(delta: float, v: float, steer_rate: float, acc: float, acc_min: float,
+                    dt: float) -> tuple[float, float]:
+    """(steering rate, acceleration) whose end state keeps |delta| within the cap of its end
+    speed: the rate is clipped to reach the cap; where even a full-rate unwind cannot, the
+    pedal gives way (at most down to acc_min) until the end speed's cap admits the angle."""
+    st = bmw_320i().steering
+    cap = steering_angle_cap(max(v + acc * dt, 0.0))
+    lo_rate = max(st.v_min, (-cap - delta) / dt)
+    hi_rate = min(st.v_max, (cap - delta) / dt)
+    if lo_rate <= hi_rate:
+        return float(np.clip(steer_rate, lo_rate, hi_rate)), acc
+    rate = st.v_max if delta < 0.0 else st.v_min          # unwind at the full rate
+    end = min(abs(delta + rate * dt), 0.5 * math.pi - 1e-6)
+    v_ok = math.sqrt(MARGIN * bmw_320i().longitudinal.a_max * _wheelbase()
+                     / max(math.tan(end), 1e-9))
+    return float(rate), float(max(min(acc, (v_ok - v) / dt), acc_min))
 
 
 def _centre_row(x: np.ndarray, acc: float) -> dict:
@@ -245,8 +281,6 @@ def _preview_steering_rate(delta: float, e_lat: float, e_head: float, traj: dict
 def control(x: np.ndarray, traj: dict, t_now: float, dt: float) -> tuple[float, float]:
     """(steering rate, acceleration) for the step from plan time t_now, not yet clipped;
     `traj` is the planned rear-axle trajectory."""
-    p = bmw_320i()
-    lwb = _wheelbase()
     xr, yr, delta, v, psi = (float(c) for c in x)
     t_ref = traj["t"]
     t_at = _abreast(traj, xr, yr, t_now)
@@ -255,9 +289,7 @@ def control(x: np.ndarray, traj: dict, t_now: float, dt: float) -> tuple[float, 
     e_lat = -(xr - rx) * math.sin(rpsi) + (yr - ry) * math.cos(rpsi)
     e_head = math.atan2(math.sin(psi - rpsi), math.cos(psi - rpsi))
     rate = _preview_steering_rate(delta, e_lat, e_head, traj, t_at, dt)
-    limit = MARGIN * p.steering.max
-    if v > 0.1:        # keep v^2 tan(delta) / l inside the friction circle
-        limit = min(limit, math.atan(MARGIN * p.longitudinal.a_max * lwb / (v * v)))
+    limit = steering_angle_cap(v)     # clip_inputs holds it at the step's end speed too
     rate = float(np.clip(rate, (-limit - delta) / dt, (limit - delta) / dt))
     behind = (t_now - t_at) * max(float(np.interp(t_at, t_ref, traj["v"])), 0.0)
     v_target = float(np.interp(t_now + dt, t_ref, traj["v"])) + K_POS * behind
