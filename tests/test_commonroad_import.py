@@ -211,6 +211,19 @@ def test_goal_orientation_interval_is_met(tmp_path, cr_decides):
     assert reached_steps(sc.commonroad.problem.goal, ks_states(sc, ep))
 
 
+def test_goal_orientation_opposing_the_lanes_is_refused_with_the_reason(tmp_path):
+    """A goal that asks the car to face against the only lane through it (DEU_Muc-1_1 of
+    the pool: east on a lane running west) cannot be reached driving forward: refused; one
+    60 degrees off is still a target (a lane change turns the car that far)."""
+    cr, pps = base_file(tmp_path)
+    set_goal(pps, [goal_state(0, 200, rect(90, 110, -1.5, 1.5), orientation=(3.0, 3.3))])
+    with pytest.raises(ScenarioError, match=r"goal state 0 .* asks for an orientation in "
+                                            r"\[3\.000, 3\.300\] rad, more than 90 degrees"):
+        load_commonroad(write(tmp_path, cr, pps))
+    set_goal(pps, [goal_state(0, 200, rect(90, 110, -1.5, 1.5), orientation=(1.0, 1.2))])
+    assert load_commonroad(write(tmp_path, cr, pps)).goal is not None
+
+
 def test_time_only_goal_drives_the_survival_route_safely_until_the_window(tmp_path,
                                                                           cr_decides):
     """No position: the route is commonroad-route-planner's survival route, the target the

@@ -33,6 +33,7 @@ from l2s.sim.scenario import Goal
 GOAL_CENTRELINE_M = 1.0
 GOAL_SHARE = 0.5
 TIME_ONLY_REGION_M = 20.0
+OPPOSED_RAD = 0.5 * np.pi   # a goal heading this far beyond Gamma's everywhere: unreachable
 SAMPLE_M = 0.25            # Gamma is sampled this finely to find where it enters the goal
 
 
@@ -185,10 +186,23 @@ def lateral_extent(path, geometry, s_lo: float, s_hi: float, reach: float = 10.0
     return min(lo, -0.5), max(hi, 0.5)
 
 
+def opposed_heading(path, run: tuple[float, float], orientation) -> float | None:
+    """Gamma's heading on the goal stretch `run` where the orientation interval lies more
+    than OPPOSED_RAD beyond it at every point (a car driving forward along the lanes cannot
+    face that way there: DEU_Muc-1_1 asks for east on a lane that runs west), else None."""
+    if orientation is None:
+        return None
+    s = np.linspace(run[0], run[1], 16)
+    psi = path.heading_at(s)
+    mid, half = 0.5 * (orientation[0] + orientation[1]), 0.5 * (orientation[1] - orientation[0])
+    beyond = np.abs(np.arctan2(np.sin(psi - mid), np.cos(psi - mid))) - half
+    return float(psi[int(np.argmin(beyond))]) if float(beyond.min()) > OPPOSED_RAD else None
+
+
 def target_goal(path, g: GoalState, s_ego: float, t0: int, dt: float, s_route_end: float
                 ) -> tuple[str, Goal | None]:
-    """The planning target of goal state `g` on Gamma: ('ok', Goal), or ('behind' | 'off',
-    None). Times are relative to the initial time step t0."""
+    """The planning target of goal state `g` on Gamma: ('ok', Goal), or ('behind' | 'off' |
+    'opposed', None). Times are relative to the initial time step t0."""
     t_lo = max(g.steps[0] - t0, 0) * dt
     t_hi = (g.steps[1] - t0) * dt
     if g.geometry is None:
@@ -198,6 +212,8 @@ def target_goal(path, g: GoalState, s_ego: float, t0: int, dt: float, s_route_en
     where, run = stretch_on_gamma(path, g.geometry, s_ego, g.orientation)
     if where != "ahead":
         return where, None
+    if opposed_heading(path, run, g.orientation) is not None:
+        return "opposed", None
     d_lo, d_hi = lateral_extent(path, g.geometry, *run)
     s_lo = max(run[0], s_ego)          # an ego that starts inside: the part ahead of it
     return "ok", Goal(s_lo, run[1], d_lo, d_hi, float(t_lo), float(t_hi))

@@ -147,6 +147,19 @@ def _gamma(net, ids: list[int], ego: EgoStart, live, survival: bool, name: str):
     return ids, path, s_end, ext, full
 
 
+def _unreached(g: crgoal.GoalState, verdict: str, ids: list[int]) -> str:
+    """Why goal state `g` gives no target on the route `ids` (a refusal's words)."""
+    if verdict == "behind":
+        return (f"{crgoal.describe(g)} lies behind the initial state on its lanelet (l2s "
+                "drives forward only)")
+    if verdict == "opposed":
+        lo, hi = g.orientation
+        return (f"{crgoal.describe(g)} asks for an orientation in [{lo:.3f}, {hi:.3f}] rad, "
+                f"more than 90 degrees from the heading of every route through its position "
+                f"(l2s drives forward only)")
+    return f"{crgoal.describe(g)} lies off the route {ids} l2s drives"
+
+
 def open_behind(path, road: RoadBounds, s_from: float) -> RoadBounds:
     """The drivable bounds with every cross-section behind `s_from` (the ego's centre at the
     start) at least as wide as the one at `s_from`. l2s never reverses, so the rear corners
@@ -205,10 +218,7 @@ def build_scenario(cr, pps, pid: int, name: str, tables: bool = True) -> Scenari
             if goal is not None:
                 found.append((goal.s_lo, goal.t_lo, g.index, g, goal))
             else:
-                problems.append(f"{crgoal.describe(g)} lies "
-                                + ("behind the initial state on its lanelet (l2s drives "
-                                   "forward only)" if verdict == "behind" else
-                                   f"off the route {ids} l2s drives"))
+                problems.append(_unreached(g, verdict, ids))
         if found:
             chosen = (ids, path, ext, poly, min(found, key=lambda f: f[:3]))
             break
