@@ -182,7 +182,9 @@ def test_an_rl_commonroad_upload_plans_in_the_agents_domain_as_in_process(tmp_pa
     """The simulator sends the problem built for an agent of the paper's domain (the scene's
     domain its second fallback); the world model's goal says where its agent proposes, and
     the planner service turns the problem so (PlanningProblem.for_agent). On RUS_Bicycle-9_1
-    a paper agent needs that second fallback every cycle; a scene agent never has one."""
+    a paper agent needs that second fallback on its first cycles (5 of its 20 since a cycle
+    with nothing feasible holds the last plan; every cycle before); a scene agent never has
+    one."""
     checkpoint = _with_agent_domain(tmp_path, agent_domain)
     st = Stack(zenoh_port=free_port(), http_port=free_port(), db_path=str(tmp_path / "l2s.db"),
                log_dir=str(tmp_path / "logs"), checkpoint=str(checkpoint)).start()
@@ -193,7 +195,7 @@ def test_an_rl_commonroad_upload_plans_in_the_agents_domain_as_in_process(tmp_pa
         st.stop()
     second = [c["fallback_candidates"] > 800 for c in ref.cycles]
     assert len(second) >= 2
-    assert all(second) if agent_domain == "paper" else not any(second)
+    assert sum(second) >= 2 if agent_domain == "paper" else not any(second)
 
 
 def test_random_setting_reproduces_through_the_stack(stack):
