@@ -369,3 +369,36 @@ def test_a_planner_that_stays_alive_gets_the_patience_one_that_left_does_not():
     bus.watchers["planner"]("p0", True)
     svc._check_deadlines()
     assert svc.outbox[r2]["reason"] == "no plan from planner p0 within 3.0 s (planner unavailable)"
+
+
+def test_a_run_whose_first_plan_died_with_its_planner_starts_again_bounded():
+    """A run handed to a planner in the moment it died has executed nothing: it waits for a
+    live planner again and starts there, instead of failing; after FIRST_PLAN_RETRIES such
+    losses it fails with the planner named (a scene that kills every planner still ends)."""
+    from services.simulator.service import FIRST_PLAN_RETRIES, Run, SimulatorService
+
+    bus = _PeersBus()
+    svc = SimulatorService(bus, plan_timeout=3.0, plan_patience=30.0, peer_wait=10.0)
+    bus.watchers["planner"]("p0", True)
+    run = Run(R1, Episode(generate_scenario("test", 0, 0), EpisodeConfig("B125")), "B125",
+              planner="p0")
+    svc.runs[R1] = run
+    svc._send_observation(run)
+    for attempt in range(1, FIRST_PLAN_RETRIES + 1):
+        dead, spare = f"p{attempt - 1}", f"p{attempt}"
+        run.deadline -= 5.0                         # the first plan is overdue ...
+        bus.watchers["planner"](dead, False)        # ... and its planner is gone
+        svc._check_deadlines()
+        assert R1 in svc.runs and not svc.outbox and run.retries == attempt
+        assert run.planner == "" and run.wait_until > 0.0     # waiting, not failed
+        svc._start_waiting()
+        assert run.planner == ""                    # no planner alive: it goes on waiting
+        bus.watchers["planner"](spare, True)        # a planner is back: it starts there
+        svc._start_waiting()
+        assert run.planner == spare and run.wait_until == 0.0 and run.deadline > 0.0
+    last = f"p{FIRST_PLAN_RETRIES}"
+    run.deadline -= 5.0
+    bus.watchers["planner"](last, False)
+    svc._check_deadlines()
+    assert svc.outbox[R1]["reason"] == (f"no plan from planner {last} within 3.0 s "
+                                        "(planner unavailable)")

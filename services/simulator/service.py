@@ -35,6 +35,7 @@ PLAN_TIMEOUT = 3.0          # s; L2S_PLAN_TIMEOUT overrides
 PLAN_PATIENCE = 30.0        # s; L2S_PLAN_PATIENCE: how long a planner that stays alive may take
 CONCURRENCY = 8             # runs at a time; L2S_SIM_CONCURRENCY overrides
 PEER_WAIT = 30.0            # s a run not yet started waits for its peers; L2S_PEER_WAIT overrides
+FIRST_PLAN_RETRIES = 2      # times a run whose first plan was lost with its planner starts again
 # (30 s: a planner restarted on a machine with load average ~11 took over 10 s to be back)
 OUTBOX_REPLY_MAX = 20
 
@@ -55,6 +56,7 @@ class Run:
     sent_mono: float = 0.0           # time.monotonic() of the observation: the planner's token
                                      # must hold since then to be waited for past the deadline
     wait_until: float = 0.0          # built, waiting for a live planner / world model until then
+    retries: int = 0                 # first plans lost with their planner (FIRST_PLAN_RETRIES)
     started_at: float = field(default_factory=time.time)
     reward: float = 0.0
 
@@ -395,9 +397,27 @@ class SimulatorService:
                     self._end_quietly(run, f"no plan from planner {run.planner} within "
                                       f"{self.plan_patience:.1f} s although it is alive "
                                       "(planner overloaded or stuck)")
+            elif run.cycle == 0 and run.retries < FIRST_PLAN_RETRIES:
+                self._start_again(run)
             else:
                 self._end_quietly(run, f"no plan from planner {run.planner} within "
                                   f"{self.plan_timeout:.1f} s (planner unavailable)")
+
+    def _start_again(self, run: Run) -> None:
+        """A run whose first plan was lost with its planner has executed nothing, so it has
+        not started: it waits for a live planner again as a new run does. Without this, a
+        run handed to a planner in the moment between its death and this simulator's view
+        of it failed (seen once in the planner-restart drill under load). Bounded by
+        FIRST_PLAN_RETRIES, so a scene that takes down every planner it meets still ends."""
+        run.retries += 1
+        self.bus.log("run_restarted", run_id=run.run_id, planner=run.planner,
+                     reason="first plan lost with its planner", retries=run.retries)
+        run.deadline, run.planner = 0.0, ""
+        run.wait_until = time.time() + self.peer_wait
+        try:
+            self._try_start(run)
+        except Exception as exc:
+            self._fail(run.run_id, exc)
 
     def _end_quietly(self, run: Run, error: str) -> None:
         try:
