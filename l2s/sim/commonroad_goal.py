@@ -73,9 +73,15 @@ def _geometry(shape):
                         for p in parts]).buffer(0)
 
 
-def _angle_in(psi: float, iv: tuple[float, float], tol: float) -> bool:
+def angle_beyond(psi, iv: tuple[float, float]):
+    """How far heading(s) psi lie outside the orientation interval iv (rad, wrapped; <= 0
+    inside it)."""
     mid, half = 0.5 * (iv[0] + iv[1]), 0.5 * (iv[1] - iv[0])
-    return abs(np.arctan2(np.sin(psi - mid), np.cos(psi - mid))) <= half + tol
+    return np.abs(np.arctan2(np.sin(psi - mid), np.cos(psi - mid))) - half
+
+
+def _angle_in(psi: float, iv: tuple[float, float], tol: float) -> bool:
+    return bool(angle_beyond(psi, iv) <= tol)
 
 
 def shape_lanelets(net, geometry, orientation=None) -> tuple[set[int], set[int]]:
@@ -150,9 +156,7 @@ def stretch_on_gamma(path, geometry, s_from: float, orientation=None
     if not inside.any():
         return "off", None
     if orientation is not None:
-        psi = path.heading_at(s)
-        mid, half = 0.5 * (orientation[0] + orientation[1]), 0.5 * (orientation[1] - orientation[0])
-        heading_ok = np.abs(np.arctan2(np.sin(psi - mid), np.cos(psi - mid))) <= half
+        heading_ok = angle_beyond(path.heading_at(s), orientation) <= 0.0
         if (inside & heading_ok & (s > s_from)).any():
             inside = inside & heading_ok
     edges = np.flatnonzero(np.diff(np.concatenate([[0], inside.astype(int), [0]])))
@@ -186,17 +190,14 @@ def lateral_extent(path, geometry, s_lo: float, s_hi: float, reach: float = 10.0
     return min(lo, -0.5), max(hi, 0.5)
 
 
-def opposed_heading(path, run: tuple[float, float], orientation) -> float | None:
-    """Gamma's heading on the goal stretch `run` where the orientation interval lies more
-    than OPPOSED_RAD beyond it at every point (a car driving forward along the lanes cannot
-    face that way there: DEU_Muc-1_1 asks for east on a lane that runs west), else None."""
+def opposes_gamma(path, run: tuple[float, float], orientation) -> bool:
+    """Whether the orientation interval lies more than OPPOSED_RAD beyond Gamma's heading at
+    every point of the goal stretch `run`: a car driving forward along the lanes cannot face
+    that way there (DEU_Muc-1_1 asks for east on a lane that runs west)."""
     if orientation is None:
-        return None
-    s = np.linspace(run[0], run[1], 16)
-    psi = path.heading_at(s)
-    mid, half = 0.5 * (orientation[0] + orientation[1]), 0.5 * (orientation[1] - orientation[0])
-    beyond = np.abs(np.arctan2(np.sin(psi - mid), np.cos(psi - mid))) - half
-    return float(psi[int(np.argmin(beyond))]) if float(beyond.min()) > OPPOSED_RAD else None
+        return False
+    psi = path.heading_at(np.linspace(run[0], run[1], 16))
+    return bool(angle_beyond(psi, orientation).min() > OPPOSED_RAD)
 
 
 def target_goal(path, g: GoalState, s_ego: float, t0: int, dt: float, s_route_end: float
@@ -212,7 +213,7 @@ def target_goal(path, g: GoalState, s_ego: float, t0: int, dt: float, s_route_en
     where, run = stretch_on_gamma(path, g.geometry, s_ego, g.orientation)
     if where != "ahead":
         return where, None
-    if opposed_heading(path, run, g.orientation) is not None:
+    if opposes_gamma(path, run, g.orientation):
         return "opposed", None
     d_lo, d_hi = lateral_extent(path, g.geometry, *run)
     s_lo = max(run[0], s_ego)          # an ego that starts inside: the part ahead of it

@@ -408,16 +408,13 @@ class SimulatorService:
         not started: it waits for a live planner again as a new run does. Without this, a
         run handed to a planner in the moment between its death and this simulator's view
         of it failed (seen once in the planner-restart drill under load). Bounded by
-        FIRST_PLAN_RETRIES, so a scene that takes down every planner it meets still ends."""
+        FIRST_PLAN_RETRIES, so a scene that takes down every planner it meets still ends.
+        The worker's next `_start_waiting` (one loop later) starts it once a planner is alive."""
         run.retries += 1
         self.bus.log("run_restarted", run_id=run.run_id, planner=run.planner,
                      reason="first plan lost with its planner", retries=run.retries)
         run.deadline, run.planner = 0.0, ""
         run.wait_until = time.time() + self.peer_wait
-        try:
-            self._try_start(run)
-        except Exception as exc:
-            self._fail(run.run_id, exc)
 
     def _end_quietly(self, run: Run, error: str) -> None:
         try:
