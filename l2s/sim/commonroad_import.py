@@ -19,6 +19,7 @@ import numpy as np
 from l2s.core.geometry import RoadBounds
 from l2s.sim import commonroad_goal as crgoal
 from l2s.sim import commonroad_route as crroute
+from l2s.sim.commonroad_line import smoothest_line
 from l2s.sim.commonroad_obstacles import check_finite, obstacles_of
 from l2s.sim.scenario import (CommonRoadSource, EgoStart, Lane, Scenario, ScenarioError,
                               drivable_bounds, gamma_path)
@@ -30,14 +31,15 @@ SLIVER_M = 0.05            # hairline gaps between neighbouring lanelets closed 
 BOUNDS_SPACING_M = 0.25    # drivable bounds cut this often: a map may begin just behind the ego
 
 
-def lanes_of(net) -> list[Lane]:
+def lanes_of(net, only: set[int] | None = None) -> list[Lane]:
+    """The network's lanelets as `Lane`s (`only`: just those ids)."""
     return [Lane(id=ll.lanelet_id, center=np.asarray(ll.center_vertices, float),
                  left=np.asarray(ll.left_vertices, float),
                  right=np.asarray(ll.right_vertices, float),
                  successors=tuple(ll.successor),
                  left_neighbour=ll.adj_left if ll.adj_left_same_direction else None,
                  right_neighbour=ll.adj_right if ll.adj_right_same_direction else None)
-            for ll in net.lanelets]
+            for ll in net.lanelets if only is None or ll.lanelet_id in only]
 
 
 def road_area(lanes: list[Lane]):
@@ -142,6 +144,7 @@ def _gamma(net, ids: list[int], ego: EgoStart, live, survival: bool, name: str):
     poly = crroute.route_polyline(net, ids, (ego.x, ego.y), geometry, ego.v)
     ext = [] if survival else crroute.extension(net, ids[-1])
     full = np.vstack([poly, crroute.centrelines(net, ext)]) if ext else poly
+    full = smoothest_line(full, road_area(lanes_of(net, set(ids) | set(ext))), (ego.x, ego.y))
     path = gamma_path(name, full)
     s_end = float(path.to_curvilinear(poly[-1:, 0], poly[-1:, 1])[0][0])
     return ids, path, s_end, ext, full
