@@ -65,6 +65,14 @@ def test_a_corner_in_a_wide_lane_gets_a_gentler_line_that_keeps_its_clearance():
     assert near.any() and np.abs(line[near, 1]).max() < 1e-6
 
 
+def test_a_line_shorter_than_a_corner_s_reach_is_cut_too():
+    """A route of 16 m (fewer points than CORNER_REACH_M spans on both sides of a corner)."""
+    centre = corner(radius=4.0, leg=5.0)
+    line = smoothest_line(centre, lane(centre, 6.0))
+    assert line.shape[1] == 2 and np.all(np.isfinite(line))
+    assert max_rate(line) < max_rate(centre)
+
+
 def test_a_lane_with_no_room_beside_the_car_keeps_its_centre():
     centre = corner()
     line = smoothest_line(centre, lane(centre, 2 * LINE_CLEARANCE_M - 0.05), start_xy=(-30.0, 0.0))

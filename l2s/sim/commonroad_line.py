@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.ndimage import maximum_filter1d
 
 from l2s.core.geometry import reference_path
 from l2s.sim import ks_model
@@ -80,7 +81,7 @@ def smoothest_line(polyline: np.ndarray, area, start_xy=None,
     hi = np.maximum(left - clearance, 0.0)
     bends = np.abs(line.kappa) > CORNER_KAPPA
     reach = int(np.ceil(CORNER_REACH_M / spacing))
-    movable = np.convolve(bends.astype(float), np.ones(2 * reach + 1), mode="same") > 0
+    movable = maximum_filter1d(bends, size=2 * reach + 1, mode="constant", cval=False)
     lo, hi = np.where(movable, lo, 0.0), np.where(movable, hi, 0.0)
     if start_xy is not None:
         s0 = float(line.to_curvilinear(np.array([start_xy[0]]), np.array([start_xy[1]]))[0][0])
