@@ -76,13 +76,14 @@ def smoothest_line(polyline: np.ndarray, area, start_xy=None,
     n = s.shape[0]
     if n < 4:
         return np.asarray(polyline, float)
-    left, right = drivable_bounds(line, [area], spacing=spacing).at(line, s)
-    lo = np.minimum(right + clearance, 0.0)
-    hi = np.maximum(left - clearance, 0.0)
     bends = np.abs(line.kappa) > CORNER_KAPPA
+    if not bends.any():
+        return np.asarray(polyline, float)          # no corner: Gamma as before
     reach = int(np.ceil(CORNER_REACH_M / spacing))
     movable = maximum_filter1d(bends, size=2 * reach + 1, mode="constant", cval=False)
-    lo, hi = np.where(movable, lo, 0.0), np.where(movable, hi, 0.0)
+    left, right = drivable_bounds(line, [area], spacing=spacing).at(line, s)
+    lo = np.where(movable, np.minimum(right + clearance, 0.0), 0.0)
+    hi = np.where(movable, np.maximum(left - clearance, 0.0), 0.0)
     if start_xy is not None:
         s0 = float(line.to_curvilinear(np.array([start_xy[0]]), np.array([start_xy[1]]))[0][0])
         pinned = np.abs(s - s0) <= START_PIN_M
