@@ -75,7 +75,8 @@ def test_a_line_shorter_than_a_corner_s_reach_is_cut_too():
 
 def test_a_lane_with_no_room_beside_the_car_keeps_its_centre():
     centre = corner()
-    line = smoothest_line(centre, lane(centre, 2 * LINE_CLEARANCE_M - 0.05), start_xy=(-30.0, 0.0))
+    line = smoothest_line(centre, lane(centre, 2 * LINE_CLEARANCE_M - 0.05),
+                          start_xy=(-30.0, 0.0))
     g = reference_path(centre, spacing=0.5, extension_m=0.0)
     _, d = g.to_curvilinear(line[:, 0], line[:, 1])
     # within a centimetre: Gamma's own 1 m smoothing sits millimetres inside the corner, and

@@ -31,15 +31,14 @@ SLIVER_M = 0.05            # hairline gaps between neighbouring lanelets closed 
 BOUNDS_SPACING_M = 0.25    # drivable bounds cut this often: a map may begin just behind the ego
 
 
-def lanes_of(net, only: set[int] | None = None) -> list[Lane]:
-    """The network's lanelets as `Lane`s (`only`: just those ids)."""
+def lanes_of(net) -> list[Lane]:
     return [Lane(id=ll.lanelet_id, center=np.asarray(ll.center_vertices, float),
                  left=np.asarray(ll.left_vertices, float),
                  right=np.asarray(ll.right_vertices, float),
                  successors=tuple(ll.successor),
                  left_neighbour=ll.adj_left if ll.adj_left_same_direction else None,
                  right_neighbour=ll.adj_right if ll.adj_right_same_direction else None)
-            for ll in net.lanelets if only is None or ll.lanelet_id in only]
+            for ll in net.lanelets]
 
 
 def road_area(lanes: list[Lane]):
@@ -133,8 +132,10 @@ def _candidate_routes(net, pp, live: list[crgoal.GoalState], name: str, pid: int
     return routes[:MAX_ROUTES]
 
 
-def _gamma(net, ids: list[int], ego: EgoStart, live, survival: bool, name: str):
-    """(ids, path, route end s, extension ids, polyline) for one lanelet route."""
+def _gamma(net, lanes: list[Lane], ids: list[int], ego: EgoStart, live, survival: bool,
+           name: str):
+    """(ids, path, route end s, extension ids, polyline) for one lanelet route (`lanes`: the
+    network's, `lanes_of`)."""
     ids = crroute.drop_opposite_start(net, ids, ego.psi, (ego.x, ego.y))
     ends_here = [g for g in live if g.positioned and ids[-1] in g.lanelets]
     geometry = None
@@ -144,7 +145,9 @@ def _gamma(net, ids: list[int], ego: EgoStart, live, survival: bool, name: str):
     poly = crroute.route_polyline(net, ids, (ego.x, ego.y), geometry, ego.v)
     ext = [] if survival else crroute.extension(net, ids[-1])
     full = np.vstack([poly, crroute.centrelines(net, ext)]) if ext else poly
-    full = smoothest_line(full, road_area(lanes_of(net, set(ids) | set(ext))), (ego.x, ego.y))
+    route = set(ids) | set(ext)
+    full = smoothest_line(full, road_area([ln for ln in lanes if ln.id in route]),
+                          (ego.x, ego.y))
     path = gamma_path(name, full)
     s_end = float(path.to_curvilinear(poly[-1:, 0], poly[-1:, 1])[0][0])
     return ids, path, s_end, ext, full
@@ -211,7 +214,7 @@ def build_scenario(cr, pps, pid: int, name: str, tables: bool = True) -> Scenari
     problems: list[str] = []
     chosen = None
     for ids, survival in _candidate_routes(net, pp, live, name, pid):
-        ids, path, s_end, ext, poly = _gamma(net, ids, ego, live, survival, name)
+        ids, path, s_end, ext, poly = _gamma(net, lanes, ids, ego, live, survival, name)
         s_ego = float(path.to_curvilinear(np.array([ego.x]), np.array([ego.y]))[0][0])
         found = []
         for g in live:

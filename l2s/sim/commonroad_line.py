@@ -50,6 +50,8 @@ START_PIN_M = 1.0         # the line keeps the lane's centre this close to the e
 CENTRE_WEIGHT = 0.01      # per m of e: the pull towards the lane centre
 OSQP_EPS = 1e-7
 OSQP_MAX_ITER = 20000
+OSQP_RHO_INTERVAL = 25    # ADMM steps between step-size updates; OSQP's default (0) times them
+                          # by the wall clock, and the same file imported 1e-6 m apart run to run
 
 
 def _difference(n: int, order: int, h: float):
@@ -76,7 +78,8 @@ def smoothest_line(polyline: np.ndarray, area, start_xy=None,
     n = s.shape[0]
     if n < 4:
         return np.asarray(polyline, float)
-    bends = np.abs(line.kappa) > CORNER_KAPPA
+    kappa = line.kappa
+    bends = np.abs(kappa) > CORNER_KAPPA
     if not bends.any():
         return np.asarray(polyline, float)          # no corner: Gamma as before
     reach = int(np.ceil(CORNER_REACH_M / spacing))
@@ -90,7 +93,6 @@ def smoothest_line(polyline: np.ndarray, area, start_xy=None,
         lo, hi = np.where(pinned, 0.0, lo), np.where(pinned, 0.0, hi)
     if not np.any(hi - lo > 1e-9):
         return np.asarray(polyline, float)          # nothing may move: Gamma as before
-    kappa = line.kappa
     rate = _difference(n, 1, spacing) @ kappa
     a = sp.vstack([RATE_WEIGHT * _difference(n, 3, spacing),
                    CURVATURE_WEIGHT * _difference(n, 2, spacing),
@@ -116,7 +118,8 @@ def box_least_squares(a, b: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.nd
     n = g.shape[0]
     solver = osqp.OSQP()
     solver.setup(P=h, q=g, A=sp.identity(n, format="csc"), l=lo, u=hi, verbose=False,
-                 eps_abs=OSQP_EPS, eps_rel=OSQP_EPS, max_iter=OSQP_MAX_ITER, polish=True)
+                 eps_abs=OSQP_EPS, eps_rel=OSQP_EPS, max_iter=OSQP_MAX_ITER, polish=True,
+                 adaptive_rho_interval=OSQP_RHO_INTERVAL)
     result = solver.solve()
     e = np.asarray(result.x, float)
     if e.shape != (n,) or not np.all(np.isfinite(e)):
