@@ -102,10 +102,13 @@ def _scenes(out, strict, full, scenes, settings, reps, warmup, spinners: Busy, p
             }
             line = f"{name:10s} {setting:5s} median {rows[setting]['median_ms']:.3f} ms"
             if loaded is not None:
+                busy_median = round(float(np.median(loaded)), 4)
+                # the ratio of the two medians as reported, so the JSON checks out by hand
+                # (from the unrounded ones, 0.6714 / 0.3267 came out 2.05, not 2.06)
                 rows[setting].update(
-                    busy_median_ms=round(float(np.median(loaded)), 4),
+                    busy_median_ms=busy_median,
                     busy_p95_ms=round(float(np.percentile(loaded, 95)), 4),
-                    busy_over_idle=ratio(float(np.median(loaded)), float(np.median(times))))
+                    busy_over_idle=ratio(busy_median, rows[setting]["median_ms"]))
                 line += (f", busy {rows[setting]['busy_median_ms']:.3f} ms "
                          f"({rows[setting]['busy_over_idle']}x)")
             if progress:
