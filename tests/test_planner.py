@@ -2,6 +2,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 
 from l2s.core.action import ActionError
 from l2s.core.boxes import box_corners, sat_overlap
@@ -9,9 +10,11 @@ from l2s.core import outcomes
 from l2s.core.geometry import RoadBounds, arc_polyline, poses_along, reference_path, straight_polyline
 from l2s.core.outcomes import CANDIDATE_CLASSES
 from l2s.core.vehicle import Vehicle
-from l2s.planner.buffers import COS, SIN, X, Y
+from l2s.planner.buffers import COS, D, S, SIN, X, Y
 from l2s.planner.collision import obstacle_table
+from l2s.planner.checks import corner_on_circle
 from l2s.planner.config import PlannerConfig
+from l2s.planner.generation import trajectory
 from l2s.planner.planner import Planner
 from l2s.planner.problem import FrenetState, Obstacles, PlanningProblem, ProblemError
 from l2s.planner.scenes import SCENES, scene
@@ -131,6 +134,72 @@ def test_boundary_check_agrees_with_exact_corner_projection(offset, shape):
     margin = np.minimum(np.abs(d - hi), np.abs(d - lo)).min(axis=(1, 2))
     assert np.all(margin[disagree] < 1e-6), (disagree.sum(), margin[disagree].max())
     assert considered.sum() > 40 and ours.sum() >= 5
+
+
+def _breaks_limits_by_hand(tr: dict, vehicle: Vehicle, min_speed: float, dt: float) -> bool:
+    """The car's limits (checks.py's docstring) over a whole trajectory, in numpy."""
+    tol = 1 + 1e-9
+    a_max, v, a, a_lat, k = vehicle.a_max * tol, tr["v"], tr["a"], tr["a_lat"], tr["kappa"]
+    drive = np.where(v <= vehicle.v_switch, a_max, a_max * vehicle.v_switch / np.maximum(v, 1e-12))
+    moving = v >= min_speed
+    kd = np.abs(np.diff(k)) / dt
+    kd_bad = (kd > vehicle.kappa_dot_max * tol) & moving[1:] & moving[:-1]
+    return bool((a > drive).any() or (a < -a_max).any() or (a * a + a_lat * a_lat > a_max * a_max).any()
+                or (tr["s_dot"] < -1e-3).any()
+                or (moving & ((np.abs(k) > vehicle.kappa_max * tol)
+                              | (np.abs(k * v) > vehicle.yaw_rate_max * tol))).any()
+                or kd_bad.any() or (moving[0] and kd[0] > vehicle.kappa_dot_max * tol))
+
+
+@pytest.mark.parametrize("speed", [6.0, 12.0])
+def test_generation_stops_a_candidate_at_its_first_broken_limit_and_the_class_stays(speed):
+    """The kinematic verdict taken during generation, against every candidate's whole
+    trajectory checked by hand; the steps it no longer works out keep the exact position."""
+    path = reference_path(_corner_entry_polyline())
+    prob = replace(problem(path=path, ego=FrenetState(s=14.0, s_dot=speed)),
+                   road=RoadBounds(np.full(path.s.shape, 2.0), np.full(path.s.shape, -2.0)))
+    planner = Planner()
+    goals = np.array(planner.plan(prob, "B800").goals)
+    ev = planner.evaluate(prob, goals, {}, obstacle_table(prob.obstacles.poses, prob.obstacles.dims))
+    cfg = planner.config
+    by_hand = np.array([_breaks_limits_by_hand(trajectory(path, prob.ego.as_tuple(), g, planner.t),
+                                               cfg.vehicle, cfg.min_speed_for_curvature, cfg.dt)
+                        for g in goals])
+    decided = ev.classes != outcomes.INVALID
+    assert np.array_equal((ev.classes == outcomes.KINEMATIC)[decided], by_hand[decided])
+    assert 100 < by_hand.sum() < len(goals)
+    x, y = path.to_cartesian(ev.states[S], ev.states[D])
+    assert np.allclose(ev.states[X], x, atol=1e-9) and np.allclose(ev.states[Y], y, atol=1e-9)
+
+
+@settings(max_examples=300, deadline=None)
+@given(radius=st.floats(8.0, 300.0), left=st.booleans(), s=st.floats(10.0, 34.0),
+       d=st.floats(-2.5, 2.5), rel=st.floats(-0.3, 0.3), lon=st.floats(-4.6, 4.6),
+       lat=st.floats(-1.3, 1.3))
+def test_the_quick_accept_bounds_hold_where_gamma_turns_into_a_corner(radius, left, s, d, rel,
+                                                                     lon, lat):
+    """A footprint corner placed on the circle osculating Gamma at the planned point: the
+    exact projection lies within the bounds `corner_on_circle` gives (the road check skips
+    the projection of a corner that clears the road by more than them). Gamma here runs
+    straight for 22 m and turns at a constant radius from 8 m: the curvature steps up at
+    once, a junction's corner at its sharpest."""
+    path = reference_path(np.vstack([straight_polyline(22.0, step=1.0),
+                                     arc_polyline(radius, 30.0, origin=(22.0, 0.0), left=left)[1:]]))
+    fr = path.frame_at(np.array([s]))
+    i, f = path.locate(np.array([s]))
+    spread = float(path.lerp(path.table[7], i, f)[0])
+    kr = float(fr["kappa"][0])
+    along = lon * np.cos(rel) - lat * np.sin(rel)
+    perp = lon * np.sin(rel) + lat * np.cos(rel)
+    s_q, d_q, e_arc, e_lat = corner_on_circle(s, d, kr, spread, along, perp)
+    if e_arc > 1e299:
+        return                                      # not bounded: the check projects it
+    x0, y0 = path.to_cartesian(np.array([s]), np.array([d]))
+    heading = float(fr["theta"][0]) + rel
+    px = x0[0] + lon * np.cos(heading) - lat * np.sin(heading)
+    py = y0[0] + lon * np.sin(heading) + lat * np.cos(heading)
+    s_x, d_x = path.to_curvilinear(np.array([px]), np.array([py]), s_hint=np.array([s_q]))
+    assert abs(s_x[0] - s_q) <= e_arc and abs(d_x[0] - d_q) <= e_lat
 
 
 def test_the_footprint_stands_no_slip_offset_ahead_of_the_planned_point():

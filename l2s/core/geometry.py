@@ -27,6 +27,15 @@ class GeometryError(ValueError):
 SPREAD_WINDOW_M = 6.0      # m; beyond the farthest footprint corner of a planned point
 
 
+ROAD_WINDOW_CELLS = 8      # grid cells either side of the road bounds' windowed extremes
+
+
+def window_extreme(values: np.ndarray, cells: int, extreme) -> np.ndarray:
+    """Per grid point, `extreme` (np.min or np.max) of `values` within `cells` either side."""
+    padded = np.pad(np.asarray(values, float), cells, mode="edge")
+    return extreme(np.lib.stride_tricks.sliding_window_view(padded, 2 * cells + 1), axis=1)
+
+
 def curvature_spread(kappa: np.ndarray, ds: float, window: float = SPREAD_WINDOW_M
                      ) -> np.ndarray:
     """Per grid point, max |kappa(s') - kappa(s)| over |s' - s| <= window (on the grid)."""
@@ -362,15 +371,24 @@ def cartesian_to_frenet_state(path: ReferencePath, x, y, psi, v, a_lon=0.0, kapp
 
 @dataclass(frozen=True)
 class RoadBounds:
-    """Drivable area as lateral bounds along Gamma, on the path's own grid: right <= d <= left."""
+    """Drivable area as lateral bounds along Gamma, on the path's own grid: right <= d <= left.
+
+    `table` stacks d_left, d_right and, for the road check's quick accept
+    (`l2s.planner.checks`), the narrowest of them within ROAD_WINDOW_CELLS grid cells either
+    side: the smallest d_left and the largest d_right (rows in that order). A corner whose
+    arc length is known to within ROAD_WINDOW_CELLS - 1 cells reads a bound that holds
+    wherever it really is.
+    """
 
     d_left: np.ndarray
     d_right: np.ndarray
     table: np.ndarray = field(repr=False, compare=False, default=None)
 
     def __post_init__(self):
+        left, right = np.asarray(self.d_left, float), np.asarray(self.d_right, float)
         object.__setattr__(self, "table", np.ascontiguousarray(np.stack([
-            np.asarray(self.d_left, float), np.asarray(self.d_right, float)])))
+            left, right, window_extreme(left, ROAD_WINDOW_CELLS, np.min),
+            window_extreme(right, ROAD_WINDOW_CELLS, np.max)])))
 
     @staticmethod
     def constant(path: ReferencePath, d_left: float, d_right: float) -> "RoadBounds":

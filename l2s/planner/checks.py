@@ -3,8 +3,11 @@ feasible.
 
 The class is the first failing check in that order, so each candidate gets exactly one
 class. A check that can no longer change it is skipped: nothing after an invalid step, no
-road-edge corners once a candidate broke a limit or an edge (on real files most candidates
-break a limit, and the corners are most of the kernel's work).
+road-edge corners for a candidate that broke a limit or once it broke an edge (on real files
+most candidates break a limit, and the corners are most of the kernel's work). The car's
+limits are checked by the generation kernel as it computes the kinematics
+(`generation.breaks_limits`), so a candidate's class is known to be at least kinematic
+before this kernel starts.
 
 - invalid: some step leaves D_Gamma (s off the grid, |d| > the path's half width,
   1 - kappa d below its min_radius_factor) or is not finite;
@@ -27,7 +30,9 @@ break a limit, and the corners are most of the kernel's work).
   real car driving 10 cm from the kerb): every candidate shares that first step, so each
   may go as far beyond the edge as the start does, at most `start_boundary_slack` (the
   margin; 0 for the paper's suite). The margin never asks more than the start offers, and
-  the car's own footprint stays on the road;
+  the car's own footprint stays on the road. Where the projection would run, a corner that
+  clears the road by more than the estimate's proven error is not projected (the quick
+  accept, QUICK_*: the same class, 3-4x less work on the shared files);
 - obstacle: collision.py.
 
 With an arrival box (`problem.Arrival`, CommonRoad runs: a positioned goal), a candidate's
@@ -42,7 +47,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from l2s.core.geometry import ReferencePath, RoadBounds, grid_cell, lerp_row, project_point
+from l2s.core.geometry import (ROAD_WINDOW_CELLS, SPREAD_WINDOW_M, ReferencePath, RoadBounds,
+                               grid_cell, lerp_row, project_point)
 from l2s.core.outcomes import BOUNDARY, CANDIDATE_CLASSES, FEASIBLE, INVALID, KINEMATIC, OBSTACLE
 from l2s.core.vehicle import Vehicle
 from l2s.planner.buffers import (ALAT, ALON, COS, CREL, D, KAPPA, KREF, OMKD, S, SD, SIN,
@@ -63,31 +69,60 @@ CORNER_TOL = 1e-4           # m; a corner's arc length this close is close enoug
 # projection; real corners get it.
 ESTIMATE_MAX_BEND = 0.05
 ESTIMATE_MAX_SPREAD = 2e-3
+# The quick accept (where the projection would run): the corner's place on the circle that
+# osculates Gamma at the planned point, with bounds on how far the exact projection can lie
+# from it. Gamma within an arc u of the planned point leaves that circle by at most
+# spread u^2 / 2 sideways, and its foot point moves along by about spread u (|d| + u); the
+# bounds are twice those, plus the circle's first-order arc-length term and a few
+# millimetres for the grid. On 4.6 million projected corners of real files (the two shared
+# files and eleven of the pool) the exact projection lay within a third of them. A corner
+# that clears the road's narrowest bounds within its arc-length bound (`RoadBounds.table`'s
+# windowed rows) by more than its lateral bound is inside whatever the projection says, and
+# is not projected: the class is the same, at a fraction of the work.
+QUICK_MIN_SCALE = 0.5       # 1 - kappa d at the corner below it: projected
+QUICK_LAT_TOL = 5e-3        # m
+QUICK_ARC_TOL = 1e-3        # m
 
 
-def _check(buf, road, path, s0, inv_ds, lim, flags):
+@njit(cache=True, inline="always")
+def corner_on_circle(s, d, kr, spread, along, perp):
+    """A footprint corner `along`, `perp` from the planned point (s, d) in Gamma's frame
+    there, placed on the circle osculating Gamma at s: its arc length and offset, and bounds
+    on their distance from the exact projection (`project_point`). Bounds of 1e300: the
+    corner is too far round the circle (or beyond the spread's window) to bound."""
+    dl = d + perp
+    w = 1.0 - kr * dl
+    if w < QUICK_MIN_SCALE:
+        return s, dl, 1e300, 1e300
+    x = along * kr / w
+    dc = dl - along * x / (1.0 + np.sqrt(1.0 + x * x))
+    u = abs(along) / w
+    if u > SPREAD_WINDOW_M:
+        return s, dc, 1e300, 1e300
+    e_arc = (2.0 * spread * u * (abs(dl) + u) + abs(x) * x * x / (3.0 * abs(kr) + 1e-300)
+             + QUICK_ARC_TOL)
+    return s + along / w, dc, e_arc, spread * u * u + QUICK_LAT_TOL
+
+
+def _check(buf, road, path, s0, inv_ds, lim, kinematic, flags):
     """lim: s_min, s_max, domain half width, min radius factor, a_max, v_switch, kappa_max,
     kappa_dot_max, yaw_rate_max, min_speed, dt, half_length, half_width, no_slip_offset,
     start_boundary_slack, then the arrival box (problem.Arrival's fields, times from the
-    cycle's start): the steps after the first inside it skip the grid and road checks."""
+    cycle's start): the steps after the first inside it skip the grid and road checks.
+    kinematic: which candidates broke the car's limits (the generation kernel's verdict)."""
     n_grid = road.shape[1] - 1
     s_min, s_max, dom_hw, min_rf = lim[0], lim[1], lim[2], lim[3]
-    a_max = lim[4] * (1.0 + _TOL)
-    v_switch = lim[5]
-    kmax, kdmax, yawmax = lim[6] * (1 + _TOL), lim[7] * (1 + _TOL), lim[8] * (1 + _TOL)
-    min_speed, dt, hl, hw = lim[9], lim[10], lim[11], lim[12]
+    dt, hl, hw = lim[10], lim[11], lim[12]
     ahead = lim[13]
     reach = abs(ahead) + hl + hw
     slack_cap = lim[14]
     a_slo, a_shi, a_dlo, a_dhi = lim[15], lim[16], lim[17], lim[18]
     a_tlo, a_thi, a_vlo, a_vhi = lim[19], lim[20], lim[21], lim[22]
+    window = (ROAD_WINDOW_CELLS - 1) / inv_ds     # m the windowed road rows cover
     for i in prange(buf.shape[1]):
         invalid = False
-        kin = False
+        kin = kinematic[i]
         bnd = False
-        k_prev = 0.0
-        mv_prev = False
-        mv0 = False
         slack = 0.0
         arrived = False
         for j in range(buf.shape[2]):
@@ -103,25 +138,6 @@ def _check(buf, road, path, s0, inv_ds, lim, flags):
                                     and np.isfinite(buf[COS, i, j])):
                 invalid = True
                 break                 # the first class: nothing later can change it
-            v, alon, alat = buf[V, i, j], buf[ALON, i, j], buf[ALAT, i, j]
-            drive = a_max if v <= v_switch else a_max * v_switch / v
-            if alon > drive or alon < -a_max or alon * alon + alat * alat > a_max * a_max:
-                kin = True
-            if buf[SD, i, j] < -1e-3:
-                kin = True
-            mv = v >= min_speed
-            if mv and (abs(kap) > kmax or abs(kap * v) > yawmax):
-                kin = True
-            if j == 0:
-                mv0 = mv
-            else:
-                kd = abs(kap - k_prev) / dt
-                if kd > kdmax and mv and mv_prev:
-                    kin = True
-                if j == 1 and mv0 and kd > kdmax:
-                    kin = True
-            k_prev = kap
-            mv_prev = mv
             if arrived or kin or bnd:
                 continue              # the corners cannot change the class any more
             # road boundary: the four footprint corners; projected onto Gamma from their
@@ -130,8 +146,9 @@ def _check(buf, road, path, s0, inv_ds, lim, flags):
             px, py, hc, hs = buf[X, i, j], buf[Y, i, j], buf[COS, i, j], buf[SIN, i, j]
             inv_omkd = 1.0 / omkd if omkd != 0.0 else 1e12
             gp, fp = grid_cell((s - s0) * inv_ds, n_grid)
+            spread = lerp_row(path, 7, gp, fp)
             exact = (abs(kr) * reach > ESTIMATE_MAX_BEND
-                     or lerp_row(path, 7, gp, fp) * reach * reach > ESTIMATE_MAX_SPREAD)
+                     or spread * reach * reach > ESTIMATE_MAX_SPREAD)
             worst = -1e300                    # the corners' largest step beyond an edge
             for sa in (1.0, -1.0):
                 lon = ahead + sa * hl
@@ -139,6 +156,14 @@ def _check(buf, road, path, s0, inv_ds, lim, flags):
                     lat = sb * hw
                     along = lon * cr - lat * sr
                     s_c = s + along * inv_omkd
+                    if exact and j > 0:       # the first step sets the slack: projected
+                        s_q, d_q, e_arc, e_lat = corner_on_circle(
+                            s, d, kr, spread, along, lon * sr + lat * cr)
+                        if e_arc <= window:
+                            g, f = grid_cell((s_q - s0) * inv_ds, n_grid)
+                            if (lerp_row(road, 2, g, f) - d_q > e_lat
+                                    and d_q - lerp_row(road, 3, g, f) > e_lat):
+                                continue      # inside, wherever the projection puts it
                     if exact:
                         s_c, dc = project_point(path, s0, inv_ds, px + lon * hc - lat * hs,
                                                 py + lon * hs + lat * hc, s_c,
@@ -178,13 +203,14 @@ def check_limits(path: ReferencePath, vehicle: Vehicle, min_speed: float, dt: fl
                             start_boundary_slack], box])
 
 
-def check(buf: np.ndarray, path: ReferencePath, road: RoadBounds, limits: np.ndarray
-          ) -> np.ndarray:
-    """Flags (N, 3): invalid, kinematic, boundary."""
+def check(buf: np.ndarray, path: ReferencePath, road: RoadBounds, limits: np.ndarray,
+          kinematic: np.ndarray) -> np.ndarray:
+    """Flags (N, 3): invalid, kinematic (as generation found it), boundary."""
     n = buf.shape[1]
     flags = np.empty((n, 3), dtype=np.bool_)
     fn = pick(_check_serial, _check_parallel, n)
-    fn(buf, road.table, path.table, path.s_min, 1.0 / path.ds, limits, flags)
+    fn(buf, road.table, path.table, path.s_min, 1.0 / path.ds, limits,
+       np.asarray(kinematic, dtype=np.bool_), flags)
     return flags
 
 

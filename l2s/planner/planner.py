@@ -132,9 +132,11 @@ class Planner:
         cfg, veh = self.config, self.config.vehicle
         ego = np.array(problem.ego.as_tuple())
         t0 = time.perf_counter()
-        buf, gen_terms = generate(problem.path, ego, goals, self.t, problem.desired_speed)
+        limits = self._limits(problem)
+        buf, gen_terms, kinematic = generate(problem.path, ego, goals, self.t,
+                                             problem.desired_speed, limits)
         t1 = time.perf_counter()
-        flags = checks.check(buf, problem.path, problem.road, self._limits(problem))
+        flags = checks.check(buf, problem.path, problem.road, limits, kinematic)
         to_footprint_centres(buf, veh)     # the screen sees the footprint where it stands
         t2 = time.perf_counter()
         obstacle, penalty = screen(buf, obs_table, veh, cfg.clearance_margin,
