@@ -139,7 +139,7 @@ def coarse_point(buf, i, j, table, s0, inv_ds, s_dot, d, d_dot):
     buf[SREL, i, j] = 0.0
 
 
-def _generate(goals, ego, t, table, s0, inv_ds, v_des, lim, buf, terms, kinematic):
+def _generate(goals, ego, t, table, s0, inv_ds, v_des, lim, coarse, buf, terms, kinematic):
     for i in prange(goals.shape[0]):
         d1, v1, tau = goals[i, 0], goals[i, 1], goals[i, 2]
         c0, c1, c2, c3, c4 = quartic_coefficients(ego[0], ego[1], ego[2], v1, tau)
@@ -157,18 +157,19 @@ def _generate(goals, ego, t, table, s0, inv_ds, v_des, lim, buf, terms, kinemati
             buf[S, i, j] = s
             buf[SD, i, j] = sd
             buf[D, i, j] = d
-            if broken:
+            if broken and coarse:
                 coarse_point(buf, i, j, table, s0, inv_ds, sd, d, dd)
             else:
                 r = frenet_point(table, s0, inv_ds, s, sd, sdd, d, dd, ddd)
                 for m in range(12):            # x .. sin_rel, in FIELDS order
                     buf[X + m, i, j] = r[m]
-                broken, mv = breaks_limits(j, r[4], r[5], r[6], sd, r[7], k_prev, mv_prev,
-                                           mv0, lim)
-                if j == 0:
-                    mv0 = mv
-                k_prev = r[7]
-                mv_prev = mv
+                if not broken:
+                    broken, mv = breaks_limits(j, r[4], r[5], r[6], sd, r[7], k_prev,
+                                               mv_prev, mv0, lim)
+                    if j == 0:
+                        mv0 = mv
+                    k_prev = r[7]
+                    mv_prev = mv
             dv = sd - v_des
             speed += dv * dv
             offset += d * d
@@ -185,20 +186,22 @@ _generate_parallel = njit(cache=True, parallel=True)(_generate)
 
 
 def generate(path: ReferencePath, ego, goals: np.ndarray, t: np.ndarray,
-             desired_speed: float, limits: np.ndarray
+             desired_speed: float, limits: np.ndarray, coarse: bool = True
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """All candidates on the time grid: buffer (F, N, T) (see buffers.FIELDS), the terms
     (N, 4) that need the whole series (buffers.TERMS_FROM_GENERATION) and which candidates
-    break the car's limits (N,) (`limits`: `checks.check_limits`; their steps after the
-    first broken one are coarse, see the module's docstring)."""
+    break the car's limits (N,) (`limits`: `checks.check_limits`). With `coarse`, a
+    candidate's steps after its first broken limit are coarse (the module's docstring);
+    without, every step is worked out (the braking answer, whose cost is reported whatever
+    its class, screens its true footprint)."""
     n = goals.shape[0]
     buf = np.empty((len(FIELDS), n, t.shape[0]))
     terms = np.empty((n, 4))
     kinematic = np.empty(n, dtype=np.bool_)
     fn = pick(_generate_serial, _generate_parallel, n)
     fn(np.ascontiguousarray(goals, dtype=float), np.asarray(ego, dtype=float), t, path.table,
-       path.s_min, 1.0 / path.ds, float(desired_speed), np.asarray(limits, dtype=float), buf,
-       terms, kinematic)
+       path.s_min, 1.0 / path.ds, float(desired_speed), np.asarray(limits, dtype=float),
+       bool(coarse), buf, terms, kinematic)
     return buf, terms, kinematic
 
 

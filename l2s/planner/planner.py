@@ -134,7 +134,8 @@ class Planner:
         t0 = time.perf_counter()
         limits = self._limits(problem)
         buf, gen_terms, kinematic = generate(problem.path, ego, goals, self.t,
-                                             problem.desired_speed, limits)
+                                             problem.desired_speed, limits,
+                                             coarse=not screen_all)
         t1 = time.perf_counter()
         flags = checks.check(buf, problem.path, problem.road, limits, kinematic)
         to_footprint_centres(buf, veh)     # the screen sees the footprint where it stands

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
+import math
+
 import numpy as np
 
 from l2s.core.action import AGENT_DOMAINS, PAPER_DOMAIN, ActionDomain
@@ -11,6 +13,15 @@ from l2s.core.geometry import ReferencePath, RoadBounds
 
 class ProblemError(ValueError):
     """A planning problem with missing, non-finite or inconsistent fields."""
+
+
+def _finite(v) -> bool:
+    """A finite real number (math.isfinite: a problem is validated every cycle, and NumPy's
+    scalar ufunc costs a microsecond a field); anything else (None, a string) is not."""
+    try:
+        return math.isfinite(v)
+    except TypeError:
+        return False
 
 
 @dataclass(frozen=True)
@@ -27,7 +38,7 @@ class FrenetState:
     def validate(self) -> "FrenetState":
         for name in ("s", "s_dot", "s_ddot", "d", "d_dot", "d_ddot"):
             v = getattr(self, name)
-            if not np.isfinite(v):
+            if not _finite(v):
                 raise ProblemError(f"ego.{name} must be finite, got {v}")
         if self.s_dot < -0.01:
             raise ProblemError(f"ego.s_dot must be >= 0 (no reversing), got {self.s_dot}")
@@ -93,7 +104,7 @@ class Arrival:
     def validate(self) -> "Arrival":
         for name in self.FIELDS:
             v = getattr(self, name)
-            if not np.isfinite(v):
+            if not _finite(v):
                 raise ProblemError(f"arrival.{name} must be finite, got {v}")
         for lo, hi in (("s_lo", "s_hi"), ("d_lo", "d_hi"), ("t_lo", "t_hi"), ("v_lo", "v_hi")):
             if getattr(self, lo) > getattr(self, hi):
@@ -138,10 +149,10 @@ class PlanningProblem:
     def validate(self, steps: int) -> "PlanningProblem":
         self.ego.validate()
         self.obstacles.validate(steps)
-        if not (np.isfinite(self.desired_speed) and self.desired_speed >= 0):
+        if not (_finite(self.desired_speed) and self.desired_speed >= 0):
             raise ProblemError(f"desired_speed must be finite and >= 0, got {self.desired_speed}")
         mps = self.max_proposal_speed
-        if mps is not None and not (np.isfinite(mps) and mps >= 0):
+        if mps is not None and not (_finite(mps) and mps >= 0):
             raise ProblemError(f"max_proposal_speed must be finite and >= 0, got {mps}")
         if self.arrival is not None:
             if not isinstance(self.arrival, Arrival):
