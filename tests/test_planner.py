@@ -7,12 +7,15 @@ from hypothesis import given, settings, strategies as st
 from l2s.core.action import ActionError
 from l2s.core.boxes import box_corners, sat_overlap
 from l2s.core import outcomes
-from l2s.core.geometry import RoadBounds, arc_polyline, poses_along, reference_path, straight_polyline
+from l2s.core.geometry import (ROAD_WIDE_CELLS, RoadBounds, arc_polyline, poses_along, reference_path,
+                               straight_polyline)
+from l2s.sim.ks_model import planning_vehicle
 from l2s.core.outcomes import CANDIDATE_CLASSES
 from l2s.core.vehicle import Vehicle
 from l2s.planner.buffers import COS, D, S, SIN, X, Y
 from l2s.planner.collision import obstacle_table
-from l2s.planner.checks import corner_on_circle
+from l2s.planner.checks import (ESTIMATE_MAX_BEND, ESTIMATE_MAX_SPREAD, corner_on_circle,
+                                footprint_clears)
 from l2s.planner.config import PlannerConfig
 from l2s.planner.generation import trajectory
 from l2s.planner.planner import Planner
@@ -200,6 +203,51 @@ def test_the_quick_accept_bounds_hold_where_gamma_turns_into_a_corner(radius, le
     py = y0[0] + lon * np.sin(heading) + lat * np.cos(heading)
     s_x, d_x = path.to_curvilinear(np.array([px]), np.array([py]), s_hint=np.array([s_q]))
     assert abs(s_x[0] - s_q) <= e_arc and abs(d_x[0] - d_q) <= e_lat
+
+
+@settings(max_examples=300, deadline=None)
+@given(radius=st.floats(8.0, 300.0), left=st.booleans(), s=st.floats(10.0, 34.0),
+       d=st.floats(-1.5, 1.5), rel=st.floats(-0.4, 0.4), width=st.floats(1.6, 4.0),
+       narrow_at=st.floats(5.0, 45.0))
+def test_a_footprint_the_quick_test_clears_has_every_corner_inside(radius, left, s, d, rel, width,
+                                                                   narrow_at):
+    """`footprint_clears` (the road check skips the corners of a step it clears): every
+    corner of the KS footprint, placed as the check would place it (projected exactly where
+    the road bends or its curvature changes, the second-order estimate elsewhere), then lies
+    inside the road. The road narrows by 1 m on both sides at `narrow_at`, inside or outside
+    the footprint's reach."""
+    path = reference_path(np.vstack([straight_polyline(22.0, step=1.0),
+                                     arc_polyline(radius, 30.0, origin=(22.0, 0.0), left=left)[1:]]))
+    half = np.where(path.s < narrow_at, width + 1.0, width)
+    road = RoadBounds(half, -half)
+    veh = planning_vehicle()
+    fr = path.frame_at(np.array([s]))
+    i, f = path.locate(np.array([s]))
+    spread = float(path.lerp(path.table[7], i, f)[0])
+    kr = float(fr["kappa"][0])
+    lon_max = abs(veh.no_slip_offset) + veh.half_length
+    reach = lon_max + veh.half_width
+    exact = abs(kr) * reach > ESTIMATE_MAX_BEND or spread * reach ** 2 > ESTIMATE_MAX_SPREAD
+    cr, sr = np.cos(rel), np.sin(rel)
+    if not footprint_clears(road.table, path.s_min, 1.0 / path.ds, road.table.shape[1] - 1,
+                            (ROAD_WIDE_CELLS - 1) * path.ds, s, d, 1.0 - kr * d, kr, spread,
+                            cr, sr, lon_max, veh.half_width, exact):
+        return
+    x0, y0 = path.to_cartesian(np.array([s]), np.array([d]))
+    heading = float(fr["theta"][0]) + rel
+    for lon in (veh.no_slip_offset + veh.half_length, veh.no_slip_offset - veh.half_length):
+        for lat in (veh.half_width, -veh.half_width):
+            along, dl = lon * cr - lat * sr, d + lon * sr + lat * cr
+            if exact:
+                px = x0[0] + lon * np.cos(heading) - lat * np.sin(heading)
+                py = y0[0] + lon * np.sin(heading) + lat * np.cos(heading)
+                s_c, d_c = path.to_curvilinear(np.array([px]), np.array([py]),
+                                               s_hint=np.array([s]))
+            else:
+                s_c = np.array([s + along / (1.0 - kr * d)])
+                d_c = np.array([dl - kr * along ** 2 / (2.0 * (1.0 - kr * dl))])
+            lo, hi = road.at(path, s_c)
+            assert hi[0] < d_c[0] < lo[0]
 
 
 def test_the_footprint_stands_no_slip_offset_ahead_of_the_planned_point():

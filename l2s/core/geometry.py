@@ -28,6 +28,7 @@ SPREAD_WINDOW_M = 6.0      # m; beyond the farthest footprint corner of a planne
 
 
 ROAD_WINDOW_CELLS = 8      # grid cells either side of the road bounds' windowed extremes
+ROAD_WIDE_CELLS = 40       # the same for a whole footprint's reach (8 m on a 0.2 m grid)
 
 
 def window_extreme(values: np.ndarray, cells: int, extreme) -> np.ndarray:
@@ -373,11 +374,12 @@ def cartesian_to_frenet_state(path: ReferencePath, x, y, psi, v, a_lon=0.0, kapp
 class RoadBounds:
     """Drivable area as lateral bounds along Gamma, on the path's own grid: right <= d <= left.
 
-    `table` stacks d_left, d_right and, for the road check's quick accept
+    `table` stacks d_left, d_right and, for the road check's quick accepts
     (`l2s.planner.checks`), the narrowest of them within ROAD_WINDOW_CELLS grid cells either
-    side: the smallest d_left and the largest d_right (rows in that order). A corner whose
-    arc length is known to within ROAD_WINDOW_CELLS - 1 cells reads a bound that holds
-    wherever it really is.
+    side (the smallest d_left and the largest d_right), then the same within ROAD_WIDE_CELLS
+    (rows in that order). A corner whose arc length is known to within ROAD_WINDOW_CELLS - 1
+    cells (a footprint within ROAD_WIDE_CELLS - 1) reads a bound that holds wherever it
+    really is.
     """
 
     d_left: np.ndarray
@@ -388,7 +390,9 @@ class RoadBounds:
         left, right = np.asarray(self.d_left, float), np.asarray(self.d_right, float)
         object.__setattr__(self, "table", np.ascontiguousarray(np.stack([
             left, right, window_extreme(left, ROAD_WINDOW_CELLS, np.min),
-            window_extreme(right, ROAD_WINDOW_CELLS, np.max)])))
+            window_extreme(right, ROAD_WINDOW_CELLS, np.max),
+            window_extreme(left, ROAD_WIDE_CELLS, np.min),
+            window_extreme(right, ROAD_WIDE_CELLS, np.max)])))
 
     @staticmethod
     def constant(path: ReferencePath, d_left: float, d_right: float) -> "RoadBounds":

@@ -47,8 +47,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from l2s.core.geometry import (ROAD_WINDOW_CELLS, SPREAD_WINDOW_M, ReferencePath, RoadBounds,
-                               grid_cell, lerp_row, project_point)
+from l2s.core.geometry import (ROAD_WIDE_CELLS, ROAD_WINDOW_CELLS, SPREAD_WINDOW_M, ReferencePath,
+                               RoadBounds, grid_cell, lerp_row, project_point)
 from l2s.core.outcomes import BOUNDARY, CANDIDATE_CLASSES, FEASIBLE, INVALID, KINEMATIC, OBSTACLE
 from l2s.core.vehicle import Vehicle
 from l2s.planner.buffers import (ALAT, ALON, COS, CREL, D, KAPPA, KREF, OMKD, S, SD, SIN,
@@ -104,6 +104,36 @@ def corner_on_circle(s, d, kr, spread, along, perp):
     return s + along / w, dc, e_arc, spread * u * u + QUICK_LAT_TOL
 
 
+@njit(cache=True, inline="always")
+def footprint_clears(road, s0, inv_ds, n_grid, wide, s, d, omkd, kr, spread, cr, sr, lon_max,
+                     hw, exact):
+    """Does the whole footprint at (s, d) clear the road whatever its corners' placement
+    says? Every corner lies within |along| <= lon_max |cos_rel| + hw |sin_rel| and
+    |across| <= lon_max |sin_rel| + hw |cos_rel| of the planned point in Gamma's frame; the
+    corner estimate (`exact` False) or the exact projection (`corner_on_circle`'s bounds)
+    then lies within `reach_lat` of d and `reach_arc` of s, and the road's narrowest bounds
+    within `wide` m of s (`RoadBounds.table` rows 4-5) must clear d by more than reach_lat."""
+    a_max = lon_max * abs(cr) + hw * abs(sr)
+    p_max = lon_max * abs(sr) + hw * abs(cr)
+    w = 1.0 - abs(kr) * (abs(d) + p_max)
+    if w < QUICK_MIN_SCALE or omkd < QUICK_MIN_SCALE:
+        return False
+    u = a_max / min(w, omkd)
+    reach_lat = p_max + abs(kr) * a_max * a_max / (2.0 * w)
+    reach_arc = u
+    if exact:
+        if u > SPREAD_WINDOW_M:
+            return False
+        x = abs(kr) * u
+        reach_lat += spread * u * u + QUICK_LAT_TOL
+        reach_arc += (2.0 * spread * u * (abs(d) + p_max + u) + x * x * x / (3.0 * abs(kr) + 1e-300)
+                      + QUICK_ARC_TOL)
+    if reach_arc > wide:
+        return False
+    g, f = grid_cell((s - s0) * inv_ds, n_grid)
+    return lerp_row(road, 4, g, f) - d > reach_lat and d - lerp_row(road, 5, g, f) > reach_lat
+
+
 def _check(buf, road, path, s0, inv_ds, lim, kinematic, flags):
     """lim: s_min, s_max, domain half width, min radius factor, a_max, v_switch, kappa_max,
     kappa_dot_max, yaw_rate_max, min_speed, dt, half_length, half_width, no_slip_offset,
@@ -119,6 +149,8 @@ def _check(buf, road, path, s0, inv_ds, lim, kinematic, flags):
     a_slo, a_shi, a_dlo, a_dhi = lim[15], lim[16], lim[17], lim[18]
     a_tlo, a_thi, a_vlo, a_vhi = lim[19], lim[20], lim[21], lim[22]
     window = (ROAD_WINDOW_CELLS - 1) / inv_ds     # m the windowed road rows cover
+    wide = (ROAD_WIDE_CELLS - 1) / inv_ds
+    lon_max = abs(ahead) + hl
     for i in prange(buf.shape[1]):
         invalid = False
         kin = kinematic[i]
@@ -149,6 +181,9 @@ def _check(buf, road, path, s0, inv_ds, lim, kinematic, flags):
             spread = lerp_row(path, 7, gp, fp)
             exact = (abs(kr) * reach > ESTIMATE_MAX_BEND
                      or spread * reach * reach > ESTIMATE_MAX_SPREAD)
+            if footprint_clears(road, s0, inv_ds, n_grid, wide, s, d, omkd, kr, spread, cr, sr,
+                                lon_max, hw, exact):
+                continue                      # every corner inside, with room to spare
             worst = -1e300                    # the corners' largest step beyond an edge
             for sa in (1.0, -1.0):
                 lon = ahead + sa * hl
