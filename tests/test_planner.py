@@ -7,8 +7,8 @@ from hypothesis import given, settings, strategies as st
 from l2s.core.action import ActionError
 from l2s.core.boxes import box_corners, sat_overlap
 from l2s.core import outcomes
-from l2s.core.geometry import (ROAD_WIDE_CELLS, RoadBounds, arc_polyline, poses_along, reference_path,
-                               straight_polyline)
+from l2s.core.geometry import (ROAD_WIDE_CELLS, SPREAD_WINDOW_M, RoadBounds, arc_polyline,
+                               poses_along, reference_path, straight_polyline)
 from l2s.sim.ks_model import planning_vehicle
 from l2s.core.outcomes import CANDIDATE_CLASSES
 from l2s.core.vehicle import Vehicle
@@ -194,7 +194,7 @@ def test_the_quick_accept_bounds_hold_where_gamma_turns_into_a_corner(radius, le
     kr = float(fr["kappa"][0])
     along = lon * np.cos(rel) - lat * np.sin(rel)
     perp = lon * np.sin(rel) + lat * np.cos(rel)
-    s_q, d_q, e_arc, e_lat = corner_on_circle(s, d, kr, spread, along, perp)
+    s_q, d_q, e_arc, e_lat = corner_on_circle(s, d, kr, spread, along, perp, SPREAD_WINDOW_M)
     if e_arc > 1e299:
         return                                      # not bounded: the check projects it
     x0, y0 = path.to_cartesian(np.array([s]), np.array([d]))
@@ -231,7 +231,7 @@ def test_a_footprint_the_quick_test_clears_has_every_corner_inside(radius, left,
     cr, sr = np.cos(rel), np.sin(rel)
     if not footprint_clears(road.table, path.s_min, 1.0 / path.ds, road.table.shape[1] - 1,
                             (ROAD_WIDE_CELLS - 1) * path.ds, s, d, 1.0 - kr * d, kr, spread,
-                            cr, sr, lon_max, veh.half_width, exact):
+                            cr, sr, lon_max, veh.half_width, exact, SPREAD_WINDOW_M):
         return
     x0, y0 = path.to_cartesian(np.array([s]), np.array([d]))
     heading = float(fr["theta"][0]) + rel

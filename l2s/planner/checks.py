@@ -85,11 +85,12 @@ QUICK_ARC_TOL = 1e-3        # m
 
 
 @njit(cache=True, inline="always")
-def corner_on_circle(s, d, kr, spread, along, perp):
+def corner_on_circle(s, d, kr, spread, along, perp, spread_m):
     """A footprint corner `along`, `perp` from the planned point (s, d) in Gamma's frame
     there, placed on the circle osculating Gamma at s: its arc length and offset, and bounds
     on their distance from the exact projection (`project_point`). Bounds of 1e300: the
-    corner is too far round the circle (or beyond the spread's window) to bound."""
+    corner is too far round the circle (or beyond `spread_m`, the window the path's
+    curvature spread was taken over) to bound."""
     dl = d + perp
     w = 1.0 - kr * dl
     if w < QUICK_MIN_SCALE:
@@ -97,7 +98,7 @@ def corner_on_circle(s, d, kr, spread, along, perp):
     x = along * kr / w
     dc = dl - along * x / (1.0 + np.sqrt(1.0 + x * x))
     u = abs(along) / w
-    if u > SPREAD_WINDOW_M:
+    if u > spread_m:
         return s, dc, 1e300, 1e300
     e_arc = (2.0 * spread * u * (abs(dl) + u) + abs(x) * x * x / (3.0 * abs(kr) + 1e-300)
              + QUICK_ARC_TOL)
@@ -106,7 +107,7 @@ def corner_on_circle(s, d, kr, spread, along, perp):
 
 @njit(cache=True, inline="always")
 def footprint_clears(road, s0, inv_ds, n_grid, wide, s, d, omkd, kr, spread, cr, sr, lon_max,
-                     hw, exact):
+                     hw, exact, spread_m):
     """Does the whole footprint at (s, d) clear the road whatever its corners' placement
     says? Every corner lies within |along| <= lon_max |cos_rel| + hw |sin_rel| and
     |across| <= lon_max |sin_rel| + hw |cos_rel| of the planned point in Gamma's frame; the
@@ -122,7 +123,7 @@ def footprint_clears(road, s0, inv_ds, n_grid, wide, s, d, omkd, kr, spread, cr,
     reach_lat = p_max + abs(kr) * a_max * a_max / (2.0 * w)
     reach_arc = u
     if exact:
-        if u > SPREAD_WINDOW_M:
+        if u > spread_m:
             return False
         x = abs(kr) * u
         reach_lat += spread * u * u + QUICK_LAT_TOL
@@ -134,12 +135,15 @@ def footprint_clears(road, s0, inv_ds, n_grid, wide, s, d, omkd, kr, spread, cr,
     return lerp_row(road, 4, g, f) - d > reach_lat and d - lerp_row(road, 5, g, f) > reach_lat
 
 
-def _check(buf, road, path, s0, inv_ds, lim, kinematic, flags):
+def _check(buf, road, path, s0, inv_ds, lim, kinematic, window, wide, spread_m, flags):
     """lim: s_min, s_max, domain half width, min radius factor, a_max, v_switch, kappa_max,
     kappa_dot_max, yaw_rate_max, min_speed, dt, half_length, half_width, no_slip_offset,
     start_boundary_slack, then the arrival box (problem.Arrival's fields, times from the
     cycle's start): the steps after the first inside it skip the grid and road checks.
-    kinematic: which candidates broke the car's limits (the generation kernel's verdict)."""
+    kinematic: which candidates broke the car's limits (the generation kernel's verdict).
+    window, wide: the arc lengths (m) the road table's windowed rows cover; spread_m: the
+    window of the path's curvature spread (arguments, not geometry's constants read at
+    compile time: numba's cache would keep a changed one)."""
     n_grid = road.shape[1] - 1
     s_min, s_max, dom_hw, min_rf = lim[0], lim[1], lim[2], lim[3]
     dt, hl, hw = lim[10], lim[11], lim[12]
@@ -148,8 +152,6 @@ def _check(buf, road, path, s0, inv_ds, lim, kinematic, flags):
     slack_cap = lim[14]
     a_slo, a_shi, a_dlo, a_dhi = lim[15], lim[16], lim[17], lim[18]
     a_tlo, a_thi, a_vlo, a_vhi = lim[19], lim[20], lim[21], lim[22]
-    window = (ROAD_WINDOW_CELLS - 1) / inv_ds     # m the windowed road rows cover
-    wide = (ROAD_WIDE_CELLS - 1) / inv_ds
     lon_max = abs(ahead) + hl
     for i in prange(buf.shape[1]):
         invalid = False
@@ -182,7 +184,7 @@ def _check(buf, road, path, s0, inv_ds, lim, kinematic, flags):
             exact = (abs(kr) * reach > ESTIMATE_MAX_BEND
                      or spread * reach * reach > ESTIMATE_MAX_SPREAD)
             if footprint_clears(road, s0, inv_ds, n_grid, wide, s, d, omkd, kr, spread, cr, sr,
-                                lon_max, hw, exact):
+                                lon_max, hw, exact, spread_m):
                 continue                      # every corner inside, with room to spare
             worst = -1e300                    # the corners' largest step beyond an edge
             for sa in (1.0, -1.0):
@@ -193,7 +195,7 @@ def _check(buf, road, path, s0, inv_ds, lim, kinematic, flags):
                     s_c = s + along * inv_omkd
                     if exact and j > 0:       # the first step sets the slack: projected
                         s_q, d_q, e_arc, e_lat = corner_on_circle(
-                            s, d, kr, spread, along, lon * sr + lat * cr)
+                            s, d, kr, spread, along, lon * sr + lat * cr, spread_m)
                         if e_arc <= window:
                             g, f = grid_cell((s_q - s0) * inv_ds, n_grid)
                             if (lerp_row(road, 2, g, f) - d_q > e_lat
@@ -245,7 +247,8 @@ def check(buf: np.ndarray, path: ReferencePath, road: RoadBounds, limits: np.nda
     flags = np.empty((n, 3), dtype=np.bool_)
     fn = pick(_check_serial, _check_parallel, n)
     fn(buf, road.table, path.table, path.s_min, 1.0 / path.ds, limits,
-       np.asarray(kinematic, dtype=np.bool_), flags)
+       np.asarray(kinematic, dtype=np.bool_), (ROAD_WINDOW_CELLS - 1) * path.ds,
+       (ROAD_WIDE_CELLS - 1) * path.ds, SPREAD_WINDOW_M, flags)
     return flags
 
 
