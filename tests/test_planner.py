@@ -147,7 +147,8 @@ def _breaks_limits_by_hand(tr: dict, vehicle: Vehicle, min_speed: float, dt: flo
     moving = v >= min_speed
     kd = np.abs(np.diff(k)) / dt
     kd_bad = (kd > vehicle.kappa_dot_max * tol) & moving[1:] & moving[:-1]
-    return bool((a > drive).any() or (a < -a_max).any() or (a * a + a_lat * a_lat > a_max * a_max).any()
+    return bool((a > drive).any() or (a < -a_max).any()
+                or (a * a + a_lat * a_lat > a_max * a_max).any()
                 or (tr["s_dot"] < -1e-3).any()
                 or (moving & ((np.abs(k) > vehicle.kappa_max * tol)
                               | (np.abs(k * v) > vehicle.yaw_rate_max * tol))).any()
@@ -163,7 +164,8 @@ def test_generation_stops_a_candidate_at_its_first_broken_limit_and_the_class_st
                    road=RoadBounds(np.full(path.s.shape, 2.0), np.full(path.s.shape, -2.0)))
     planner = Planner()
     goals = np.array(planner.plan(prob, "B800").goals)
-    ev = planner.evaluate(prob, goals, {}, obstacle_table(prob.obstacles.poses, prob.obstacles.dims))
+    obs_t = obstacle_table(prob.obstacles.poses, prob.obstacles.dims)
+    ev = planner.evaluate(prob, goals, {}, obs_t)
     cfg = planner.config
     by_hand = np.array([_breaks_limits_by_hand(trajectory(path, prob.ego.as_tuple(), g, planner.t),
                                                cfg.vehicle, cfg.min_speed_for_curvature, cfg.dt)
@@ -186,8 +188,8 @@ def test_the_quick_accept_bounds_hold_where_gamma_turns_into_a_corner(radius, le
     the projection of a corner that clears the road by more than them). Gamma here runs
     straight for 22 m and turns at a constant radius from 8 m: the curvature steps up at
     once, a junction's corner at its sharpest."""
-    path = reference_path(np.vstack([straight_polyline(22.0, step=1.0),
-                                     arc_polyline(radius, 30.0, origin=(22.0, 0.0), left=left)[1:]]))
+    turn = arc_polyline(radius, 30.0, origin=(22.0, 0.0), left=left)
+    path = reference_path(np.vstack([straight_polyline(22.0, step=1.0), turn[1:]]))
     fr = path.frame_at(np.array([s]))
     i, f = path.locate(np.array([s]))
     spread = float(path.lerp(path.table[7], i, f)[0])
@@ -216,8 +218,8 @@ def test_a_footprint_the_quick_test_clears_has_every_corner_inside(radius, left,
     the road bends or its curvature changes, the second-order estimate elsewhere), then lies
     inside the road. The road narrows by 1 m on both sides at `narrow_at`, inside or outside
     the footprint's reach."""
-    path = reference_path(np.vstack([straight_polyline(22.0, step=1.0),
-                                     arc_polyline(radius, 30.0, origin=(22.0, 0.0), left=left)[1:]]))
+    turn = arc_polyline(radius, 30.0, origin=(22.0, 0.0), left=left)
+    path = reference_path(np.vstack([straight_polyline(22.0, step=1.0), turn[1:]]))
     half = np.where(path.s < narrow_at, width + 1.0, width)
     road = RoadBounds(half, -half)
     veh = planning_vehicle()

@@ -30,9 +30,11 @@ before this kernel starts.
   real car driving 10 cm from the kerb): every candidate shares that first step, so each
   may go as far beyond the edge as the start does, at most `start_boundary_slack` (the
   margin; 0 for the paper's suite). The margin never asks more than the start offers, and
-  the car's own footprint stays on the road. Where the projection would run, a corner that
-  clears the road by more than the estimate's proven error is not projected (the quick
-  accept, QUICK_*: the same class, 3-4x less work on the shared files);
+  the car's own footprint stays on the road. A step whose whole footprint clears the road
+  by more than its corners' proven extent looks at no corner (`footprint_clears`), and
+  where the projection would run, a corner that clears the road by more than the
+  estimate's proven error is not projected (the quick accept, QUICK_*); the classes are
+  the same (docs/planner.md, "Road boundary");
 - obstacle: collision.py.
 
 With an arrival box (`problem.Arrival`, CommonRoad runs: a positioned goal), a candidate's
@@ -51,8 +53,7 @@ from l2s.core.geometry import (ROAD_WIDE_CELLS, ROAD_WINDOW_CELLS, SPREAD_WINDOW
                                RoadBounds, grid_cell, lerp_row, project_point)
 from l2s.core.outcomes import BOUNDARY, CANDIDATE_CLASSES, FEASIBLE, INVALID, KINEMATIC, OBSTACLE
 from l2s.core.vehicle import Vehicle
-from l2s.planner.buffers import (ALAT, ALON, COS, CREL, D, KAPPA, KREF, OMKD, S, SD, SIN,
-                                      SREL, V, X, Y, pick)
+from l2s.planner.buffers import COS, CREL, D, KAPPA, KREF, OMKD, S, SIN, SREL, V, X, Y, pick
 from l2s.planner.problem import NO_ARRIVAL, Arrival
 
 _TOL = 1e-9
@@ -127,8 +128,8 @@ def footprint_clears(road, s0, inv_ds, n_grid, wide, s, d, omkd, kr, spread, cr,
             return False
         x = abs(kr) * u
         reach_lat += spread * u * u + QUICK_LAT_TOL
-        reach_arc += (2.0 * spread * u * (abs(d) + p_max + u) + x * x * x / (3.0 * abs(kr) + 1e-300)
-                      + QUICK_ARC_TOL)
+        reach_arc += (2.0 * spread * u * (abs(d) + p_max + u)
+                      + x * x * x / (3.0 * abs(kr) + 1e-300) + QUICK_ARC_TOL)
     if reach_arc > wide:
         return False
     g, f = grid_cell((s - s0) * inv_ds, n_grid)

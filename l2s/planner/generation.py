@@ -98,7 +98,8 @@ def breaks_limits(j, v, alon, alat, s_dot, kap, k_prev, mv_prev, mv0, lim):
     another module."""
     a_max = lim[4] * (1.0 + _LIMIT_TOL)
     v_switch = lim[5]
-    kmax, kdmax, yawmax = lim[6] * (1 + _LIMIT_TOL), lim[7] * (1 + _LIMIT_TOL), lim[8] * (1 + _LIMIT_TOL)
+    tol = 1.0 + _LIMIT_TOL
+    kmax, kdmax, yawmax = lim[6] * tol, lim[7] * tol, lim[8] * tol
     min_speed, dt = lim[9], lim[10]
     drive = a_max if v <= v_switch else a_max * v_switch / v
     broken = alon > drive or alon < -a_max or alon * alon + alat * alat > a_max * a_max
