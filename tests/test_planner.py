@@ -9,7 +9,6 @@ from l2s.core.boxes import box_corners, sat_overlap
 from l2s.core import outcomes
 from l2s.core.geometry import (ROAD_WIDE_CELLS, SPREAD_WINDOW_M, RoadBounds, arc_polyline,
                                poses_along, reference_path, straight_polyline)
-from l2s.sim.ks_model import planning_vehicle
 from l2s.core.outcomes import CANDIDATE_CLASSES
 from l2s.core.vehicle import Vehicle
 from l2s.planner.buffers import COS, D, S, SIN, X, Y
@@ -21,6 +20,7 @@ from l2s.planner.generation import trajectory
 from l2s.planner.planner import Planner
 from l2s.planner.problem import FrenetState, Obstacles, PlanningProblem, ProblemError
 from l2s.planner.scenes import SCENES, scene
+from l2s.sim.ks_model import planning_vehicle
 
 T = np.arange(31) * 0.1
 # the point model (the centre is planned) and CommonRoad's KS model (the rear axle, b behind)
@@ -177,6 +177,28 @@ def test_generation_stops_a_candidate_at_its_first_broken_limit_and_the_class_st
     assert np.allclose(ev.states[X], x, atol=1e-9) and np.allclose(ev.states[Y], y, atol=1e-9)
 
 
+def _turning_gamma(radius: float, left: bool):
+    """Gamma running straight for 22 m, then turning at a constant radius: the curvature
+    steps up at once, a junction's corner at its sharpest."""
+    turn = arc_polyline(radius, 30.0, origin=(22.0, 0.0), left=left)
+    return reference_path(np.vstack([straight_polyline(22.0, step=1.0), turn[1:]]))
+
+
+def _frame(path, s: float) -> tuple[float, float, float]:
+    """Gamma's curvature, curvature spread and heading at s."""
+    fr = path.frame_at(np.array([s]))
+    i, f = path.locate(np.array([s]))
+    return (float(fr["kappa"][0]), float(path.lerp(path.table[7], i, f)[0]),
+            float(fr["theta"][0]))
+
+
+def _corner_xy(path, s: float, d: float, heading: float, lon: float, lat: float):
+    """The point `lon` ahead and `lat` left of the planned point (s, d) heading `heading`."""
+    x0, y0 = path.to_cartesian(np.array([s]), np.array([d]))
+    return (x0[0] + lon * np.cos(heading) - lat * np.sin(heading),
+            y0[0] + lon * np.sin(heading) + lat * np.cos(heading))
+
+
 @settings(max_examples=300, deadline=None)
 @given(radius=st.floats(8.0, 300.0), left=st.booleans(), s=st.floats(10.0, 34.0),
        d=st.floats(-2.5, 2.5), rel=st.floats(-0.3, 0.3), lon=st.floats(-4.6, 4.6),
@@ -185,24 +207,16 @@ def test_the_quick_accept_bounds_hold_where_gamma_turns_into_a_corner(radius, le
                                                                      lon, lat):
     """A footprint corner placed on the circle osculating Gamma at the planned point: the
     exact projection lies within the bounds `corner_on_circle` gives (the road check skips
-    the projection of a corner that clears the road by more than them). Gamma here runs
-    straight for 22 m and turns at a constant radius from 8 m: the curvature steps up at
-    once, a junction's corner at its sharpest."""
-    turn = arc_polyline(radius, 30.0, origin=(22.0, 0.0), left=left)
-    path = reference_path(np.vstack([straight_polyline(22.0, step=1.0), turn[1:]]))
-    fr = path.frame_at(np.array([s]))
-    i, f = path.locate(np.array([s]))
-    spread = float(path.lerp(path.table[7], i, f)[0])
-    kr = float(fr["kappa"][0])
+    the projection of a corner that clears the road by more than them), on a Gamma that
+    turns at once into a radius from 8 m (`_turning_gamma`)."""
+    path = _turning_gamma(radius, left)
+    kr, spread, theta = _frame(path, s)
     along = lon * np.cos(rel) - lat * np.sin(rel)
     perp = lon * np.sin(rel) + lat * np.cos(rel)
     s_q, d_q, e_arc, e_lat = corner_on_circle(s, d, kr, spread, along, perp, SPREAD_WINDOW_M)
     if e_arc > 1e299:
         return                                      # not bounded: the check projects it
-    x0, y0 = path.to_cartesian(np.array([s]), np.array([d]))
-    heading = float(fr["theta"][0]) + rel
-    px = x0[0] + lon * np.cos(heading) - lat * np.sin(heading)
-    py = y0[0] + lon * np.sin(heading) + lat * np.cos(heading)
+    px, py = _corner_xy(path, s, d, theta + rel, lon, lat)
     s_x, d_x = path.to_curvilinear(np.array([px]), np.array([py]), s_hint=np.array([s_q]))
     assert abs(s_x[0] - s_q) <= e_arc and abs(d_x[0] - d_q) <= e_lat
 
@@ -218,15 +232,11 @@ def test_a_footprint_the_quick_test_clears_has_every_corner_inside(radius, left,
     the road bends or its curvature changes, the second-order estimate elsewhere), then lies
     inside the road. The road narrows by 1 m on both sides at `narrow_at`, inside or outside
     the footprint's reach."""
-    turn = arc_polyline(radius, 30.0, origin=(22.0, 0.0), left=left)
-    path = reference_path(np.vstack([straight_polyline(22.0, step=1.0), turn[1:]]))
+    path = _turning_gamma(radius, left)
     half = np.where(path.s < narrow_at, width + 1.0, width)
     road = RoadBounds(half, -half)
     veh = planning_vehicle()
-    fr = path.frame_at(np.array([s]))
-    i, f = path.locate(np.array([s]))
-    spread = float(path.lerp(path.table[7], i, f)[0])
-    kr = float(fr["kappa"][0])
+    kr, spread, theta = _frame(path, s)
     lon_max = abs(veh.no_slip_offset) + veh.half_length
     reach = lon_max + veh.half_width
     exact = abs(kr) * reach > ESTIMATE_MAX_BEND or spread * reach ** 2 > ESTIMATE_MAX_SPREAD
@@ -235,14 +245,11 @@ def test_a_footprint_the_quick_test_clears_has_every_corner_inside(radius, left,
                             (ROAD_WIDE_CELLS - 1) * path.ds, s, d, 1.0 - kr * d, kr, spread,
                             cr, sr, lon_max, veh.half_width, exact, SPREAD_WINDOW_M):
         return
-    x0, y0 = path.to_cartesian(np.array([s]), np.array([d]))
-    heading = float(fr["theta"][0]) + rel
     for lon in (veh.no_slip_offset + veh.half_length, veh.no_slip_offset - veh.half_length):
         for lat in (veh.half_width, -veh.half_width):
             along, dl = lon * cr - lat * sr, d + lon * sr + lat * cr
             if exact:
-                px = x0[0] + lon * np.cos(heading) - lat * np.sin(heading)
-                py = y0[0] + lon * np.sin(heading) + lat * np.cos(heading)
+                px, py = _corner_xy(path, s, d, theta + rel, lon, lat)
                 s_c, d_c = path.to_curvilinear(np.array([px]), np.array([py]),
                                                s_hint=np.array([s]))
             else:

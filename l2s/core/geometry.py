@@ -25,8 +25,6 @@ class GeometryError(ValueError):
 
 
 SPREAD_WINDOW_M = 6.0      # m; beyond the farthest footprint corner of a planned point
-
-
 ROAD_WINDOW_CELLS = 8      # grid cells either side of the road bounds' windowed extremes
 ROAD_WIDE_CELLS = 40       # the same for a whole footprint's reach (8 m on a 0.2 m grid)
 
@@ -41,9 +39,9 @@ def curvature_spread(kappa: np.ndarray, ds: float, window: float = SPREAD_WINDOW
                      ) -> np.ndarray:
     """Per grid point, max |kappa(s') - kappa(s)| over |s' - s| <= window (on the grid)."""
     w = max(int(np.ceil(window / ds)), 1)
-    padded = np.pad(np.asarray(kappa, float), w, mode="edge")
-    view = np.lib.stride_tricks.sliding_window_view(padded, 2 * w + 1)
-    return np.maximum(view.max(axis=1) - kappa, kappa - view.min(axis=1))
+    kappa = np.asarray(kappa, float)
+    return np.maximum(window_extreme(kappa, w, np.max) - kappa,
+                      kappa - window_extreme(kappa, w, np.min))
 
 
 @dataclass(frozen=True)
@@ -282,6 +280,13 @@ STAND_TANGENTIAL = 0.05    # m/s along Gamma; below it the heading is Gamma's (f
 
 
 @njit(cache=True, inline="always")
+def parallel_curvature(kappa_ref, one_m_kd):
+    """The curvature of the curve parallel to Gamma at the offset with 1 - kappa d =
+    one_m_kd (a standing car's, `frenet_point`)."""
+    return kappa_ref / one_m_kd if abs(one_m_kd) > 1e-6 else kappa_ref / 1e-6
+
+
+@njit(cache=True, inline="always")
 def frenet_point(table, s0, inv_ds, s, s_dot, s_ddot, d, d_dot, d_ddot):
     """One time-domain Frenet state -> Cartesian kinematics (the single implementation).
 
@@ -316,7 +321,7 @@ def frenet_point(table, s0, inv_ds, s, s_dot, s_ddot, d, d_dot, d_ddot):
         kappa = a_lat * inv_v * inv_v
     else:
         cr, sr, a_lon, a_lat = 1.0, 0.0, at, 0.0
-        kappa = kr / one_m_kd if abs(one_m_kd) > 1e-6 else kr / 1e-6
+        kappa = parallel_curvature(kr, one_m_kd)
     return (xr - d * ts, yr + d * tc, tc * cr - ts * sr, ts * cr + tc * sr, v, a_lon, a_lat,
             kappa, one_m_kd, kr, cr, sr, th)
 

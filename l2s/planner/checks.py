@@ -194,15 +194,15 @@ def _check(buf, road, path, s0, inv_ds, lim, kinematic, window, wide, spread_m, 
                     lat = sb * hw
                     along = lon * cr - lat * sr
                     s_c = s + along * inv_omkd
-                    if exact and j > 0:       # the first step sets the slack: projected
+                    if exact:
                         s_q, d_q, e_arc, e_lat = corner_on_circle(
                             s, d, kr, spread, along, lon * sr + lat * cr, spread_m)
                         if e_arc <= window:
                             g, f = grid_cell((s_q - s0) * inv_ds, n_grid)
                             if (lerp_row(road, 2, g, f) - d_q > e_lat
                                     and d_q - lerp_row(road, 3, g, f) > e_lat):
-                                continue      # inside, wherever the projection puts it
-                    if exact:
+                                continue      # inside wherever the projection puts it:
+                                              # no part of the first step's slack either
                         s_c, dc = project_point(path, s0, inv_ds, px + lon * hc - lat * hs,
                                                 py + lon * hs + lat * hc, s_c,
                                                 CORNER_NEWTON_STEPS, CORNER_TOL)

@@ -10,8 +10,7 @@ loop over candidates and steps, parallel for large sets) and the single-trajecto
 (`trajectory`) share one implementation.
 
 The candidate kernel also checks the car's limits (`breaks_limits`; the classes are
-checks.py's) as it goes: they
-read the kinematics it has just computed. Once a candidate breaks one, its class can only be
+checks.py's) as it goes: they read the kinematics it has just computed. Once a candidate breaks one, its class can only be
 kinematic or invalid, and the rest of its steps get a coarse state (`coarse_point`): the exact
 Frenet state, position and speed, with Gamma's heading for its own and no accelerations. That
 is all the domain check still reads of them. On real files 82-88 % of B800's candidates break
@@ -24,7 +23,7 @@ import numpy as np
 from numba import njit, prange
 
 from l2s.core.geometry import (ReferencePath, frenet_point, frenet_to_cartesian_state, grid_cell,
-                               lerp_row)
+                               lerp_row, parallel_curvature)
 from l2s.planner.buffers import (ALAT, ALON, COS, CREL, D, FIELDS, KAPPA, KREF, OMKD, S, SD, SIN,
                                  SREL, V, X, Y, pick)
 
@@ -86,7 +85,7 @@ def evaluate_polynomials(c0, c1, c2, c3, c4, q0, q1, q2, q3, q4, q5, v1, tau, t)
     return s, sd, sdd, d, dd, ddd
 
 
-_LIMIT_TOL = 1e-9              # relative, as checks.py's tolerance
+_LIMIT_TOL = 1e-9              # relative: a step exactly at a limit keeps to it
 
 
 @njit(cache=True, inline="always")
@@ -96,9 +95,8 @@ def breaks_limits(j, v, alon, alat, s_dot, kap, k_prev, mv_prev, mv0, lim):
     lim: `checks.check_limits`'s array. Returns (broken, moving). Here, beside the kernel
     that inlines it: numba's cache does not notice a change to an inlined function in
     another module."""
-    a_max = lim[4] * (1.0 + _LIMIT_TOL)
-    v_switch = lim[5]
     tol = 1.0 + _LIMIT_TOL
+    a_max, v_switch = lim[4] * tol, lim[5]
     kmax, kdmax, yawmax = lim[6] * tol, lim[7] * tol, lim[8] * tol
     min_speed, dt = lim[9], lim[10]
     drive = a_max if v <= v_switch else a_max * v_switch / v
@@ -133,7 +131,7 @@ def coarse_point(buf, i, j, table, s0, inv_ds, s_dot, d, d_dot):
     buf[V, i, j] = np.sqrt(vt * vt + d_dot * d_dot)
     buf[ALON, i, j] = 0.0
     buf[ALAT, i, j] = 0.0
-    buf[KAPPA, i, j] = kr / one_m_kd if abs(one_m_kd) > 1e-6 else kr / 1e-6
+    buf[KAPPA, i, j] = parallel_curvature(kr, one_m_kd)
     buf[OMKD, i, j] = one_m_kd
     buf[KREF, i, j] = kr
     buf[CREL, i, j] = 1.0

@@ -1,9 +1,8 @@
 """What the planner needs for one cycle, independent of how a scenario is represented."""
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
-
 import math
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
