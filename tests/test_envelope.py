@@ -188,6 +188,9 @@ def test_generated_scenarios_keep_the_paper_domain():
 
     ep = Episode(generate_scenario("test", 0, 4), EpisodeConfig("B800"))
     assert ep.problem().domain == PAPER_DOMAIN
+    # and the paper's rule for a proposal: anywhere in the domain
+    assert Episode(generate_scenario("test", 0, 4), EpisodeConfig("RL2")
+                   ).planner.config.proposal_reach is None
 
 
 def test_on_commonroad_files_uniform_settings_get_the_scene_domain_rl_settings_the_papers(
@@ -202,6 +205,8 @@ def test_on_commonroad_files_uniform_settings_get_the_scene_domain_rl_settings_t
         problem = Episode(sc, EpisodeConfig(setting)).problem()
         assert problem.domain == PAPER_DOMAIN
         assert problem.fallback_domain == scene          # their second fallback
+        # and the proposal is moved within the car's reach (docs/commonroad.md)
+        assert Episode(sc, EpisodeConfig(setting)).planner.config.proposal_reach is not None
 
 
 def test_an_agent_trained_in_the_scene_domain_proposes_there_without_a_second_fallback(

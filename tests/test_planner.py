@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from l2s.core.action import ActionError
+from l2s.core.action import PAPER_DOMAIN, ActionError
 from l2s.core.boxes import box_corners, sat_overlap
 from l2s.core import outcomes
 from l2s.core.geometry import (ROAD_WIDE_CELLS, SPREAD_WINDOW_M, RoadBounds, arc_polyline,
@@ -15,10 +15,11 @@ from l2s.planner.buffers import COS, D, S, SIN, X, Y
 from l2s.planner.collision import obstacle_table
 from l2s.planner.checks import (ESTIMATE_MAX_BEND, ESTIMATE_MAX_SPREAD, corner_on_circle,
                                 footprint_clears)
-from l2s.planner.config import PlannerConfig
+from l2s.planner.config import PlannerConfig, ProposalReach
 from l2s.planner.generation import trajectory
 from l2s.planner.planner import Planner
 from l2s.planner.problem import FrenetState, Obstacles, PlanningProblem, ProblemError
+from l2s.planner.sampling import within_reach
 from l2s.planner.scenes import SCENES, scene
 from l2s.sim.ks_model import planning_vehicle
 
@@ -372,6 +373,61 @@ def test_the_problems_proposal_speed_bound_reaches_the_rl_candidates():
                           Planner().plan(prob, "B125").goals)
     with pytest.raises(ProblemError, match="max_proposal_speed"):
         Planner().plan(replace(prob, max_proposal_speed=float("nan")), "RL", goal=[0, 5, 1])
+
+
+REACH = ProposalReach(accel=1.5, decel=2.5, lateral_min=0.1, lateral_rate=0.033)
+
+
+@settings(max_examples=200, deadline=None)
+@given(d=st.floats(-5, 5), v=st.floats(0, 15), tau=st.floats(0.3, 1.5),
+       ego_d=st.floats(-3, 3), ego_v=st.floats(0, 30))
+def test_a_proposal_within_reach_stays_in_the_domain_and_in_the_cars_reach(d, v, tau, ego_d,
+                                                                           ego_v):
+    g = within_reach([d, v, tau], ego_d, ego_v, REACH)
+    assert np.all(g >= PAPER_DOMAIN.low) and np.all(g <= PAPER_DOMAIN.high)
+    assert g[2] == tau                                   # the agent's tau is kept
+    lateral = REACH.lateral_min + REACH.lateral_rate * ego_v * tau
+    lo_v, hi_v = ego_v - REACH.decel * tau, ego_v + REACH.accel * tau
+    # within reach where the domain allows it, the domain's nearest edge where it does not
+    if PAPER_DOMAIN.low[1] <= hi_v and lo_v <= PAPER_DOMAIN.high[1]:
+        assert lo_v - 1e-9 <= g[1] <= hi_v + 1e-9
+    else:
+        assert g[1] == (PAPER_DOMAIN.high[1] if lo_v > PAPER_DOMAIN.high[1] else 0.0)
+    if abs(ego_d) <= 5:
+        assert abs(g[0] - ego_d) <= lateral + 1e-9
+    # a goal already within reach is not moved
+    if abs(d - ego_d) <= lateral and lo_v <= v <= hi_v:
+        assert np.array_equal(g, np.array([d, v, tau]))
+
+
+def test_the_planner_lays_the_neighbourhood_around_the_proposal_within_reach():
+    prob = problem(ego=FrenetState(s=10.0, s_dot=3.0, d=0.2))
+    reach = Planner(PlannerConfig(proposal_reach=REACH))
+    # a swerve of 2 m and +8 m/s in 1.5 s from 3 m/s: moved to d = 0.2 - (0.1 + 0.033 * 4.5),
+    # s_dot = 3 + 2.25
+    moved = reach.plan(prob, "RL2", goal=[-1.8, 11.0, 1.5])
+    assert moved.goals[0] == pytest.approx([0.2 - 0.1 - 0.033 * 3.0 * 1.5, 5.25, 1.5])
+    assert moved.stats.setting == "RL2" and moved.goals.shape == (125, 3)
+    # without a reach (the paper's rule, the synthetic suite) the proposal is the agent's
+    assert Planner().plan(prob, "RL2", goal=[-1.8, 11.0, 1.5]).goals[0].tolist() == [
+        -1.8, 11.0, 1.5]
+    # uniform settings ignore it
+    assert np.array_equal(reach.plan(prob, "B125").goals, Planner().plan(prob, "B125").goals)
+
+
+def test_a_reach_travels_with_the_config_and_a_bad_one_names_its_field():
+    cfg = PlannerConfig(proposal_reach=REACH)
+    assert PlannerConfig.from_dict(cfg.to_dict()) == cfg
+    assert PlannerConfig.from_dict(PlannerConfig().to_dict()) == PlannerConfig()
+    bad = cfg.to_dict()
+    bad["proposal_reach"]["decel"] = -1.0
+    with pytest.raises(ValueError, match="proposal_reach.decel"):
+        PlannerConfig.from_dict(bad)
+    with pytest.raises(ValueError, match="proposal_reach.accel"):
+        Planner(PlannerConfig(proposal_reach=replace(REACH, accel=float("nan"))))
+    bad["proposal_reach"] = {"accel": 1.0, "sideways": 2.0}
+    with pytest.raises(ValueError, match="sideways"):
+        PlannerConfig.from_dict(bad)
 
 
 def test_the_adaptive_setting_widens_only_while_nothing_is_feasible():

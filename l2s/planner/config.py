@@ -1,6 +1,7 @@
 """Planner configuration: time grid, cost weights, fallbacks. Recorded with every result."""
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field
 
 from l2s.core.vehicle import Vehicle
@@ -18,6 +19,31 @@ class CostWeights:
 
 
 @dataclass(frozen=True)
+class ProposalReach:
+    """Where an RL proposal may lie relative to the car's state: a target speed within
+    [v - decel tau, v + accel tau] and an offset within lateral_min + lateral_rate v tau of
+    the car's own (tau the proposal's). `sampling.within_reach` moves a proposal there before
+    its neighbourhood is laid around it. Why: on real traffic the agent trained on the
+    synthetic suite (every scenario's first obstacle blocks Gamma) proposes a swerve of
+    1-2 m and speeds 5-8 m/s away from a slow car's own; at 0-5 m/s no candidate of that
+    neighbourhood can steer or accelerate that far, and 45 % of RL2's cycles fell back to
+    uniform sampling (docs/commonroad.md, "The proposal within reach")."""
+
+    accel: float = 1.5          # m/s^2, mean over tau
+    decel: float = 2.5          # m/s^2, mean over tau
+    lateral_min: float = 0.1    # m
+    lateral_rate: float = 0.033  # of v tau: a mean heading of about 1.9 degrees off Gamma
+
+    def validate(self) -> "ProposalReach":
+        for name in ("accel", "decel", "lateral_min", "lateral_rate"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"proposal_reach.{name} must be a finite number >= 0, "
+                                 f"got {v!r}")
+        return self
+
+
+@dataclass(frozen=True)
 class PlannerConfig:
     horizon: float = 3.0
     dt: float = 0.1
@@ -28,6 +54,9 @@ class PlannerConfig:
     # m; how far a margin-grown footprint may stand beyond the road edge where the start
     # already does (checks.py); 0: never
     start_boundary_slack: float = 0.0
+    # where an RL proposal may lie relative to the car (None: anywhere in the domain, the
+    # paper's rule); CommonRoad runs set it (ks_model.planning_config)
+    proposal_reach: ProposalReach | None = None
     fallback_setting: str = "B800"
     brake_deceleration: float = 6.0     # m/s^2 of the last-resort braking trajectory
     verify_with_fcl: bool = True        # exact check of the selected trajectory
@@ -45,6 +74,8 @@ class PlannerConfig:
         try:
             d["weights"] = CostWeights(**d.get("weights", {}))
             d["vehicle"] = Vehicle(**d.get("vehicle", {}))
+            if d.get("proposal_reach") is not None:
+                d["proposal_reach"] = ProposalReach(**d["proposal_reach"]).validate()
             return cls(**d)
         except TypeError as exc:
             raise ValueError(f"planner_config: {exc}") from None

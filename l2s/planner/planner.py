@@ -27,7 +27,7 @@ from l2s.planner.footprint import footprint_trajectory, to_footprint_centres
 from l2s.planner.generation import generate, time_grid, trajectory
 from l2s.planner.problem import PlanningProblem
 from l2s.planner.sampling import (adaptive_layer_goals, clamp_proposal_speed, required_proposal,
-                                  sample_goals, uniform_goals)
+                                  sample_goals, uniform_goals, within_reach)
 
 
 @dataclass
@@ -121,6 +121,8 @@ class Planner:
 
     def __init__(self, config: PlannerConfig | None = None):
         self.config = config or PlannerConfig()
+        if self.config.proposal_reach is not None:
+            self.config.proposal_reach.validate()
         self.t = time_grid(self.config.horizon, self.config.dt)
 
     def evaluate(self, problem: PlanningProblem, goals: np.ndarray, timer: dict,
@@ -215,6 +217,9 @@ class Planner:
             goal = domain.map_proposal(goal)
             if problem.max_proposal_speed is not None:
                 goal = clamp_proposal_speed(goal, problem.max_proposal_speed, domain)
+            if cfg.proposal_reach is not None:
+                goal = within_reach(goal, problem.ego.d, problem.ego.s_dot,
+                                    cfg.proposal_reach, domain)
         layer = None
         if kind == "adaptive":
             ev, chosen, traj, layer = self._widen(problem, setting, goal, timer, obs_table)

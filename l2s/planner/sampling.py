@@ -145,6 +145,23 @@ def clamp_proposal_speed(goal, max_speed: float, domain: ActionDomain | None = N
     return g
 
 
+def within_reach(goal, ego_d: float, ego_speed: float, reach, domain: ActionDomain | None = None
+                 ) -> np.ndarray:
+    """The proposal (validated in `domain`) moved to the nearest goal the car can reach from
+    its offset `ego_d` and speed `ego_speed` within the proposal's tau
+    (`config.ProposalReach`): the target speed into [v - decel tau, v + accel tau], the
+    offset into ego_d +- (lateral_min + lateral_rate v tau), each then kept in the domain
+    (a reach beyond the domain's edge gives the edge). tau stays the agent's. A proposal
+    already within reach is returned unchanged."""
+    dom = PAPER_DOMAIN if domain is None else domain
+    g = dom.validate(goal).copy()
+    v, tau = max(float(ego_speed), 0.0), float(g[2])
+    g[1] = min(max(g[1], v - reach.decel * tau), v + reach.accel * tau)
+    lateral = reach.lateral_min + reach.lateral_rate * v * tau
+    g[0] = min(max(g[0], float(ego_d) - lateral), float(ego_d) + lateral)
+    return dom.clip(g)
+
+
 def sample_goals(name: str, goal=None, rng: np.random.Generator | None = None,
                  domain: ActionDomain | None = None, speed_anchor: float | None = None
                  ) -> np.ndarray:

@@ -36,7 +36,7 @@ import numpy as np
 from scipy.optimize import lsq_linear
 
 from l2s.core.vehicle import Vehicle
-from l2s.planner.config import PlannerConfig
+from l2s.planner.config import PlannerConfig, ProposalReach
 
 PREVIEW_STEPS = 20    # steering preview: 2 s
 W_LAT = 1.0           # 1/m, weight of the predicted lateral error
@@ -118,11 +118,13 @@ def planning_config(config: PlannerConfig) -> PlannerConfig:
     planner could only stop (it did, in Flensburg's corner); the executor clips the steering
     there and the deviation stays small. The margin may be eaten where the start already eats
     it (`start_boundary_slack`, checks.py): recorded cars drive closer than 15 cm to a road
-    edge, and with the full margin four pool files failed at their first cycle."""
+    edge, and with the full margin four pool files failed at their first cycle. An RL
+    proposal is moved within the car's reach (`ProposalReach`) before its neighbourhood is
+    laid around it."""
     return replace(config, vehicle=planning_vehicle(),
                    min_speed_for_curvature=max(config.min_speed_for_curvature,
                                                CURVATURE_MIN_SPEED),
-                   start_boundary_slack=TRACKING_MARGIN)
+                   start_boundary_slack=TRACKING_MARGIN, proposal_reach=ProposalReach())
 
 
 def rear_axle(state: dict) -> tuple[float, float]:
