@@ -107,3 +107,18 @@ def test_the_real_traffic_checkpoint_saw_the_train_side_alone():
     assert set(real["files"]) | set(real["refused"]) == set(split_files(FILES)["train"])
     assert agent_domain_of(str(REPO / "checkpoints" / "mixed")) == "scene"
     assert record["init"]["checkpoint"].endswith("checkpoints/default")
+
+
+def test_the_agent_for_real_traffic_saw_the_train_side_alone_and_began_from_mixed():
+    """checkpoints/real (docs/world_model.md): trained on from checkpoints/mixed with the
+    proposal within reach, 8 environments on the train side's files, none from validation."""
+    from l2s.world_model.checkpoints import agent_domain_of
+
+    with open(REPO / "checkpoints" / "real" / "config.json") as fh:
+        record = json.load(fh)
+    real = record["real_traffic"]
+    assert real["split"] == "train" and real["envs"] == 8
+    assert not set(real["files"]) & set(split_files(FILES)["validation"])
+    assert set(real["files"]) | set(real["refused"]) == set(split_files(FILES)["train"])
+    assert agent_domain_of(str(REPO / "checkpoints" / "real")) == "scene"
+    assert record["init"]["checkpoint"].endswith("checkpoints/mixed")
