@@ -134,22 +134,32 @@ def test_on_pool_files_l2s_outcome_equals_commonroads_verdict(name):
 SHARED_FILES = ["DEU_Lohmar-65_1_T-1.xml", "DEU_Flensburg-26_1_T-1.xml"]
 
 
+REAL_TRAFFIC_CHECKPOINT = str(Path(__file__).resolve().parents[1] / "checkpoints" / "real")
+
+
 @pytest.fixture(scope="module")
-def shipped_proposer():
-    from l2s.world_model.checkpoints import DEFAULT_CHECKPOINT
+def real_traffic_proposer():
     from l2s.world_model.inference import load_proposer
 
-    return load_proposer(DEFAULT_CHECKPOINT, "cpu")
+    return load_proposer(REAL_TRAFFIC_CHECKPOINT, "cpu")
 
 
-@pytest.mark.parametrize("name,setting", [(n, s) for n in SHARED_FILES for s in ("B125", "RL", "RL2")
+@pytest.mark.parametrize("name,setting", [(n, s) for n in SHARED_FILES
+                                          for s in ("B125", "RL", "RL2", "RLA")
                                           if (n, s) != (SHARED_FILES[0], "B125")])
-def test_both_shared_files_reach_the_goal_in_every_setting(name, setting, shipped_proposer):
-    """B800 on both: test_commonroad.py; B125 on Lohmar: `lohmar_run`. The oracle is CommonRoad's verdict and its solution
-    checker; RL settings use the shipped agent (Flensburg's corner: max_proposal_speed)."""
-    proposer = shipped_proposer if setting.startswith("RL") else None
-    ep = run_episode(load_commonroad(str(SHARED / "commonroad" / name)), EpisodeConfig(setting),
-                     Planner(), proposer)
+def test_both_shared_files_reach_the_goal_in_every_setting(name, setting, real_traffic_proposer):
+    """B800 on both: test_commonroad.py; B125 on Lohmar: `lohmar_run`. The oracle is
+    CommonRoad's verdict and its solution checker; RL settings use the agent for real traffic
+    (checkpoints/real, in the scene's domain; docs/world_model.md) with its proposal within
+    reach. The synthetic suite's agent, driving its own proposals there, slows Lohmar's RL run
+    to 4 m/s and runs out of time (docs/commonroad.md, "The proposal within reach")."""
+    from l2s.world_model.checkpoints import agent_domain_of
+
+    rl = setting.startswith("RL")
+    config = EpisodeConfig(setting, agent_domain=agent_domain_of(REAL_TRAFFIC_CHECKPOINT)
+                           if rl else "paper")
+    ep = run_episode(load_commonroad(str(SHARED / "commonroad" / name)), config, Planner(),
+                     real_traffic_proposer if rl else None)
     fields = commonroad_fields(ep)
     assert ep.outcome == "success" and cr_success(fields), (ep.outcome, ep.reason)
     assert fields["cr_solution_valid"] is True, fields["cr_solution_reason"]
