@@ -9,6 +9,7 @@ from hypothesis import given, settings, strategies as st
 
 from l2s.core.action import PAPER_DOMAIN, ActionDomain, ActionError, from_unit, to_unit
 from l2s.core.geometry import RoadBounds
+from l2s.planner.config import PlannerConfig, ProposalReach
 from l2s.planner.planner import Planner
 from l2s.planner.problem import FrenetState, PlanningProblem
 from l2s.planner.sampling import sample_goals, uniform_goals
@@ -205,8 +206,12 @@ def test_on_commonroad_files_uniform_settings_get_the_scene_domain_rl_settings_t
         problem = Episode(sc, EpisodeConfig(setting)).problem()
         assert problem.domain == PAPER_DOMAIN
         assert problem.fallback_domain == scene          # their second fallback
-        # and the proposal is moved within the car's reach (docs/commonroad.md)
+        # and the proposal is moved within the car's reach (docs/commonroad.md), the
+        # config's own reach where it has one
         assert Episode(sc, EpisodeConfig(setting)).planner.config.proposal_reach is not None
+    own = PlannerConfig(proposal_reach=ProposalReach(accel=1.0))
+    assert Episode(sc, EpisodeConfig("RL2", planner=own)).planner.config.proposal_reach == \
+        own.proposal_reach
 
 
 def test_an_agent_trained_in_the_scene_domain_proposes_there_without_a_second_fallback(
@@ -304,7 +309,6 @@ def test_a_margin_never_asks_more_than_the_start_offers():
     from dataclasses import replace
 
     from l2s.core.outcomes import BOUNDARY, FEASIBLE
-    from l2s.planner.config import PlannerConfig
     from l2s.sim.ks_model import TRACKING_MARGIN
 
     path, road = _straight(100.0)

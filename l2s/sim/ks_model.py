@@ -119,12 +119,13 @@ def planning_config(config: PlannerConfig) -> PlannerConfig:
     there and the deviation stays small. The margin may be eaten where the start already eats
     it (`start_boundary_slack`, checks.py): recorded cars drive closer than 15 cm to a road
     edge, and with the full margin four pool files failed at their first cycle. An RL
-    proposal is moved within the car's reach (`ProposalReach`) before its neighbourhood is
-    laid around it."""
+    proposal is moved within the car's reach (`ProposalReach`; the config's own where it
+    has one) before its neighbourhood is laid around it."""
     return replace(config, vehicle=planning_vehicle(),
                    min_speed_for_curvature=max(config.min_speed_for_curvature,
                                                CURVATURE_MIN_SPEED),
-                   start_boundary_slack=TRACKING_MARGIN, proposal_reach=ProposalReach())
+                   start_boundary_slack=TRACKING_MARGIN,
+                   proposal_reach=config.proposal_reach or ProposalReach())
 
 
 def rear_axle(state: dict) -> tuple[float, float]:
