@@ -26,21 +26,21 @@ class ProposalReach:
     its neighbourhood is laid around it. Why: on real traffic the agent trained on the
     synthetic suite (every scenario's first obstacle blocks Gamma) proposes a swerve of
     1-2 m and speeds 5-8 m/s away from a slow car's own; at 0-5 m/s no candidate of that
-    neighbourhood can steer or accelerate that far, and 45 % of RL2's cycles fell back to
-    uniform sampling (docs/commonroad.md, "The proposal within reach")."""
+    neighbourhood can steer or accelerate that far, and 531 of 1,172 recorded RL2 cycles fell
+    back to uniform sampling (docs/commonroad.md, "The proposal within reach"). A bad value
+    is a ValueError naming `proposal_reach.<field>` when the reach is made."""
 
     accel: float = 1.5          # m/s^2, mean over tau
     decel: float = 2.5          # m/s^2, mean over tau
     lateral_min: float = 0.1    # m
     lateral_rate: float = 0.033  # of v tau: a mean heading of about 1.9 degrees off Gamma
 
-    def validate(self) -> "ProposalReach":
+    def __post_init__(self):
         for name in ("accel", "decel", "lateral_min", "lateral_rate"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"proposal_reach.{name} must be a finite number >= 0, "
                                  f"got {v!r}")
-        return self
 
 
 @dataclass(frozen=True)
@@ -75,7 +75,7 @@ class PlannerConfig:
             d["weights"] = CostWeights(**d.get("weights", {}))
             d["vehicle"] = Vehicle(**d.get("vehicle", {}))
             if d.get("proposal_reach") is not None:
-                d["proposal_reach"] = ProposalReach(**d["proposal_reach"]).validate()
+                d["proposal_reach"] = ProposalReach(**d["proposal_reach"])
             return cls(**d)
         except TypeError as exc:
             raise ValueError(f"planner_config: {exc}") from None

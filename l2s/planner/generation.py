@@ -10,12 +10,13 @@ loop over candidates and steps, parallel for large sets) and the single-trajecto
 (`trajectory`) share one implementation.
 
 The candidate kernel also checks the car's limits (`breaks_limits`; the classes are
-checks.py's) as it goes: they read the kinematics it has just computed. Once a candidate breaks one, its class can only be
-kinematic or invalid, and the rest of its steps get a coarse state (`coarse_point`): the exact
-Frenet state, position and speed, with Gamma's heading for its own and no accelerations. That
-is all the domain check still reads of them. On real files 82-88 % of B800's candidates break
-a limit, 9 in 10 of them by their second step (the curvature rate out of a slow or curving
-start), so most of the kinematics is never computed.
+checks.py's) as it goes: they read the kinematics it has just computed. Once a candidate
+breaks one, its class can only be kinematic or invalid, and the rest of its steps get a
+coarse state (`coarse_point`): the exact Frenet state, position and speed, with Gamma's
+heading for its own and no accelerations. That is all the domain check still reads of them.
+On real files 82-88 % of B800's candidates break a limit, 9 in 10 of them by their second
+step (the curvature rate out of a slow or curving start), so most of the kinematics is never
+computed.
 """
 from __future__ import annotations
 

@@ -121,8 +121,6 @@ class Planner:
 
     def __init__(self, config: PlannerConfig | None = None):
         self.config = config or PlannerConfig()
-        if self.config.proposal_reach is not None:
-            self.config.proposal_reach.validate()
         self.t = time_grid(self.config.horizon, self.config.dt)
 
     def evaluate(self, problem: PlanningProblem, goals: np.ndarray, timer: dict,
@@ -217,7 +215,8 @@ class Planner:
             goal = domain.map_proposal(goal)
             if problem.max_proposal_speed is not None:
                 goal = clamp_proposal_speed(goal, problem.max_proposal_speed, domain)
-            if cfg.proposal_reach is not None:
+            if cfg.proposal_reach is not None:   # after the corner bound: a car above it
+                # slows towards it no faster than the reach's deceleration
                 goal = within_reach(goal, problem.ego.d, problem.ego.s_dot,
                                     cfg.proposal_reach, domain)
         layer = None
