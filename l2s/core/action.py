@@ -71,8 +71,8 @@ class ActionDomain:
         self.low, self.high = low, high
 
     def __eq__(self, other) -> bool:
-        return (isinstance(other, ActionDomain) and np.array_equal(self.low, other.low)
-                and np.array_equal(self.high, other.high))
+        return (isinstance(other, ActionDomain) and self.low.tolist() == other.low.tolist()
+                and self.high.tolist() == other.high.tolist())
 
     def __hash__(self) -> int:
         return hash((tuple(self.low), tuple(self.high)))
@@ -82,7 +82,7 @@ class ActionDomain:
 
     @property
     def is_paper(self) -> bool:
-        return self == PAPER_DOMAIN
+        return self.low.tolist() == _PAPER_LOW and self.high.tolist() == _PAPER_HIGH
 
     def as_array(self) -> np.ndarray:
         """(2, 3): [low, high] (what the observation message carries)."""
@@ -97,15 +97,20 @@ class ActionDomain:
         return cls(a[0], a[1])
 
     def clip(self, goals) -> np.ndarray:
-        return np.clip(np.asarray(goals, dtype=float), self.low, self.high)
+        g = np.asarray(goals, dtype=float)
+        if g.shape == (3,):    # one goal (every RL cycle): Python floats, a tenth of np.clip
+            return np.array(_clip_point(g.tolist(), self.low.tolist(), self.high.tolist()))
+        return np.clip(g, self.low, self.high)
 
     def validate(self, goal, tol: float = 1e-9) -> np.ndarray:
         """g as a float array (3,) inside this domain, or ActionError naming the field."""
         g = np.asarray(goal, dtype=float)
         if g.shape != (3,):
             raise ActionError(f"goal must be (d, s_dot, tau), got shape {g.shape}")
-        if bool(np.all((g >= self.low - tol) & (g <= self.high + tol))):
-            return np.minimum(np.maximum(g, self.low), self.high)    # (NaN fails the test)
+        v, lo, hi = g.tolist(), self.low.tolist(), self.high.tolist()
+        if (lo[0] - tol <= v[0] <= hi[0] + tol and lo[1] - tol <= v[1] <= hi[1] + tol
+                and lo[2] - tol <= v[2] <= hi[2] + tol):          # (NaN fails the test)
+            return np.array(_clip_point(v, lo, hi))
         for k, name in enumerate(ACTION_NAMES):
             lo, hi = self.low[k], self.high[k]
             if not np.isfinite(g[k]):
@@ -136,12 +141,44 @@ class ActionDomain:
         return u
 
     def map_proposal(self, goal) -> np.ndarray:
-        """A goal in the paper's domain (validated there) -> the same unit point here."""
+        """A goal in the paper's domain (validated there) -> the same unit point here
+        (`to_unit` there, `from_unit` here, worked out on one point's floats: it runs every
+        RL cycle, and the array forms cost 15 us of a 0.6 ms cycle)."""
         g = validate_goal(goal)
-        return g if self.is_paper else self.from_unit(PAPER_DOMAIN.to_unit(g))
+        if self.is_paper:
+            return g
+        u = _unit_point(g.tolist(), _PAPER_LOW, _PAPER_HIGH)
+        lo, hi = self.low.tolist(), self.high.tolist()
+        out = []
+        for k in range(3):
+            uk = min(max(u[k], -1.0), 1.0)
+            out.append(lo[k] + 0.5 * (uk + 1.0) * (hi[k] - lo[k]))
+        ud = min(max(u[0], -1.0), 1.0)
+        out[0] = -ud * lo[0] if ud < 0.0 else ud * hi[0]
+        return np.array(out)
+
+
+def _clip_point(v: list, lo: list, hi: list) -> list:
+    return [min(max(v[0], lo[0]), hi[0]), min(max(v[1], lo[1]), hi[1]),
+            min(max(v[2], lo[2]), hi[2])]
+
+
+def _unit_point(v: list, lo: list, hi: list) -> list:
+    """`ActionDomain.to_unit` of one goal's floats."""
+    u = []
+    for k in range(3):
+        span = hi[k] - lo[k]
+        u.append(2.0 * (v[k] - lo[k]) / span - 1.0 if span > 1e-9 else 0.0)
+    d = v[0]
+    if d < 0.0:
+        u[0] = -d / lo[0] if lo[0] < -1e-9 else 0.0
+    else:
+        u[0] = d / hi[0] if hi[0] > 1e-9 else 0.0
+    return u
 
 
 PAPER_DOMAIN = ActionDomain(ACTION_LOW, ACTION_HIGH)
+_PAPER_LOW, _PAPER_HIGH = ACTION_LOW.tolist(), ACTION_HIGH.tolist()
 
 
 # where an agent proposes on a CommonRoad run: the paper's domain (an agent trained on the

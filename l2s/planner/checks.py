@@ -204,7 +204,8 @@ def _check(buf, road, path, s0, inv_ds, lim, kinematic, window, wide, spread_m, 
                                 continue      # inside wherever the projection puts it:
                                               # no part of the first step's slack either
                         s_c, dc = project_point(path, s0, inv_ds, px + lon * hc - lat * hs,
-                                                py + lon * hs + lat * hc, s_c,
+                                                py + lon * hs + lat * hc,
+                                                s_q if e_arc < 1e299 else s_c,
                                                 CORNER_NEWTON_STEPS, CORNER_TOL)
                     else:
                         dl = d + lon * sr + lat * cr

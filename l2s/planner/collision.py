@@ -82,14 +82,22 @@ _screen_serial = njit(cache=True)(_screen)
 _screen_parallel = njit(cache=True, parallel=True)(_screen)
 
 
+@njit(cache=True)
+def _obstacle_table(poses, dims, tab):
+    for k in range(poses.shape[0]):
+        hl, hw = 0.5 * dims[k, 0], 0.5 * dims[k, 1]
+        for j in range(poses.shape[1]):
+            tab[k, j, 0], tab[k, j, 1] = poses[k, j, 0], poses[k, j, 1]
+            tab[k, j, 2], tab[k, j, 3] = np.cos(poses[k, j, 2]), np.sin(poses[k, j, 2])
+            tab[k, j, 4], tab[k, j, 5] = hl, hw
+
+
 def obstacle_table(poses: np.ndarray, dims: np.ndarray) -> np.ndarray:
-    """(K, T, 6) x, y, cos, sin, half length, half width: what the kernels read."""
-    k, t = poses.shape[0], poses.shape[1]
-    tab = np.empty((k, t, 6))
-    tab[..., 0], tab[..., 1] = poses[..., 0], poses[..., 1]
-    tab[..., 2], tab[..., 3] = np.cos(poses[..., 2]), np.sin(poses[..., 2])
-    tab[..., 4] = 0.5 * dims[:, 0:1]
-    tab[..., 5] = 0.5 * dims[:, 1:2]
+    """(K, T, 6) x, y, cos, sin, half length, half width: what the kernels read (compiled:
+    it is built every cycle, and eight array expressions cost 30 us of a 0.6 ms cycle)."""
+    tab = np.empty((poses.shape[0], poses.shape[1], 6))
+    _obstacle_table(np.ascontiguousarray(poses, dtype=float),
+                    np.ascontiguousarray(dims, dtype=float), tab)
     return tab
 
 

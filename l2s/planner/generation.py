@@ -23,8 +23,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from l2s.core.geometry import (ReferencePath, frenet_point, frenet_to_cartesian_state, grid_cell,
-                               lerp_row, parallel_curvature)
+from l2s.core.geometry import (ReferencePath, frenet_point, grid_cell, lerp_row,
+                               parallel_curvature)
 from l2s.planner.buffers import (ALAT, ALON, COS, CREL, D, FIELDS, KAPPA, KREF, OMKD, S, SD, SIN,
                                  SREL, V, X, Y, pick)
 
@@ -205,39 +205,40 @@ def generate(path: ReferencePath, ego, goals: np.ndarray, t: np.ndarray,
     return buf, terms, kinematic
 
 
+TRAJECTORY_FIELDS = ("s", "s_dot", "s_ddot", "d", "d_dot", "d_ddot", "x", "y", "psi", "v",
+                     "a", "a_lat", "kappa", "yaw_rate")
+
+
 @njit(cache=True)
-def _frenet_series(ego, goal, t, out):
+def _trajectory(table, s0, inv_ds, ego, goal, t, out):
+    """One goal's trajectory into out (TRAJECTORY_FIELDS, T) in one compiled pass: the
+    Frenet series, `frenet_point`'s kinematics, the heading unwrapped along the series."""
     c0, c1, c2, c3, c4 = quartic_coefficients(ego[0], ego[1], ego[2], goal[1], goal[2])
     q0, q1, q2, q3, q4, q5 = quintic_coefficients(ego[3], ego[4], ego[5], goal[0], goal[2])
+    two_pi = 2.0 * np.pi
     for j in range(t.shape[0]):
-        r = evaluate_polynomials(c0, c1, c2, c3, c4, q0, q1, q2, q3, q4, q5,
-                                 goal[1], goal[2], t[j])
+        fr = evaluate_polynomials(c0, c1, c2, c3, c4, q0, q1, q2, q3, q4, q5,
+                                  goal[1], goal[2], t[j])
         for m in range(6):
-            out[m, j] = r[m]
-
-
-def _unwrap(angle: np.ndarray) -> np.ndarray:
-    """np.unwrap for one short series at a third of its cost (it runs once per cycle)."""
-    step = np.diff(angle)
-    step -= 2.0 * np.pi * np.round(step / (2.0 * np.pi))
-    out = np.empty_like(angle)
-    out[0] = angle[0]
-    np.cumsum(step, out=out[1:])
-    out[1:] += angle[0]
-    return out
+            out[m, j] = fr[m]
+        r = frenet_point(table, s0, inv_ds, fr[0], fr[1], fr[2], fr[3], fr[4], fr[5])
+        out[6, j], out[7, j] = r[0], r[1]
+        psi = np.arctan2(r[3], r[2])
+        if j > 0:          # np.unwrap: the step to the previous heading into [-pi, pi]
+            step = psi - out[8, j - 1]
+            psi = out[8, j - 1] + (step - two_pi * np.round(step / two_pi))
+        out[8, j] = psi
+        out[9, j], out[10, j], out[11, j], out[12, j] = r[4], r[5], r[6], r[7]
+        out[13, j] = r[7] * r[4]
 
 
 def trajectory(path: ReferencePath, ego, goal, t: np.ndarray) -> dict[str, np.ndarray]:
-    """The full trajectory for one goal: Frenet series and Cartesian kinematics."""
-    ego = np.asarray(ego, dtype=float)
-    goal = np.asarray(goal, dtype=float)
-    fr = np.empty((6, t.shape[0]))
-    _frenet_series(ego, goal, t, fr)
-    cart = frenet_to_cartesian_state(path, *fr)
-    return {
-        "t": t.copy(), "s": fr[0], "s_dot": fr[1], "s_ddot": fr[2],
-        "d": fr[3], "d_dot": fr[4], "d_ddot": fr[5],
-        "x": cart["x"], "y": cart["y"], "psi": _unwrap(cart["psi"]), "v": cart["v"],
-        "a": cart["a_lon"], "a_lat": cart["a_lat"], "kappa": cart["kappa"],
-        "yaw_rate": cart["yaw_rate"],
-    }
+    """The full trajectory for one goal: Frenet series and Cartesian kinematics (psi
+    unwrapped), named as in TRAJECTORY_FIELDS, plus the time grid "t"."""
+    out = np.empty((len(TRAJECTORY_FIELDS), t.shape[0]))
+    _trajectory(path.table, path.s_min, 1.0 / path.ds, np.asarray(ego, dtype=float),
+                np.asarray(goal, dtype=float), t, out)
+    traj = {"t": t.copy()}
+    for m, name in enumerate(TRAJECTORY_FIELDS):
+        traj[name] = out[m]
+    return traj

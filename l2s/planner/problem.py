@@ -5,6 +5,7 @@ import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from numba import njit
 
 from l2s.core.action import AGENT_DOMAINS, PAPER_DOMAIN, ActionDomain
 from l2s.core.geometry import ReferencePath, RoadBounds
@@ -70,11 +71,29 @@ class Obstacles:
             raise ProblemError(f"obstacles.poses must have shape (K, {steps}, 3), got {p.shape}")
         if dm.shape != (p.shape[0], 2):
             raise ProblemError(f"obstacles.dims must have shape ({p.shape[0]}, 2), got {dm.shape}")
-        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(dm))):
+        fault = _obstacle_fault(np.ascontiguousarray(p), np.ascontiguousarray(dm))
+        if fault == 1:
             raise ProblemError("obstacles: poses and dims must be finite")
-        if np.any(dm <= 0):
+        if fault == 2:
             raise ProblemError("obstacles.dims must be positive")
         return self
+
+
+@njit(cache=True)
+def _obstacle_fault(poses, dims):
+    """0: finite poses and dims, the dims positive; 1: something not finite; 2: a dim <= 0
+    (compiled: a problem is validated every cycle, and NumPy's reductions over the poses took
+    20 us of a 0.6 ms cycle)."""
+    for v in poses.ravel():
+        if not np.isfinite(v):
+            return 1
+    for v in dims.ravel():
+        if not np.isfinite(v):
+            return 1
+    for v in dims.ravel():
+        if v <= 0.0:
+            return 2
+    return 0
 
 
 UNBOUNDED = 1e9      # an Arrival bound that does not bind (finite, so it travels as msgpack)
