@@ -296,7 +296,7 @@ def test_choice_does_not_depend_on_which_goal_proposed_it():
     goals = np.array(a.goals)[np.random.default_rng(3).permutation(len(a.goals))]
     obs_t = obstacle_table(prob.obstacles.poses, prob.obstacles.dims)
     ev = planner.evaluate(prob, goals, {}, obs_t)
-    chosen, _ = planner._select(prob, ev, {}, obs_t)
+    chosen, _, _ = planner._select(prob, ev, {}, obs_t)
     assert np.allclose(goals[chosen], a.stats.chosen_goal)
     # and the chosen goal re-planned as a single RL goal is feasible and costs the same
     c = Planner().plan(prob, "RL", a.stats.chosen_goal)

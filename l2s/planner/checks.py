@@ -234,12 +234,13 @@ _check_parallel = njit(cache=True, parallel=True)(_check)
 def check_limits(path: ReferencePath, vehicle: Vehicle, min_speed: float, dt: float,
                  start_boundary_slack: float = 0.0, arrival: Arrival | None = None
                  ) -> np.ndarray:
-    box = NO_ARRIVAL if arrival is None else arrival.as_array()
-    return np.concatenate([[path.s_min, path.s_max, path.half_width, path.min_radius_factor,
-                            vehicle.a_max, vehicle.v_switch, vehicle.kappa_max,
-                            vehicle.kappa_dot_max, vehicle.yaw_rate_max, min_speed, dt,
-                            vehicle.half_length, vehicle.half_width, vehicle.no_slip_offset,
-                            start_boundary_slack], box])
+    box = NO_ARRIVAL.tolist() if arrival is None else [getattr(arrival, name) for name in
+                                                         Arrival.FIELDS]
+    return np.array([path.s_min, path.s_max, path.half_width, path.min_radius_factor,
+                     vehicle.a_max, vehicle.v_switch, vehicle.kappa_max, vehicle.kappa_dot_max,
+                     vehicle.yaw_rate_max, min_speed, dt, vehicle.half_length,
+                     vehicle.half_width, vehicle.no_slip_offset, start_boundary_slack, *box],
+                    dtype=float)
 
 
 def check(buf: np.ndarray, path: ReferencePath, road: RoadBounds, limits: np.ndarray,
@@ -256,11 +257,17 @@ def check(buf: np.ndarray, path: ReferencePath, road: RoadBounds, limits: np.nda
 
 def classify(invalid, kinematic, boundary, obstacle) -> np.ndarray:
     """One class per candidate, first failing check wins."""
-    classes = np.full(np.shape(invalid), FEASIBLE, dtype=np.int8)
-    for flags, code in ((obstacle, OBSTACLE), (boundary, BOUNDARY), (kinematic, KINEMATIC),
-                        (invalid, INVALID)):        # the last written (the first check) wins
-        classes[flags] = code
+    classes = np.empty(np.shape(invalid), dtype=np.int8)
+    _classify(np.asarray(invalid, np.bool_), np.asarray(kinematic, np.bool_),
+              np.asarray(boundary, np.bool_), np.asarray(obstacle, np.bool_), classes)
     return classes
+
+
+@njit(cache=True)
+def _classify(invalid, kinematic, boundary, obstacle, out):
+    for i in range(out.shape[0]):
+        out[i] = (INVALID if invalid[i] else KINEMATIC if kinematic[i] else
+                  BOUNDARY if boundary[i] else OBSTACLE if obstacle[i] else FEASIBLE)
 
 
 def class_counts(classes: np.ndarray) -> dict[str, int]:

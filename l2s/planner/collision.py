@@ -135,16 +135,17 @@ def _unresolved_pairs(x, y, c, s, obs, ehl, ehw):
 
 
 def verify_trajectory_fcl(traj: dict, poses: np.ndarray, dims: np.ndarray, obs_table,
-                          vehicle: Vehicle) -> bool:
+                          vehicle: Vehicle, heading=None) -> bool:
     """Exact (python-fcl) collision check of one trajectory; True when collision-free.
+    `heading`: (cos psi, sin psi) when the caller has them already.
 
     Pairs that an exact cheap test already separates cannot touch; the rest go to fcl.
     """
     if poses.shape[0] == 0:
         return True
     x, y, psi = traj["x"], traj["y"], traj["psi"]
-    pairs = _unresolved_pairs(x, y, np.cos(psi), np.sin(psi), obs_table,
-                              vehicle.half_length, vehicle.half_width)
+    c, s = heading if heading is not None else (np.cos(psi), np.sin(psi))
+    pairs = _unresolved_pairs(x, y, c, s, obs_table, vehicle.half_length, vehicle.half_width)
     if not pairs:
         return True
     k, t = np.array(pairs).T
@@ -172,12 +173,15 @@ def _min_box_distance(x, y, c, s, ehl, ehw, obs):
     return best
 
 
-def trajectory_obstacle_distance(traj: dict, obs_table: np.ndarray, vehicle: Vehicle
-                                 ) -> float | None:
-    """Exact minimum distance (m) of one trajectory's footprint to any obstacle; None if none."""
+def trajectory_obstacle_distance(traj: dict, obs_table: np.ndarray, vehicle: Vehicle,
+                                 heading=None) -> float | None:
+    """Exact minimum distance (m) of one trajectory's footprint to any obstacle; None if none.
+    `heading`: (cos psi, sin psi) when the caller has them already."""
     if obs_table.shape[0] == 0:
         return None
-    psi = np.asarray(traj["psi"], float)
+    if heading is None:
+        psi = np.asarray(traj["psi"], float)
+        heading = (np.cos(psi), np.sin(psi))
     return float(_min_box_distance(np.asarray(traj["x"], float), np.asarray(traj["y"], float),
-                                   np.cos(psi), np.sin(psi), vehicle.half_length,
+                                   heading[0], heading[1], vehicle.half_length,
                                    vehicle.half_width, obs_table))

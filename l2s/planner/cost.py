@@ -9,6 +9,7 @@
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from l2s.planner.buffers import TERMS_FROM_GENERATION
 from l2s.planner.config import CostWeights
@@ -25,4 +26,26 @@ def cost_terms(generation_terms: np.ndarray, clearance_penalty: np.ndarray, dt: 
 
 
 def total_cost(terms: dict[str, np.ndarray], weights: CostWeights) -> np.ndarray:
+    """The weighted sum of the named terms, in TERMS order."""
     return sum(getattr(weights, name) * terms[name] for name in TERMS)
+
+
+def cycle_cost(generation_terms: np.ndarray, clearance: np.ndarray, weights: CostWeights
+               ) -> np.ndarray:
+    """`total_cost` of `cost_terms`' columns, in one compiled pass (generation's four
+    columns, then the clearance term): the same sums in the same order, where the five
+    array expressions cost 15 us of a 0.5 ms RL2 cycle."""
+    out = np.empty(generation_terms.shape[0])
+    _weighted_sum(np.ascontiguousarray(generation_terms, dtype=float),
+                  np.ascontiguousarray(clearance, dtype=float),
+                  np.array([getattr(weights, name) for name in TERMS]), out)
+    return out
+
+
+@njit(cache=True)
+def _weighted_sum(gen, clearance, w, out):
+    for i in range(gen.shape[0]):
+        c = w[0] * gen[i, 0]
+        for k in range(1, gen.shape[1]):
+            c += w[k] * gen[i, k]
+        out[i] = c + w[gen.shape[1]] * clearance[i]

@@ -35,10 +35,11 @@ def to_footprint_centres(buf: np.ndarray, vehicle: Vehicle) -> None:
     _shift_serial(buf, float(vehicle.no_slip_offset))
 
 
-def footprint_trajectory(traj: dict, vehicle: Vehicle) -> dict:
-    """`traj` with x, y at the footprint centre (the same dict when the offset is 0)."""
+def footprint_trajectory(traj: dict, vehicle: Vehicle, heading=None) -> dict:
+    """`traj` with x, y at the footprint centre (the same dict when the offset is 0);
+    `heading`: (cos psi, sin psi) when the caller has them already."""
     b = vehicle.no_slip_offset
     if b == 0.0:
         return traj
-    return {**traj, "x": traj["x"] + b * np.cos(traj["psi"]),
-            "y": traj["y"] + b * np.sin(traj["psi"])}
+    c, s = heading if heading is not None else (np.cos(traj["psi"]), np.sin(traj["psi"]))
+    return {**traj, "x": traj["x"] + b * c, "y": traj["y"] + b * s}

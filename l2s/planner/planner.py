@@ -22,7 +22,7 @@ from l2s.planner.buffers import X, Y
 from l2s.planner.collision import (obstacle_table, screen, trajectory_obstacle_distance,
                                         verify_trajectory_fcl)
 from l2s.planner.config import PlannerConfig
-from l2s.planner.cost import TERMS, cost_terms, total_cost
+from l2s.planner.cost import TERMS, cost_terms, cycle_cost
 from l2s.planner.footprint import footprint_trajectory, to_footprint_centres
 from l2s.planner.generation import generate, time_grid, trajectory
 from l2s.planner.problem import PlanningProblem
@@ -145,7 +145,7 @@ class Planner:
         t3 = time.perf_counter()
         classes = checks.classify(flags[:, 0], flags[:, 1], flags[:, 2], obstacle)
         terms = cost_terms(gen_terms, penalty, cfg.dt)
-        cost = total_cost(terms, cfg.weights)
+        cost = cycle_cost(gen_terms, terms["clearance"], cfg.weights)
         t4 = time.perf_counter()
         for key, a, b in (("generate", t0, t1), ("check", t1, t2), ("collide", t2, t3),
                           ("cost", t3, t4)):
@@ -158,43 +158,53 @@ class Planner:
                                    self.config.start_boundary_slack, problem.arrival)
 
     def _select(self, problem: PlanningProblem, ev: Evaluation, timer: dict, obs_table
-                ) -> tuple[int | None, dict | None]:
-        """Cheapest feasible candidate that also passes the exact (fcl) check."""
+                ) -> tuple[int | None, dict | None, tuple | None]:
+        """Cheapest feasible candidate that also passes the exact (fcl) check: its index,
+        trajectory and footprint (`_footprint`), or Nones."""
         t0 = time.perf_counter()
         feasible = ev.feasible()
-        chosen, traj = None, None
+        chosen, traj, foot = None, None, None
         if feasible.size:
             order = feasible[np.argsort(ev.cost[feasible], kind="stable")]
             tries = order if self.config.verify_with_fcl else order[:1]
             for idx in tries:
                 traj = trajectory(problem.path, problem.ego.as_tuple(), ev.goals[idx], self.t)
+                foot = self._footprint(traj)
                 if not self.config.verify_with_fcl or verify_trajectory_fcl(
-                        footprint_trajectory(traj, self.config.vehicle), problem.obstacles.poses,
-                        problem.obstacles.dims, obs_table, self.config.vehicle):
+                        foot[0], problem.obstacles.poses, problem.obstacles.dims, obs_table,
+                        self.config.vehicle, heading=foot[1]):
                     chosen = int(idx)
                     break
                 ev.classes[idx] = OBSTACLE
         timer["select"] = timer.get("select", 0.0) + (time.perf_counter() - t0) * 1e3
-        return chosen, (traj if chosen is not None else None)
+        if chosen is None:
+            return None, None, None
+        return chosen, traj, foot
+
+    def _footprint(self, traj: dict) -> tuple[dict, tuple[np.ndarray, np.ndarray]]:
+        """The trajectory at the footprint centre and its heading's (cos, sin): what the
+        exact check and the clearance read (worked out once per trajectory)."""
+        heading = (np.cos(traj["psi"]), np.sin(traj["psi"]))
+        return footprint_trajectory(traj, self.config.vehicle, heading), heading
 
     def _widen(self, problem: PlanningProblem, setting: str, goal, timer: dict, obs_table
-               ) -> tuple[Evaluation, int | None, dict | None, int]:
+               ) -> tuple[Evaluation, int | None, dict | None, tuple | None, int]:
         """The adaptive setting: the proposal alone, then one more neighbourhood ring at a
         time while nothing evaluated so far is feasible (each goal evaluated once). Returns
-        everything evaluated, the choice (None: no ring had a feasible candidate) and the
-        layer reached."""
+        everything evaluated, the choice (None: no ring had a feasible candidate), its
+        trajectory and footprint, and the layer reached."""
         g = required_proposal(setting, goal, problem.domain)
         parts: list[Evaluation] = []
-        chosen, traj, layer = None, None, 0
+        chosen, traj, foot, layer = None, None, None, 0
         for layer in range(parse_setting(setting).size + 1):
             parts.append(self.evaluate(problem, adaptive_layer_goals(g, layer, problem.domain),
                                        timer, obs_table))
             ev = Evaluation.concat(parts)
-            chosen, traj = self._select(problem, ev, timer, obs_table)
+            chosen, traj, foot = self._select(problem, ev, timer, obs_table)
             if chosen is not None:
                 break
             parts = [ev]          # keep the classes _select updated (fcl rejections)
-        return ev, chosen, traj, layer
+        return ev, chosen, traj, foot, layer
 
     def plan(self, problem: PlanningProblem, setting: str, goal=None,
              rng: np.random.Generator | None = None, keep_candidates: bool = False
@@ -221,13 +231,14 @@ class Planner:
                                     cfg.proposal_reach, domain)
         layer = None
         if kind == "adaptive":
-            ev, chosen, traj, layer = self._widen(problem, setting, goal, timer, obs_table)
+            ev, chosen, traj, foot, layer = self._widen(problem, setting, goal, timer,
+                                                        obs_table)
             goals = ev.goals
         else:
             goals = np.asarray(sample_goals(setting, goal, rng, domain, problem.desired_speed),
                                dtype=float)
             ev = self.evaluate(problem, goals, timer, obs_table)
-            chosen, traj = self._select(problem, ev, timer, obs_table)
+            chosen, traj, foot = self._select(problem, ev, timer, obs_table)
         primary = ev
         counts = checks.class_counts(ev.classes)
         fallback, fb_n, fb_feasible = "none", 0, 0
@@ -239,11 +250,11 @@ class Planner:
                 fb_goals = np.asarray(uniform_goals(parse_setting(cfg.fallback_setting).size,
                                                     fb_domain, problem.desired_speed), float)
                 fb = self.evaluate(problem, fb_goals, timer, obs_table)
-                fb_chosen, fb_traj = self._select(problem, fb, timer, obs_table)
+                fb_chosen, fb_traj, fb_foot = self._select(problem, fb, timer, obs_table)
                 fallback, fb_n = "uniform", fb_n + int(fb_goals.shape[0])
                 fb_feasible += int(fb.feasible().size)
                 if fb_chosen is not None:
-                    ev, chosen, traj = fb, fb_chosen, fb_traj
+                    ev, chosen, traj, foot = fb, fb_chosen, fb_traj, fb_foot
                     break
         if chosen is None:
             fallback = "brake"
@@ -253,9 +264,9 @@ class Planner:
                                screen_all=True)
             chosen = 0
             traj = trajectory(problem.path, ego.as_tuple(), ev.goals[0], self.t)
+            foot = self._footprint(traj)
         t0 = time.perf_counter()
-        dist = trajectory_obstacle_distance(footprint_trajectory(traj, cfg.vehicle), obs_table,
-                                            cfg.vehicle)
+        dist = trajectory_obstacle_distance(foot[0], obs_table, cfg.vehicle, heading=foot[1])
         timer["select"] = timer.get("select", 0.0) + (time.perf_counter() - t0) * 1e3
         timer["total"] = (time.perf_counter() - start) * 1e3
         cls = int(ev.classes[chosen])
