@@ -24,6 +24,7 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
+from numba import njit
 from scipy.stats import qmc
 
 from l2s.core.action import PAPER_DOMAIN, ActionDomain
@@ -180,7 +181,22 @@ def sample_goals(name: str, goal=None, rng: np.random.Generator | None = None,
         # evaluates them one ring at a time: Planner.plan)
         return np.concatenate([adaptive_layer_goals(g, j, domain)
                                for j in range(setting.size + 1)])
-    return dom.clip(g + neighbourhood_offsets(setting.size))
+    return around(g, neighbourhood_offsets(setting.size), dom)
+
+
+def around(goal: np.ndarray, offsets: np.ndarray, domain: ActionDomain) -> np.ndarray:
+    """`domain.clip(goal + offsets)` in one compiled pass (every RL cycle; the array
+    expressions cost 15 us of a 0.5 ms RL2 cycle)."""
+    out = np.empty(offsets.shape)
+    _around(np.asarray(goal, dtype=float), offsets, domain.low, domain.high, out)
+    return out
+
+
+@njit(cache=True)
+def _around(goal, offsets, low, high, out):
+    for i in range(offsets.shape[0]):
+        for k in range(3):
+            out[i, k] = min(max(goal[k] + offsets[i, k], low[k]), high[k])
 
 
 def required_proposal(name: str, goal, domain: ActionDomain | None = None) -> np.ndarray:
@@ -194,4 +210,4 @@ def required_proposal(name: str, goal, domain: ActionDomain | None = None) -> np
 def adaptive_layer_goals(goal: np.ndarray, layer: int, domain: ActionDomain | None = None
                          ) -> np.ndarray:
     """The goals that widening to `layer` adds around a (validated) proposal."""
-    return (PAPER_DOMAIN if domain is None else domain).clip(goal + neighbourhood_ring(layer))
+    return around(goal, neighbourhood_ring(layer), PAPER_DOMAIN if domain is None else domain)
