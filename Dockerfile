@@ -73,8 +73,10 @@ FROM base AS planner
 CMD ["python", "-m", "services.planner"]
 
 FROM base AS world_model
+# each world's shipped agent (l2s/world_model/checkpoints.py); L2S_CHECKPOINT names one for all
 COPY --chown=l2s checkpoints/default checkpoints/default
-ENV L2S_CHECKPOINT=checkpoints/default
+COPY --chown=l2s checkpoints/real checkpoints/real
+ENV L2S_CHECKPOINTS=/app/checkpoints
 CMD ["python", "-m", "services.world_model"]
 
 FROM base AS world_model-gpu
@@ -85,7 +87,8 @@ RUN --mount=type=secret,id=ca_bundle \
     pip install --force-reinstall --index-url https://pypi.org/simple torch==2.13.0
 USER l2s
 COPY --chown=l2s checkpoints/default checkpoints/default
-ENV L2S_CHECKPOINT=checkpoints/default L2S_DEVICE=cuda
+COPY --chown=l2s checkpoints/real checkpoints/real
+ENV L2S_CHECKPOINTS=/app/checkpoints L2S_DEVICE=cuda
 CMD ["python", "-m", "services.world_model"]
 
 FROM base AS gateway

@@ -65,13 +65,14 @@ else
 fi
 
 # 3. the service images (the Dockerfile's shared stages are built once and cached). An image
-# whose label says it was built from exactly these inputs (sources, Dockerfile, checkpoint,
+# whose label says it was built from exactly these inputs (sources, Dockerfile, checkpoints,
 # wheel, base image) is kept as it is: checking the engine's layer cache costs a minute or
 # more per target on a 2-core machine.
 base_id=$("$ENGINE" image inspect --format '{{.Id}}' "$BASE" 2>/dev/null || echo "$BASE")
 inputs=$( { echo "$base_id"; tar -c --sort=name --mtime=@0 --owner=0 --group=0 --numeric-owner \
   --exclude=__pycache__ --exclude='*.pyc' --exclude=replay.npz --exclude=train_state.pt \
-  Dockerfile pyproject.toml README.md l2s services proto checkpoints/default docker/wheels; } \
+  Dockerfile pyproject.toml README.md l2s services proto checkpoints/default checkpoints/real \
+  docker/wheels; } \
   | sha256sum | cut -c1-16)
 for target in "${TARGETS[@]}"; do
   t1=$(date +%s)

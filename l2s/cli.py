@@ -59,13 +59,15 @@ def cmd_bench(args) -> int:
         from l2s.tools import bench_world_model as report
 
         planner_threads()
-        report.main(args.json, args.checkpoint, args.n if args.n != 300 else 40, args.device,
+        report.main(args.json, args.checkpoint or DEFAULT_CHECKPOINT,
+                    args.n if args.n != 300 else 40, args.device,
                     busy=args.busy)
         return 0
     if args.what == "stack":
         from l2s.tools import bench_stack
 
-        bench_stack.main(args.json, args.setting, args.n, args.checkpoint, busy=args.busy,
+        bench_stack.main(args.json, args.setting, args.n, args.checkpoint or DEFAULT_CHECKPOINT,
+                         busy=args.busy,
                          secure=args.secure, url=args.url)
         return 0
     if args.what == "soak":
@@ -73,7 +75,7 @@ def cmd_bench(args) -> int:
 
         _at_least("--concurrency", args.concurrency, 1)
         res = bench_soak.main(args.json, args.n if args.n != 300 else 1000, args.concurrency,
-                              args.checkpoint)
+                              args.checkpoint or DEFAULT_CHECKPOINT)
         return 0 if res["ok"] else 1
     if args.what == "env":
         from l2s.tools import bench_env
@@ -258,12 +260,28 @@ def scenario_factories(args):
     return facs, f"suite:{args.suite}:{args.n}:{args.seed}", args.n, None
 
 
+def scenario_world(args) -> str:
+    """"commonroad" for --scenario FILE.xml or a folder of them, else "synthetic"."""
+    spec = getattr(args, "scenario", None) or ""
+    return "commonroad" if spec.endswith(".xml") or os.path.isdir(spec) else "synthetic"
+
+
+def resolve_checkpoint(args) -> str:
+    """--checkpoint, else the shipped agent of the scenario's world (checkpoints/real for
+    CommonRoad files, checkpoints/default for generated scenarios); set on `args`."""
+    from l2s.world_model.checkpoints import checkpoint_for
+
+    args.checkpoint = checkpoint_for(scenario_world(args), args.checkpoint)
+    return args.checkpoint
+
+
 def episode_config(args):
     from l2s.core.setting import parse_setting
     from l2s.sim.episode import EpisodeConfig
     from l2s.world_model.checkpoints import agent_domain_for
 
     parse_setting(args.setting)
+    resolve_checkpoint(args)
     # an agent proposes in the domain it was trained in (its checkpoint says which)
     return EpisodeConfig(setting=args.setting, replan_steps=args.replan_steps,
                          tracking=args.tracking, hold_cycles=getattr(args, "hold_cycles", None),
@@ -278,7 +296,7 @@ def proposer_for(args):
         return None, ""
     from l2s.world_model.inference import load_proposer
 
-    proposer = load_proposer(args.checkpoint, device=getattr(args, "device", None))
+    proposer = load_proposer(resolve_checkpoint(args), device=getattr(args, "device", None))
     return proposer, proposer.checkpoint_id
 
 
@@ -394,9 +412,13 @@ def cmd_up(args) -> int:
     """The main job: the whole stack as local processes with an embedded SQLite database."""
     from l2s.net.stack import Stack, run_until_interrupted
 
-    has_wm = os.path.exists(os.path.join(args.checkpoint, "model.pt"))
+    from l2s.world_model.checkpoints import default_checkpoint
+
+    # no --checkpoint: the world model serves each run its world's shipped agent
+    probe = args.checkpoint or default_checkpoint("synthetic")
+    has_wm = os.path.exists(os.path.join(probe, "model.pt"))
     if not has_wm:
-        print(f"note: no checkpoint at {args.checkpoint}: starting without world_model "
+        print(f"note: no checkpoint at {probe}: starting without world_model "
               "(RL settings will fail clearly)", file=sys.stderr)
     stack = Stack(zenoh_port=args.zenoh_port, http_port=args.port, db_path=args.db,
                   log_dir=args.logs, simulators=args.simulators, planners=args.planners,
@@ -508,7 +530,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--concurrency", type=int, default=8, help="soak: clients submitting runs")
     b.add_argument("--obstacles", type=int, default=4000,
                    help="upload: static obstacles added to the crowded document")
-    b.add_argument("--checkpoint", default=DEFAULT_CHECKPOINT)
+    b.add_argument("--checkpoint", default=None,
+                   help="world-model checkpoint (default: checkpoints/real for peers and "
+                        "learning, which drive CommonRoad files; checkpoints/default otherwise)")
     b.add_argument("--device", default=None, help="world-model: cpu or cuda")
     b.add_argument("--scenario", help="peers, learning: a CommonRoad FILE.xml or a folder of "
                    "them")
@@ -545,8 +569,10 @@ def build_parser() -> argparse.ArgumentParser:
             q.add_argument("--suite", default="test")
             q.add_argument("--n", type=int, default=300)
             q.add_argument("--seed", type=int, default=0)
-        q.add_argument("--checkpoint", default=DEFAULT_CHECKPOINT,
-                       help="world-model checkpoint for RL settings")
+        q.add_argument("--checkpoint", default=None,
+                       help="world-model checkpoint for RL settings (default: the shipped "
+                            "agent of the scenario's world: checkpoints/real for CommonRoad "
+                            "files, checkpoints/default for generated scenarios)")
         q.add_argument("--device", default=None, help="cpu or cuda (default: cuda if present)")
         q.add_argument("--tracking", default="auto",
                        choices=["auto", "perfect", "single_track", "ks"],
@@ -621,7 +647,10 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--logs", default="artifacts/logs", help="per-service log files")
     up.add_argument("--simulators", type=int, default=1)
     up.add_argument("--planners", type=int, default=1)
-    up.add_argument("--checkpoint", default=DEFAULT_CHECKPOINT)
+    up.add_argument("--checkpoint", default=None,
+                    help="one world-model checkpoint for every run (default: each run's "
+                         "world's shipped agent, checkpoints/real for CommonRoad files and "
+                         "checkpoints/default for generated scenarios)")
     up.add_argument("--secure", action="store_true",
                     help="authenticated, access-controlled bus (docs/security.md)")
     up.set_defaults(func=cmd_up)

@@ -14,6 +14,7 @@ from l2s.sim.commonroad_verdict import CommonRoadJudge
 from l2s.sim.episode import EpisodeConfig
 from l2s.sim.evaluate import commonroad_fields, run_episode
 from l2s.sim.metrics import aggregate, cr_success
+from l2s.world_model.checkpoints import default_checkpoint
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "scenarios"
 LOHMAR = SHARED / "commonroad" / "DEU_Lohmar-65_1_T-1.xml"
@@ -134,7 +135,8 @@ def test_on_pool_files_l2s_outcome_equals_commonroads_verdict(name):
 SHARED_FILES = ["DEU_Lohmar-65_1_T-1.xml", "DEU_Flensburg-26_1_T-1.xml"]
 
 
-REAL_TRAFFIC_CHECKPOINT = str(Path(__file__).resolve().parents[1] / "checkpoints" / "real")
+# the shipped agent of CommonRoad files (checkpoints/real; test_shipped_checkpoint.py)
+REAL_TRAFFIC_CHECKPOINT = default_checkpoint("commonroad")
 
 
 @pytest.fixture(scope="module")

@@ -184,10 +184,17 @@ def test_an_rl_commonroad_upload_plans_in_the_agents_domain_as_in_process(tmp_pa
     the planner service turns the problem so (PlanningProblem.for_agent). On RUS_Bicycle-9_1
     a paper agent needs that second fallback on its first cycles (5 of its 20 since a cycle
     with nothing feasible holds the last plan; every cycle before); a scene agent never has
-    one."""
-    checkpoint = _with_agent_domain(tmp_path, agent_domain)
+    one. The scene agent is the stack's default for a CommonRoad file (no checkpoint named:
+    the world model serves checkpoints/real's agent), as `l2s eval` drives it."""
+    from l2s.world_model.checkpoints import default_checkpoint
+
+    if agent_domain == "paper":
+        checkpoint, named = _with_agent_domain(tmp_path, agent_domain), True
+    else:
+        checkpoint, named = Path(default_checkpoint("commonroad")), False
     st = Stack(zenoh_port=free_port(), http_port=free_port(), db_path=str(tmp_path / "l2s.db"),
-               log_dir=str(tmp_path / "logs"), checkpoint=str(checkpoint)).start()
+               log_dir=str(tmp_path / "logs"), checkpoint=str(checkpoint) if named else None,
+               extra_env={} if named else {"L2S_CHECKPOINT": ""}).start()
     try:
         st.wait_ready(timeout=120)
         ref = _rl2_upload_matches_in_process(st.url, checkpoint, agent_domain)

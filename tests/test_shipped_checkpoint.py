@@ -72,3 +72,38 @@ def test_an_rl_setting_runs_from_any_working_directory(tmp_path):
     assert (tmp_path / "run.png").read_bytes()[:4] == b"\x89PNG"
     summary = json.loads(proc.stdout.splitlines()[0])
     assert summary["setting"] == "RL2"
+
+
+def test_each_world_has_its_shipped_agent(monkeypatch, tmp_path):
+    """checkpoints/default answers generated scenarios, checkpoints/real CommonRoad files
+    (l2s/world_model/checkpoints.py); a folder without the second serves the first to both."""
+    from l2s.world_model.checkpoints import agent_domain_of, checkpoint_for, default_checkpoint
+
+    monkeypatch.delenv("L2S_CHECKPOINTS", raising=False)
+    assert Path(default_checkpoint("synthetic")) == REPO / "checkpoints" / "default"
+    assert Path(default_checkpoint("commonroad")) == REPO / "checkpoints" / "real"
+    assert agent_domain_of(default_checkpoint("synthetic")) == "paper"
+    assert agent_domain_of(default_checkpoint("commonroad")) == "scene"
+    assert checkpoint_for("commonroad", "/my/agent") == "/my/agent"
+    (tmp_path / "default").mkdir()
+    (tmp_path / "default" / "model.pt").write_bytes(b"")
+    monkeypatch.setenv("L2S_CHECKPOINTS", str(tmp_path))
+    assert default_checkpoint("commonroad") == str(tmp_path / "default")
+    with pytest.raises(ValueError, match="world must be one of"):
+        default_checkpoint("mars")
+
+
+def test_the_command_line_picks_the_agent_of_the_scenarios_world(monkeypatch):
+    """`l2s eval` / `l2s render` without --checkpoint: a CommonRoad file or folder gets the
+    real-traffic agent, a generated scenario or suite the synthetic one; a named one wins."""
+    from argparse import Namespace
+
+    from l2s.cli import resolve_checkpoint
+
+    monkeypatch.delenv("L2S_CHECKPOINTS", raising=False)
+    folder = REPO.parent / "shared" / "scenarios" / "commonroad"
+    xml = sorted(folder.glob("*.xml"))[0]
+    for scenario, agent in ((str(xml), "real"), (str(folder), "real"), ("test:0:1", "default"),
+                            (None, "default")):
+        assert Path(resolve_checkpoint(Namespace(scenario=scenario, checkpoint=None))).name == agent
+    assert resolve_checkpoint(Namespace(scenario=str(xml), checkpoint="/my/agent")) == "/my/agent"

@@ -216,3 +216,51 @@ def test_world_model_service_refuses_a_misshapen_observation_alone():
     assert svc.queue.empty()
     svc.on_observation(key, msg(good))
     assert svc.queue.qsize() == 1
+
+
+def test_world_model_service_answers_each_world_with_its_agent():
+    """Without a named checkpoint the service loads each world's shipped agent and answers a
+    CommonRoad run (its observation carries the scene's domain) with the real-traffic one,
+    a generated run with the synthetic one, in the same batch; each goal names its agent."""
+    from l2s.net import messages, wire
+    from l2s.world_model.checkpoints import default_checkpoint
+    from l2s.world_model.inference import OBS_KEYS, BatchProposer
+    from l2s.world_model.replay import FIELDS
+    from services.world_model.service import WorldModelService
+
+    class RecordingBus:
+        replica = "wm-test"
+
+        def __init__(self):
+            self.published = []
+
+        def publish(self, key, payload):
+            self.published.append(wire.decode(payload, "goal"))
+
+        def __getattr__(self, _name):
+            return lambda *a, **k: None
+
+    class LiveSim:
+        alive = staticmethod(lambda _service: ["s0"])
+
+    bus = RecordingBus()
+    svc = WorldModelService(bus, None, "cpu", peers=LiveSim())
+    good = {k: np.zeros(*FIELDS[k]) for k in OBS_KEYS}
+    base = {"cycle": 0, "setting": "RL2", "planner": "p", "simulator": "s0", "is_first": True,
+            "obs": good, "_received": 0.0}
+    synthetic = {**base, "run_id": "0a" * 16}
+    real = {**base, "run_id": "0b" * 16, "fallback_domain": np.array([[-2, 0, 0.3], [2, 20, 1.5]])}
+    svc._propose([synthetic, real])
+    by_run = {m["run_id"]: messages.read_goal(m) for m in bus.published}
+    ids = {w: BatchProposer(default_checkpoint(w), "cpu").checkpoint_id
+           for w in ("synthetic", "commonroad")}
+    assert ids["synthetic"] != ids["commonroad"]
+    assert by_run[synthetic["run_id"]]["checkpoint"] == ids["synthetic"]
+    assert by_run[synthetic["run_id"]].get("agent_domain") is None      # the paper's domain
+    assert by_run[real["run_id"]]["checkpoint"] == ids["commonroad"]
+    assert by_run[real["run_id"]]["agent_domain"] == "scene"
+    assert svc.agents["commonroad"].proposer.states.keys() == {real["run_id"]}
+    assert svc.agents["synthetic"].proposer.states.keys() == {synthetic["run_id"]}
+    named = WorldModelService(RecordingBus(), default_checkpoint("synthetic"), "cpu",
+                              peers=LiveSim())
+    assert named.agents["commonroad"] is named.agents["synthetic"]

@@ -1,5 +1,5 @@
 """The world-model process loads the world model and the bus, nothing of the planner or the
-simulator: checked in a fresh interpreter, after the checkpoint is loaded and warmed up."""
+simulator: checked in a fresh interpreter, after its agents are loaded and warmed up."""
 import json
 import subprocess
 import sys
@@ -11,8 +11,8 @@ FORBIDDEN = ("l2s.planner", "l2s.sim", "gymnasium", "shapely", "numba", "commonr
 PROBE = """
 import json, sys
 import services.world_model.service as service
-proposer = service.BatchProposer(service.DEFAULT_CHECKPOINT, "cpu")
-proposer.warm_up()
+for world in service.WORLDS:      # each world's shipped agent, loaded and warmed up
+    service.Agent(service.default_checkpoint(world), "cpu")
 print(json.dumps(sorted(sys.modules)))
 """
 

@@ -3,12 +3,12 @@ by the same CommonRoad verdict, with per-cycle planning time.
 
 For every file (sorted by name): l2s in each setting through the path `l2s eval` uses
 (`run_episode` + `commonroad_fields`: the KS model executes, CommonRoad's judge ends the run;
-RL settings ask the shipped checkpoint's proposer every cycle), then the peer
-(`l2s.tools.peers`, e.g. the CommonRoad reactive planner) on the same planning problem with
-the same judge. Rows are appended to `<json>.rows.jsonl` as they finish, keyed by planner,
-file content, planning problem and configuration, so an interrupted run resumes where it
-stopped; the JSON (rows, a per-planner table, time ratios, machine and configs) is written
-at the end.
+RL settings ask the proposer every cycle, checkpoints/real's unless a checkpoint is named),
+then the peer (`l2s.tools.peers`, e.g. the CommonRoad reactive planner) on the same planning
+problem with the same judge. Rows are appended to `<json>.rows.jsonl` as they finish, keyed
+by planner, file content, planning problem and configuration, so an interrupted run resumes
+where it stopped; the JSON (rows, a per-planner table, time ratios, machine and configs) is
+written at the end.
 
 Per-cycle time: l2s's `Planner.plan` wall time per cycle (`runtime_ms` of the episode's
 cycles), and for RL settings the proposer's inference time per cycle beside it (and summed:
@@ -263,6 +263,9 @@ def run(files: list[str], settings: list[str], peer_name: str | None = "reactive
 
         peer = load_peer(peer_name)       # first: a missing extra fails before any work
     say = progress or (lambda msg: None)
+    from l2s.world_model.checkpoints import agent_domain_for, checkpoint_for
+
+    checkpoint = checkpoint_for("commonroad", checkpoint)   # CommonRoad files: real's agent
     proposers = {}
     for setting in settings:
         if needs_goal(setting):
@@ -275,8 +278,6 @@ def run(files: list[str], settings: list[str], peer_name: str | None = "reactive
 
     threads = set_planner_threads()       # after torch is loaded (see l2s.cli.planner_threads)
     peer_version = peer.version() if peer is not None else None
-    from l2s.world_model.checkpoints import agent_domain_for
-
     config_dicts = {s: EpisodeConfig(setting=s, replan_steps=replan_steps,
                                      agent_domain=agent_domain_for(s, checkpoint)).validate()
                     for s in settings}

@@ -3,8 +3,14 @@
 Observations queue up while a forward pass runs; the next pass takes everything queued (up
 to MAX_BATCH) in one call, so latency at low load stays that of batch 1 and throughput grows
 with load. The recurrent state of each run lives here (BatchProposer) and is dropped when the
-run's result is published. Device: $L2S_DEVICE (cpu | cuda; default cuda when present);
-checkpoint: $L2S_CHECKPOINT (default: the shipped one, found from the package).
+run's result is published. Device: $L2S_DEVICE (cpu | cuda; default cuda when present).
+
+Agents: $L2S_CHECKPOINT, one checkpoint answering every run; without it, each world's shipped
+agent (`l2s.world_model.checkpoints`: checkpoints/default for generated scenarios,
+checkpoints/real for CommonRoad files, from $L2S_CHECKPOINTS or the package), as `l2s eval`
+chooses. A run's world is read off its observations: a CommonRoad run of an RL setting
+carries the scene's own action domain (`fallback_domain`), a generated one does not. Every
+goal message names the checkpoint and the action domain of the agent that answered.
 
 State is kept only for runs whose observations name a live simulator, and for at most
 $L2S_WM_MAX_RUNS runs (default 1024; the least recently observed is dropped beyond), so
@@ -25,7 +31,7 @@ from l2s.net import messages
 from l2s.net.bus import Bus, env_number, run_key_parts, run_keys, run_service
 from l2s.net.owners import RunOwners
 from l2s.net.peers import PeerView
-from l2s.world_model.checkpoints import DEFAULT_CHECKPOINT, agent_domain_of
+from l2s.world_model.checkpoints import WORLDS, agent_domain_of, default_checkpoint
 from l2s.world_model.device import set_torch_threads
 from l2s.world_model.inference import BatchProposer
 
@@ -50,25 +56,59 @@ class _RecentSet:
         return item in self.items
 
 
+class Agent:
+    """One loaded checkpoint: its proposer (the recurrent states of the runs it answers) and
+    the action domain it proposes in on CommonRoad runs."""
+
+    def __init__(self, checkpoint: str, device: str | None):
+        self.checkpoint = checkpoint
+        self.proposer = BatchProposer(checkpoint, device)
+        self.proposer.warm_up()
+        self.domain = agent_domain_of(checkpoint)
+
+
+def world_of(msg: dict) -> str:
+    """The world of the run an observation belongs to (the module's docstring)."""
+    return "commonroad" if msg.get("fallback_domain") is not None else "synthetic"
+
+
 class WorldModelService:
-    def __init__(self, bus: Bus, checkpoint: str, device: str | None = None,
+    def __init__(self, bus: Bus, checkpoint: str | None, device: str | None = None,
                  peers: PeerView | None = None, max_runs: int | None = None):
+        """`checkpoint`: the agent of every run; None: each world's shipped agent."""
         self.bus = bus
         self.peers = peers or PeerView(bus, ("simulator",))
         self.max_runs = max_runs or env_number("L2S_WM_MAX_RUNS", MAX_RUNS, int, minimum=1)
         self.live: collections.OrderedDict = collections.OrderedDict()   # run ids with state
         # run id -> simulator, first one wins: another simulator cannot feed or end a run
         self.owners = RunOwners(bus, 4 * self.max_runs, "observation_refused")
-        self.proposer = BatchProposer(checkpoint, device)
-        self.proposer.warm_up()
-        self.agent_domain = agent_domain_of(checkpoint)   # named in every goal message
+        paths = {w: checkpoint or default_checkpoint(w) for w in WORLDS}
+        loaded: dict[str, Agent] = {}
+        for path in paths.values():
+            if path not in loaded:
+                loaded[path] = Agent(path, device)
+        self.agents = {w: loaded[p] for w, p in paths.items()}   # world -> its agent
+        shapes = {a.checkpoint: a.proposer.spec.shapes() for a in loaded.values()}
+        if len({repr(sorted(v.items())) for v in shapes.values()}) > 1:
+            raise ValueError(f"the agents read different observations: {shapes}")
+        self.obs_shapes = next(iter(shapes.values()))
         self.queue: queue.Queue = queue.Queue()
         self.finished = _RecentSet(4096)
-        self.obs_shapes = self.proposer.spec.shapes()
         bus.subscribe(run_keys()["observation"], self.on_observation, "observation")
         bus.subscribe(run_keys()["result"], self.on_result, "result")
-        bus.log("checkpoint_loaded", checkpoint=checkpoint, id=self.proposer.checkpoint_id,
-                device=str(self.proposer.device), agent_domain=self.agent_domain)
+        for agent in loaded.values():
+            bus.log("checkpoint_loaded", checkpoint=agent.checkpoint,
+                    id=agent.proposer.checkpoint_id, device=str(agent.proposer.device),
+                    agent_domain=agent.domain,
+                    worlds=[w for w, a in self.agents.items() if a is agent])
+
+    @property
+    def proposer(self) -> BatchProposer:
+        """The synthetic suite's agent's proposer (the only one when a checkpoint is named)."""
+        return self.agents["synthetic"].proposer
+
+    def _distinct_agents(self) -> list[Agent]:
+        return list({id(a): a for a in self.agents.values()}.values())
 
     def on_observation(self, key: str, msg: dict) -> None:
         # one malformed observation must not fail a whole batch: refused here, alone
@@ -125,7 +165,8 @@ class WorldModelService:
                                  error=f"{type(exc).__name__}: {exc}")
             for run_id in done:          # after the batch, so no late observation revives it
                 try:
-                    self.proposer.drop(run_id)
+                    for agent in self._distinct_agents():
+                        agent.proposer.drop(run_id)
                     self.live.pop(run_id, None)
                     self.finished.add(run_id)
                     self.bus.forget_publishers(f"l2s/run/{run_id}/")
@@ -134,30 +175,40 @@ class WorldModelService:
                                  error=f"{type(exc).__name__}: {exc}")
 
     def _propose(self, batch: list[dict]) -> None:
+        by_agent: dict[int, tuple[Agent, list[dict]]] = {}
+        for msg in batch:
+            agent = self.agents[world_of(msg)]
+            by_agent.setdefault(id(agent), (agent, []))[1].append(msg)
+        for agent, msgs in by_agent.values():
+            self._propose_with(agent, msgs)
+
+    def _propose_with(self, agent: Agent, batch: list[dict]) -> None:
+        """One forward pass of `agent` over its observations of the batch."""
         t0 = time.perf_counter()
-        goals = self.proposer.propose([str(m["run_id"]) for m in batch],
-                                      [{k: np.asarray(m["obs"][k]) for k in OBS_KEYS} for m in batch],
-                                      [bool(m["is_first"]) for m in batch])
+        goals = agent.proposer.propose(
+            [str(m["run_id"]) for m in batch],
+            [{k: np.asarray(m["obs"][k]) for k in OBS_KEYS} for m in batch],
+            [bool(m["is_first"]) for m in batch])
         ms = (time.perf_counter() - t0) * 1e3
         for msg in batch:
             self.live[str(msg["run_id"])] = None
             self.live.move_to_end(str(msg["run_id"]))
         while len(self.live) > self.max_runs:
             old, _ = self.live.popitem(last=False)
-            self.proposer.drop(old)
+            for other in self._distinct_agents():
+                other.proposer.drop(old)
             self.bus.log("run_state_dropped", level="warning", run_id=old,
                          reason=f"more than L2S_WM_MAX_RUNS={self.max_runs} live runs")
         for msg, goal in zip(batch, goals):
             self.bus.publish(run_keys(str(msg["run_id"]), self.bus.replica)["goal"], messages.goal(
                 run_id=msg["run_id"], cycle=msg["cycle"], planner=msg["planner"], goal=goal,
-                checkpoint=self.proposer.checkpoint_id, batch=len(batch),
+                checkpoint=agent.proposer.checkpoint_id, batch=len(batch),
                 inference_ms=round(ms, 3), received_at=msg["_received"], sent_at=time.time(),
-                agent_domain=self.agent_domain))
+                agent_domain=agent.domain))
 
 
 def main() -> None:
     run_service("world_model",
-                lambda bus: WorldModelService(bus, os.environ.get("L2S_CHECKPOINT",
-                                                                  DEFAULT_CHECKPOINT),
+                lambda bus: WorldModelService(bus, os.environ.get("L2S_CHECKPOINT") or None,
                                               os.environ.get("L2S_DEVICE") or None),
                 lambda: set_torch_threads(env_number("L2S_TORCH_THREADS", 1, int, minimum=1)))
