@@ -51,6 +51,24 @@ def test_paper_domain_map_is_the_paper_affine_map(u):
     assert np.array_equal(PAPER_DOMAIN.map_proposal(g), g)
 
 
+@settings(max_examples=200, deadline=None)
+@given(DOMAINS, st.lists(st.floats(-6.0, 6.0), min_size=3, max_size=3))
+def test_one_goals_float_paths_equal_the_array_forms(domain, u):
+    """`map_proposal`, `validate` and `clip` work one goal out on Python floats (every RL
+    cycle); they give exactly what the array forms give, and refuse what they refuse."""
+    g = from_unit(np.clip(u, -1.0, 1.0))
+    assert np.array_equal(domain.map_proposal(g), domain.from_unit(PAPER_DOMAIN.to_unit(g)))
+    raw = domain.low + (np.array(u) + 6.0) / 12.0 * (domain.high - domain.low) * 1.4 - 0.2
+    assert np.array_equal(domain.clip(raw), np.clip(raw, domain.low, domain.high))
+    inside = bool(np.all((raw >= domain.low - 1e-9) & (raw <= domain.high + 1e-9)))
+    if inside:
+        assert np.array_equal(domain.validate(raw),
+                              np.minimum(np.maximum(raw, domain.low), domain.high))
+    else:
+        with pytest.raises(ActionError, match="outside the action domain"):
+            domain.validate(raw)
+
+
 def test_a_proposal_keeps_its_unit_point_in_a_scenario_domain():
     dom = ActionDomain([-1.0, 0.0, 0.3], [3.0, 37.5, 3.0])
     g = dom.map_proposal([0.0, 7.5, 0.9])                 # the paper domain's centre

@@ -72,3 +72,28 @@ def test_time_grid_validation():
         time_grid(3.05, 0.1)
     with pytest.raises(ValueError):
         time_grid(3.0, 0.0)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(0.0, 20.0), st.floats(-1.5, 1.5), st.floats(-1.0, 1.0), st.floats(-2.0, 2.0),
+       st.floats(0.0, 20.0), st.floats(0.3, 1.5))
+def test_trajectory_kernel_is_the_frenet_series_through_frenet_point(v0, d0, dv0, d1, v1, tau):
+    """`trajectory`'s one compiled pass gives what the Frenet series through the vectorised
+    `frenet_to_cartesian_state` gives, with psi unwrapped (np.unwrap), on a curving road."""
+    from l2s.core.geometry import frenet_to_cartesian_state
+
+    theta = np.linspace(0.0, 2.5, 200)
+    path = reference_path(np.stack([40.0 * np.sin(theta), 40.0 * (1.0 - np.cos(theta))], 1))
+    t = time_grid(3.0, 0.1)
+    ego, goal = (5.0, v0, 0.0, d0, dv0, 0.0), (d1, v1, tau)
+    tr = trajectory(path, ego, goal, t)
+    c = np.array(quartic_coefficients(ego[0], ego[1], ego[2], v1, tau))
+    q = np.array(quintic_coefficients(ego[3], ego[4], ego[5], d1, tau))
+    series = np.array([evaluate_polynomials(*c, *q, v1, tau, tj) for tj in t]).T
+    ref = frenet_to_cartesian_state(path, *series)
+    for name, want in (("s", series[0]), ("s_dot", series[1]), ("d", series[3]),
+                       ("x", ref["x"]), ("y", ref["y"]), ("v", ref["v"]), ("a", ref["a_lon"]),
+                       ("a_lat", ref["a_lat"]), ("kappa", ref["kappa"]),
+                       ("yaw_rate", ref["yaw_rate"]), ("psi", np.unwrap(ref["psi"]))):
+        assert np.allclose(tr[name], want, rtol=0, atol=1e-9), name
+    assert np.array_equal(tr["t"], t)

@@ -348,6 +348,26 @@ def test_bad_obstacle_shapes_and_goal_are_rejected():
         Planner().plan(prob, "RL2", (0.0, 5.0, 9.0))
 
 
+@pytest.mark.parametrize("where, value, match", [
+    ("poses", np.nan, "poses and dims must be finite"), ("poses", np.inf, "must be finite"),
+    ("dims", np.nan, "must be finite"), ("dims", 0.0, "dims must be positive"),
+    ("dims", -1.0, "dims must be positive")])
+def test_bad_obstacle_values_are_rejected_and_good_ones_tabled(where, value, match):
+    """The compiled check of every pose and dimension, and the table the kernels read."""
+    prob = problem(obstacles=[(30.0, 0.0, 0.0), (50.0, 1.0, 2.0)])
+    poses, dims = prob.obstacles.poses.copy(), prob.obstacles.dims.copy()
+    tab = obstacle_table(poses, dims)
+    assert np.array_equal(tab[..., :2], poses[..., :2])
+    assert np.allclose(tab[..., 2], np.cos(poses[..., 2]), atol=1e-15)
+    assert np.allclose(tab[..., 3], np.sin(poses[..., 2]), atol=1e-15)
+    assert np.array_equal(tab[..., 4], np.broadcast_to(dims[:, :1] / 2, tab.shape[:2]))
+    assert np.array_equal(tab[..., 5], np.broadcast_to(dims[:, 1:] / 2, tab.shape[:2]))
+    (poses if where == "poses" else dims)[1, -1] = value
+    bad = PlanningProblem(prob.path, prob.road, prob.ego, Obstacles(poses, dims))
+    with pytest.raises(ProblemError, match=match):
+        Planner().plan(bad, "B125")
+
+
 def test_stats_record_is_complete():
     st = Planner().plan(scene("straight4"), "RL2", (2.0, 9.0, 1.5)).stats.to_dict()
     assert set(st["runtime_ms"]) >= {"generate", "check", "collide", "cost", "total"}

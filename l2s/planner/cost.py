@@ -25,16 +25,11 @@ def cost_terms(generation_terms: np.ndarray, clearance_penalty: np.ndarray, dt: 
     return terms
 
 
-def total_cost(terms: dict[str, np.ndarray], weights: CostWeights) -> np.ndarray:
-    """The weighted sum of the named terms, in TERMS order."""
-    return sum(getattr(weights, name) * terms[name] for name in TERMS)
-
-
 def cycle_cost(generation_terms: np.ndarray, clearance: np.ndarray, weights: CostWeights
                ) -> np.ndarray:
-    """`total_cost` of `cost_terms`' columns, in one compiled pass (generation's four
-    columns, then the clearance term): the same sums in the same order, where the five
-    array expressions cost 15 us of a 0.5 ms RL2 cycle."""
+    """Each candidate's weighted sum of the terms, in TERMS order (generation's four
+    columns, then `cost_terms`' clearance), in one compiled pass: five array expressions
+    cost 15 us of a 0.5 ms RL2 cycle."""
     out = np.empty(generation_terms.shape[0])
     _weighted_sum(np.ascontiguousarray(generation_terms, dtype=float),
                   np.ascontiguousarray(clearance, dtype=float),
