@@ -8,7 +8,7 @@ import sys
 
 from l2s.core.action import AGENT_DOMAINS
 from l2s.net.stack import StackError
-from l2s.world_model.checkpoints import DEFAULT_CHECKPOINT
+from l2s.world_model.checkpoints import default_checkpoint
 
 
 class CliError(Exception):
@@ -59,15 +59,15 @@ def cmd_bench(args) -> int:
         from l2s.tools import bench_world_model as report
 
         planner_threads()
-        report.main(args.json, args.checkpoint or DEFAULT_CHECKPOINT,
+        report.main(args.json, args.checkpoint or default_checkpoint("synthetic"),
                     args.n if args.n != 300 else 40, args.device,
                     busy=args.busy)
         return 0
     if args.what == "stack":
         from l2s.tools import bench_stack
 
-        bench_stack.main(args.json, args.setting, args.n, args.checkpoint or DEFAULT_CHECKPOINT,
-                         busy=args.busy,
+        bench_stack.main(args.json, args.setting, args.n,
+                         args.checkpoint or default_checkpoint("synthetic"), busy=args.busy,
                          secure=args.secure, url=args.url)
         return 0
     if args.what == "soak":
@@ -75,7 +75,7 @@ def cmd_bench(args) -> int:
 
         _at_least("--concurrency", args.concurrency, 1)
         res = bench_soak.main(args.json, args.n if args.n != 300 else 1000, args.concurrency,
-                              args.checkpoint or DEFAULT_CHECKPOINT)
+                              args.checkpoint or default_checkpoint("synthetic"))
         return 0 if res["ok"] else 1
     if args.what == "env":
         from l2s.tools import bench_env
@@ -261,9 +261,12 @@ def scenario_factories(args):
 
 
 def scenario_world(args) -> str:
-    """"commonroad" for --scenario FILE.xml or a folder of them, else "synthetic"."""
+    """"commonroad" for --scenario FILE.xml or a folder of them driven by CommonRoad's KS
+    model (--tracking auto or ks: the runs an agent of the scene's domain plans), else
+    "synthetic"."""
     spec = getattr(args, "scenario", None) or ""
-    return "commonroad" if spec.endswith(".xml") or os.path.isdir(spec) else "synthetic"
+    ks = getattr(args, "tracking", "auto") in ("auto", "ks")
+    return "commonroad" if ks and (spec.endswith(".xml") or os.path.isdir(spec)) else "synthetic"
 
 
 def resolve_checkpoint(args) -> str:
@@ -412,8 +415,6 @@ def cmd_up(args) -> int:
     """The main job: the whole stack as local processes with an embedded SQLite database."""
     from l2s.net.stack import Stack, run_until_interrupted
 
-    from l2s.world_model.checkpoints import default_checkpoint
-
     # no --checkpoint: the world model serves each run its world's shipped agent
     probe = args.checkpoint or default_checkpoint("synthetic")
     has_wm = os.path.exists(os.path.join(probe, "model.pt"))
@@ -506,7 +507,8 @@ def cmd_report(args) -> int:
     from l2s.tools.report import make_report
 
     planner_threads()
-    res = make_report(args.src, args.out, args.checkpoint, candidates=not args.no_candidates)
+    res = make_report(args.src, args.out, args.checkpoint or default_checkpoint("synthetic"),
+                      candidates=not args.no_candidates)
     for note in res["notes"] + [f"skipped {s}" for s in res["skipped"]]:
         print(f"l2s report: {note}", file=sys.stderr)
     print(f"wrote {len(res['files'])} files to {args.out}: {', '.join(res['files'])}")
@@ -672,7 +674,7 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--from", required=True, dest="src",
                     help="folder with the JSON files of l2s eval and l2s bench planner")
     rp.add_argument("--out", required=True, help="folder for the PNGs and index.html")
-    rp.add_argument("--checkpoint", default=DEFAULT_CHECKPOINT,
+    rp.add_argument("--checkpoint", default=None,
                     help="world model for the RL settings' candidate pictures")
     rp.add_argument("--no-candidates", action="store_true", dest="no_candidates",
                     help="skip the candidate-set pictures (they drive one scenario per setting)")

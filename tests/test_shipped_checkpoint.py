@@ -94,8 +94,9 @@ def test_each_world_has_its_shipped_agent(monkeypatch, tmp_path):
 
 
 def test_the_command_line_picks_the_agent_of_the_scenarios_world(monkeypatch):
-    """`l2s eval` / `l2s render` without --checkpoint: a CommonRoad file or folder gets the
-    real-traffic agent, a generated scenario or suite the synthetic one; a named one wins."""
+    """`l2s eval` / `l2s render` without --checkpoint: a CommonRoad file or folder (driven by
+    the KS model) gets the real-traffic agent, a generated scenario or suite the synthetic
+    one; a named one wins."""
     from argparse import Namespace
 
     from l2s.cli import resolve_checkpoint
@@ -107,3 +108,8 @@ def test_the_command_line_picks_the_agent_of_the_scenarios_world(monkeypatch):
                             (None, "default")):
         assert Path(resolve_checkpoint(Namespace(scenario=scenario, checkpoint=None))).name == agent
     assert resolve_checkpoint(Namespace(scenario=str(xml), checkpoint="/my/agent")) == "/my/agent"
+    # a CommonRoad file not driven by its KS model plans in the paper's domain
+    for tracking, agent in (("ks", "real"), ("auto", "real"), ("perfect", "default"),
+                            ("single_track", "default")):
+        args = Namespace(scenario=str(xml), checkpoint=None, tracking=tracking)
+        assert Path(resolve_checkpoint(args)).name == agent

@@ -221,7 +221,8 @@ def test_world_model_service_refuses_a_misshapen_observation_alone():
 def test_world_model_service_answers_each_world_with_its_agent():
     """Without a named checkpoint the service loads each world's shipped agent and answers a
     CommonRoad run (its observation carries the scene's domain) with the real-traffic one,
-    a generated run with the synthetic one, in the same batch; each goal names its agent."""
+    a generated run with the synthetic one, in the same batch; each goal names its agent, and
+    a run keeps its agent."""
     from l2s.net import messages, wire
     from l2s.world_model.checkpoints import default_checkpoint
     from l2s.world_model.inference import OBS_KEYS, BatchProposer
@@ -260,6 +261,12 @@ def test_world_model_service_answers_each_world_with_its_agent():
     assert by_run[real["run_id"]]["checkpoint"] == ids["commonroad"]
     assert by_run[real["run_id"]]["agent_domain"] == "scene"
     assert svc.agents["commonroad"].proposer.states.keys() == {real["run_id"]}
+    assert svc.agents["synthetic"].proposer.states.keys() == {synthetic["run_id"]}
+    # a run keeps its first observation's agent (and state) to its end
+    bus.published.clear()
+    later = {k: v for k, v in real.items() if k != "fallback_domain"}
+    svc._propose([{**later, "cycle": 1, "is_first": False}])
+    assert bus.published[0]["checkpoint"] == ids["commonroad"]
     assert svc.agents["synthetic"].proposer.states.keys() == {synthetic["run_id"]}
     named = WorldModelService(RecordingBus(), default_checkpoint("synthetic"), "cpu",
                               peers=LiveSim())

@@ -59,8 +59,9 @@ from l2s.planner.problem import NO_ARRIVAL, Arrival
 _TOL = 1e-9
 
 
-CORNER_NEWTON_STEPS = 2     # Newton steps from the second-order estimate (a 0.6 m-off start in a
-                            # 12 m-radius turn: 12 um in arc length, 0.04 um laterally)
+CORNER_NEWTON_STEPS = 2     # at most, from the osculating-circle estimate (the second-order one
+                            # where that has no bound; from a 0.6 m-off start in a 12 m-radius
+                            # turn two steps reach 12 um in arc length, 0.04 um laterally)
 CORNER_TOL = 1e-4           # m; a corner's arc length this close is close enough
 # where the second-order corner estimate is used as it is (reach: the farthest corner's
 # distance from the planned point): |kappa| reach <= ESTIMATE_MAX_BEND (its arc-length error,
@@ -257,9 +258,12 @@ def check(buf: np.ndarray, path: ReferencePath, road: RoadBounds, limits: np.nda
 
 def classify(invalid, kinematic, boundary, obstacle) -> np.ndarray:
     """One class per candidate, first failing check wins."""
-    classes = np.empty(np.shape(invalid), dtype=np.int8)
-    _classify(np.asarray(invalid, np.bool_), np.asarray(kinematic, np.bool_),
-              np.asarray(boundary, np.bool_), np.asarray(obstacle, np.bool_), classes)
+    flags = [np.asarray(f, np.bool_) for f in (invalid, kinematic, boundary, obstacle)]
+    if len({f.shape for f in flags}) != 1 or flags[0].ndim != 1:
+        raise ValueError(f"classify needs four flag vectors of one length, got shapes "
+                         f"{[f.shape for f in flags]}")
+    classes = np.empty(flags[0].shape, dtype=np.int8)
+    _classify(*flags, classes)
     return classes
 
 

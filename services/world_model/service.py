@@ -8,9 +8,10 @@ run's result is published. Device: $L2S_DEVICE (cpu | cuda; default cuda when pr
 Agents: $L2S_CHECKPOINT, one checkpoint answering every run; without it, each world's shipped
 agent (`l2s.world_model.checkpoints`: checkpoints/default for generated scenarios,
 checkpoints/real for CommonRoad files, from $L2S_CHECKPOINTS or the package), as `l2s eval`
-chooses. A run's world is read off its observations: a CommonRoad run of an RL setting
-carries the scene's own action domain (`fallback_domain`), a generated one does not. Every
-goal message names the checkpoint and the action domain of the agent that answered.
+chooses. A run's world is read off its first observation: a CommonRoad run of an RL setting
+(driven by the KS model) carries the scene's own action domain (`fallback_domain`), a
+generated one does not; the run keeps that world's agent to its end. Every goal message
+names the checkpoint and the action domain of the agent that answered.
 
 State is kept only for runs whose observations name a live simulator, and for at most
 $L2S_WM_MAX_RUNS runs (default 1024; the least recently observed is dropped beyond), so
@@ -79,7 +80,8 @@ class WorldModelService:
         self.bus = bus
         self.peers = peers or PeerView(bus, ("simulator",))
         self.max_runs = max_runs or env_number("L2S_WM_MAX_RUNS", MAX_RUNS, int, minimum=1)
-        self.live: collections.OrderedDict = collections.OrderedDict()   # run ids with state
+        # run id -> its world, for the runs with state (least recently observed first)
+        self.live: collections.OrderedDict = collections.OrderedDict()
         # run id -> simulator, first one wins: another simulator cannot feed or end a run
         self.owners = RunOwners(bus, 4 * self.max_runs, "observation_refused")
         paths = {w: checkpoint or default_checkpoint(w) for w in WORLDS}
@@ -175,12 +177,31 @@ class WorldModelService:
                                  error=f"{type(exc).__name__}: {exc}")
 
     def _propose(self, batch: list[dict]) -> None:
+        """One forward pass per agent over its runs' observations. A run keeps the world
+        (and so the agent and its recurrent state) of its first observation; the live set is
+        marked and bounded once, after every pass, so one agent's runs of this batch are
+        never dropped for the other's; one agent's failure leaves the other's goals."""
         by_agent: dict[int, tuple[Agent, list[dict]]] = {}
         for msg in batch:
-            agent = self.agents[world_of(msg)]
+            world = self.live.get(str(msg["run_id"])) or world_of(msg)
+            msg["_world"] = world
+            agent = self.agents[world]
             by_agent.setdefault(id(agent), (agent, []))[1].append(msg)
         for agent, msgs in by_agent.values():
-            self._propose_with(agent, msgs)
+            try:
+                self._propose_with(agent, msgs)
+            except Exception as exc:
+                self.bus.log("inference_error", level="error", checkpoint=agent.checkpoint,
+                             error=f"{type(exc).__name__}: {exc}")
+        for msg in batch:
+            self.live[str(msg["run_id"])] = msg["_world"]
+            self.live.move_to_end(str(msg["run_id"]))
+        while len(self.live) > self.max_runs:
+            old, _ = self.live.popitem(last=False)
+            for other in self._distinct_agents():
+                other.proposer.drop(old)
+            self.bus.log("run_state_dropped", level="warning", run_id=old,
+                         reason=f"more than L2S_WM_MAX_RUNS={self.max_runs} live runs")
 
     def _propose_with(self, agent: Agent, batch: list[dict]) -> None:
         """One forward pass of `agent` over its observations of the batch."""
@@ -190,15 +211,6 @@ class WorldModelService:
             [{k: np.asarray(m["obs"][k]) for k in OBS_KEYS} for m in batch],
             [bool(m["is_first"]) for m in batch])
         ms = (time.perf_counter() - t0) * 1e3
-        for msg in batch:
-            self.live[str(msg["run_id"])] = None
-            self.live.move_to_end(str(msg["run_id"]))
-        while len(self.live) > self.max_runs:
-            old, _ = self.live.popitem(last=False)
-            for other in self._distinct_agents():
-                other.proposer.drop(old)
-            self.bus.log("run_state_dropped", level="warning", run_id=old,
-                         reason=f"more than L2S_WM_MAX_RUNS={self.max_runs} live runs")
         for msg, goal in zip(batch, goals):
             self.bus.publish(run_keys(str(msg["run_id"]), self.bus.replica)["goal"], messages.goal(
                 run_id=msg["run_id"], cycle=msg["cycle"], planner=msg["planner"], goal=goal,
