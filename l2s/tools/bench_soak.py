@@ -24,7 +24,7 @@ from l2s.core.results import write_json
 from l2s.net.stack import Stack
 from l2s.tools.bench_stack import _port
 from l2s.tools.busy import load_average
-from l2s.world_model.checkpoints import DEFAULT_CHECKPOINT
+from l2s.world_model.checkpoints import default_checkpoint
 
 SETTINGS = ("B125", "RL2")
 
@@ -43,8 +43,9 @@ def _memory(stack: Stack) -> dict:
     return {replica: rss_mib(proc.pid) for replica, proc in stack.procs.items()}
 
 
-def run(n: int = 1000, concurrency: int = 8, seed: int = 0, checkpoint: str = DEFAULT_CHECKPOINT,
+def run(n: int = 1000, concurrency: int = 8, seed: int = 0, checkpoint: str | None = None,
         timeout_s: float = 3600.0, progress=print) -> dict:
+    checkpoint = checkpoint or default_checkpoint("synthetic")   # the synthetic suite's agent
     tmp = Path(tempfile.mkdtemp(prefix="l2s-soak-"))
     stack = Stack(zenoh_port=_port(), http_port=_port(), db_path=str(tmp / "soak.db"),
                   log_dir=str(tmp / "logs"), checkpoint=checkpoint).start()
