@@ -8,7 +8,7 @@ import sys
 
 from l2s.core.action import AGENT_DOMAINS
 from l2s.net.stack import StackError
-from l2s.world_model.checkpoints import default_checkpoint
+from l2s.world_model.checkpoints import checkpoint_for
 
 
 class CliError(Exception):
@@ -59,15 +59,14 @@ def cmd_bench(args) -> int:
         from l2s.tools import bench_world_model as report
 
         planner_threads()
-        report.main(args.json, args.checkpoint or default_checkpoint("synthetic"),
+        report.main(args.json, checkpoint_for("synthetic", args.checkpoint),
                     args.n if args.n != 300 else 40, args.device,
                     busy=args.busy)
         return 0
     if args.what == "stack":
         from l2s.tools import bench_stack
 
-        bench_stack.main(args.json, args.setting, args.n,
-                         args.checkpoint or default_checkpoint("synthetic"), busy=args.busy,
+        bench_stack.main(args.json, args.setting, args.n, args.checkpoint, busy=args.busy,
                          secure=args.secure, url=args.url)
         return 0
     if args.what == "soak":
@@ -75,7 +74,7 @@ def cmd_bench(args) -> int:
 
         _at_least("--concurrency", args.concurrency, 1)
         res = bench_soak.main(args.json, args.n if args.n != 300 else 1000, args.concurrency,
-                              args.checkpoint or default_checkpoint("synthetic"))
+                              args.checkpoint)
         return 0 if res["ok"] else 1
     if args.what == "env":
         from l2s.tools import bench_env
@@ -272,8 +271,6 @@ def scenario_world(args) -> str:
 def resolve_checkpoint(args) -> str:
     """--checkpoint, else the shipped agent of the scenario's world (checkpoints/real for
     CommonRoad files, checkpoints/default for generated scenarios); set on `args`."""
-    from l2s.world_model.checkpoints import checkpoint_for
-
     args.checkpoint = checkpoint_for(scenario_world(args), args.checkpoint)
     return args.checkpoint
 
@@ -284,7 +281,6 @@ def episode_config(args):
     from l2s.world_model.checkpoints import agent_domain_for
 
     parse_setting(args.setting)
-    resolve_checkpoint(args)
     # an agent proposes in the domain it was trained in (its checkpoint says which)
     return EpisodeConfig(setting=args.setting, replan_steps=args.replan_steps,
                          tracking=args.tracking, hold_cycles=getattr(args, "hold_cycles", None),
@@ -299,7 +295,7 @@ def proposer_for(args):
         return None, ""
     from l2s.world_model.inference import load_proposer
 
-    proposer = load_proposer(resolve_checkpoint(args), device=getattr(args, "device", None))
+    proposer = load_proposer(args.checkpoint, device=getattr(args, "device", None))
     return proposer, proposer.checkpoint_id
 
 
@@ -307,6 +303,7 @@ def cmd_eval(args) -> int:
     from l2s.sim.evaluate import evaluate
 
     factories, source, total, keys = scenario_factories(args)
+    resolve_checkpoint(args)
     config = episode_config(args)
     if args.solutions and os.path.exists(args.solutions) and not os.path.isdir(args.solutions):
         raise CliError(f"--solutions: {args.solutions} exists and is not a directory")
@@ -336,6 +333,7 @@ def cmd_render(args) -> int:
         if folder and not os.path.isdir(folder):      # before driving, not after
             raise CliError(f"{flag}: no directory {folder}")
     factories, _, _, _ = scenario_factories(args)
+    resolve_checkpoint(args)
     config = episode_config(args)
     proposer, _ = proposer_for(args)
     planner_threads()
@@ -416,7 +414,7 @@ def cmd_up(args) -> int:
     from l2s.net.stack import Stack, run_until_interrupted
 
     # no --checkpoint: the world model serves each run its world's shipped agent
-    probe = args.checkpoint or default_checkpoint("synthetic")
+    probe = checkpoint_for("synthetic", args.checkpoint)
     has_wm = os.path.exists(os.path.join(probe, "model.pt"))
     if not has_wm:
         print(f"note: no checkpoint at {probe}: starting without world_model "
@@ -507,7 +505,7 @@ def cmd_report(args) -> int:
     from l2s.tools.report import make_report
 
     planner_threads()
-    res = make_report(args.src, args.out, args.checkpoint or default_checkpoint("synthetic"),
+    res = make_report(args.src, args.out, checkpoint_for("synthetic", args.checkpoint),
                       candidates=not args.no_candidates)
     for note in res["notes"] + [f"skipped {s}" for s in res["skipped"]]:
         print(f"l2s report: {note}", file=sys.stderr)

@@ -12,7 +12,7 @@ PROBE = """
 import json, sys
 import services.world_model.service as service
 for world in service.WORLDS:      # each world's shipped agent, loaded and warmed up
-    service.Agent(service.default_checkpoint(world), "cpu")
+    service.Agent(service.checkpoint_for(world, None), "cpu")
 print(json.dumps(sorted(sys.modules)))
 """
 

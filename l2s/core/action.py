@@ -148,19 +148,20 @@ class ActionDomain:
         if self.is_paper:
             return g
         u = _unit_point(g.tolist(), _PAPER_LOW, _PAPER_HIGH)
-        lo, hi = self.low.tolist(), self.high.tolist()
-        out = []
-        for k in range(3):
-            uk = min(max(u[k], -1.0), 1.0)
-            out.append(lo[k] + 0.5 * (uk + 1.0) * (hi[k] - lo[k]))
-        ud = min(max(u[0], -1.0), 1.0)
-        out[0] = -ud * lo[0] if ud < 0.0 else ud * hi[0]
-        return np.array(out)
+        return np.array(_from_unit_point(u, self.low.tolist(), self.high.tolist()))
 
 
 def _clip_point(v: list, lo: list, hi: list) -> list:
     return [min(max(v[0], lo[0]), hi[0]), min(max(v[1], lo[1]), hi[1]),
             min(max(v[2], lo[2]), hi[2])]
+
+
+def _from_unit_point(u: list, lo: list, hi: list) -> list:
+    """`ActionDomain.from_unit` of one point's floats."""
+    u = [min(max(uk, -1.0), 1.0) for uk in u]
+    g = [lo[k] + 0.5 * (u[k] + 1.0) * (hi[k] - lo[k]) for k in range(3)]
+    g[0] = -u[0] * lo[0] if u[0] < 0.0 else u[0] * hi[0]
+    return g
 
 
 def _unit_point(v: list, lo: list, hi: list) -> list:

@@ -18,6 +18,7 @@ from numba import njit, prange
 from l2s.core.boxes import box_distance_scalar, fcl_overlap, sat_gaps
 from l2s.core.vehicle import Vehicle
 from l2s.planner.buffers import COS, SIN, X, Y, pick
+from l2s.planner.footprint import trajectory_heading
 
 
 def _near_obstacles(buf, obs, todo, reach0):
@@ -137,14 +138,14 @@ def _unresolved_pairs(x, y, c, s, obs, ehl, ehw):
 def verify_trajectory_fcl(traj: dict, poses: np.ndarray, dims: np.ndarray, obs_table,
                           vehicle: Vehicle, heading=None) -> bool:
     """Exact (python-fcl) collision check of one trajectory; True when collision-free.
-    `heading`: (cos psi, sin psi) when the caller has them already.
+    `heading`: as `footprint.trajectory_heading` takes it.
 
     Pairs that an exact cheap test already separates cannot touch; the rest go to fcl.
     """
     if poses.shape[0] == 0:
         return True
     x, y, psi = traj["x"], traj["y"], traj["psi"]
-    c, s = heading if heading is not None else (np.cos(psi), np.sin(psi))
+    c, s = trajectory_heading(traj, heading)
     pairs = _unresolved_pairs(x, y, c, s, obs_table, vehicle.half_length, vehicle.half_width)
     if not pairs:
         return True
@@ -176,12 +177,10 @@ def _min_box_distance(x, y, c, s, ehl, ehw, obs):
 def trajectory_obstacle_distance(traj: dict, obs_table: np.ndarray, vehicle: Vehicle,
                                  heading=None) -> float | None:
     """Exact minimum distance (m) of one trajectory's footprint to any obstacle; None if none.
-    `heading`: (cos psi, sin psi) when the caller has them already."""
+    `heading`: as `footprint.trajectory_heading` takes it."""
     if obs_table.shape[0] == 0:
         return None
-    if heading is None:
-        psi = np.asarray(traj["psi"], float)
-        heading = (np.cos(psi), np.sin(psi))
+    c, s = trajectory_heading(traj, heading)
     return float(_min_box_distance(np.asarray(traj["x"], float), np.asarray(traj["y"], float),
-                                   heading[0], heading[1], vehicle.half_length,
+                                   c, s, vehicle.half_length,
                                    vehicle.half_width, obs_table))

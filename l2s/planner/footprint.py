@@ -35,11 +35,20 @@ def to_footprint_centres(buf: np.ndarray, vehicle: Vehicle) -> None:
     _shift_serial(buf, float(vehicle.no_slip_offset))
 
 
+def trajectory_heading(traj: dict, heading=None) -> tuple[np.ndarray, np.ndarray]:
+    """(cos psi, sin psi) of a trajectory: `heading` where the caller has it already (the
+    planner works it out once for the footprint, the exact check and the clearance)."""
+    if heading is not None:
+        return heading
+    psi = np.asarray(traj["psi"], float)
+    return np.cos(psi), np.sin(psi)
+
+
 def footprint_trajectory(traj: dict, vehicle: Vehicle, heading=None) -> dict:
     """`traj` with x, y at the footprint centre (the same dict when the offset is 0);
-    `heading`: (cos psi, sin psi) when the caller has them already."""
+    `heading`: as `trajectory_heading` takes it."""
     b = vehicle.no_slip_offset
     if b == 0.0:
         return traj
-    c, s = heading if heading is not None else (np.cos(traj["psi"]), np.sin(traj["psi"]))
+    c, s = trajectory_heading(traj, heading)
     return {**traj, "x": traj["x"] + b * c, "y": traj["y"] + b * s}

@@ -23,7 +23,7 @@ from l2s.planner.collision import (obstacle_table, screen, trajectory_obstacle_d
                                         verify_trajectory_fcl)
 from l2s.planner.config import PlannerConfig
 from l2s.planner.cost import TERMS, cost_terms, cycle_cost
-from l2s.planner.footprint import footprint_trajectory, to_footprint_centres
+from l2s.planner.footprint import footprint_trajectory, to_footprint_centres, trajectory_heading
 from l2s.planner.generation import generate, time_grid, trajectory
 from l2s.planner.problem import PlanningProblem
 from l2s.planner.sampling import (adaptive_layer_goals, clamp_proposal_speed, required_proposal,
@@ -184,7 +184,7 @@ class Planner:
     def _footprint(self, traj: dict) -> tuple[dict, tuple[np.ndarray, np.ndarray]]:
         """The trajectory at the footprint centre and its heading's (cos, sin): what the
         exact check and the clearance read (worked out once per trajectory)."""
-        heading = (np.cos(traj["psi"]), np.sin(traj["psi"]))
+        heading = trajectory_heading(traj)
         return footprint_trajectory(traj, self.config.vehicle, heading), heading
 
     def _widen(self, problem: PlanningProblem, setting: str, goal, timer: dict, obs_table

@@ -21,12 +21,12 @@ from l2s.planner.buffers import set_planner_threads
 from l2s.sim.env import L2SEnv
 from l2s.sim.generator import generate_scenario
 from l2s.core.results import write_json
-from l2s.world_model.checkpoints import default_checkpoint
+from l2s.world_model.checkpoints import checkpoint_for
 
 
 def run(setting: str = "RL", steps: int = 3000, seed: int = 0, pool: int = 200,
         checkpoint: str | None = None) -> dict:
-    checkpoint = checkpoint or default_checkpoint("synthetic")   # the synthetic suite's agent
+    checkpoint = checkpoint_for("synthetic", checkpoint)
     threads = set_planner_threads(1)
     proposer = None
     if checkpoint and os.path.exists(os.path.join(checkpoint, "model.pt")):

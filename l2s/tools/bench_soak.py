@@ -24,7 +24,7 @@ from l2s.core.results import write_json
 from l2s.net.stack import Stack
 from l2s.tools.bench_stack import _port
 from l2s.tools.busy import load_average
-from l2s.world_model.checkpoints import default_checkpoint
+from l2s.world_model.checkpoints import checkpoint_for
 
 SETTINGS = ("B125", "RL2")
 
@@ -45,7 +45,7 @@ def _memory(stack: Stack) -> dict:
 
 def run(n: int = 1000, concurrency: int = 8, seed: int = 0, checkpoint: str | None = None,
         timeout_s: float = 3600.0, progress=print) -> dict:
-    checkpoint = checkpoint or default_checkpoint("synthetic")   # the synthetic suite's agent
+    checkpoint = checkpoint_for("synthetic", checkpoint)
     tmp = Path(tempfile.mkdtemp(prefix="l2s-soak-"))
     stack = Stack(zenoh_port=_port(), http_port=_port(), db_path=str(tmp / "soak.db"),
                   log_dir=str(tmp / "logs"), checkpoint=checkpoint).start()

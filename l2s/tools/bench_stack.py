@@ -40,7 +40,7 @@ from l2s.core.setting import needs_goal
 from l2s.net.stack import Stack
 from l2s.core.results import write_json
 from l2s.tools.busy import Busy, load_average, ratio
-from l2s.world_model.checkpoints import default_checkpoint
+from l2s.world_model.checkpoints import checkpoint_for
 
 
 def _port() -> int:
@@ -105,7 +105,7 @@ def _latency(http: httpx.Client, url: str, ids: list[str]) -> dict:
 def run(setting: str = "RL2", n: int = 300, seed: int = 0, latency_runs: int = 20,
         checkpoint: str | None = None, progress=print, busy: int = 0,
         url: str | None = None) -> dict:
-    checkpoint = checkpoint or default_checkpoint("synthetic")   # the synthetic suite's agent
+    checkpoint = checkpoint_for("synthetic", checkpoint)
     stack = None
     if url is None:
         tmp = Path(tempfile.mkdtemp(prefix="l2s-bench-"))
@@ -195,7 +195,7 @@ def run(setting: str = "RL2", n: int = 300, seed: int = 0, latency_runs: int = 2
 def secure_vs_open(setting: str = "RL2", seed: int = 0, latency_runs: int = 20,
                    checkpoint: str | None = None, progress=print) -> dict:
     """Median / p95 / p99 loop_ms of the open (peer) and the secure (client, ACL) stack."""
-    checkpoint = checkpoint or default_checkpoint("synthetic")   # the synthetic suite's agent
+    checkpoint = checkpoint_for("synthetic", checkpoint)
     tmp = Path(tempfile.mkdtemp(prefix="l2s-bench-secure-"))
     stacks = {name: Stack(zenoh_port=_port(), http_port=_port(), db_path=str(tmp / f"{name}.db"),
                           log_dir=str(tmp / f"logs-{name}"), checkpoint=checkpoint,

@@ -59,12 +59,12 @@ def agent_domain_of(checkpoint: str) -> str:
         return json.load(fh).get("env", {}).get("agent_domain", "paper")
 
 
-def agent_domain_for(setting: str, checkpoint: str | None, world: str = "synthetic") -> str:
+def agent_domain_for(setting: str, checkpoint: str | None) -> str:
     """The agent domain a run of `setting` records: its checkpoint's where the setting asks
-    the agent (the world's default checkpoint if None), the paper's where no agent takes
+    the agent (the synthetic suite's default if None), the paper's where no agent takes
     part."""
     from l2s.core.setting import needs_goal
 
     if not needs_goal(setting):
         return "paper"
-    return agent_domain_of(checkpoint_for(world, checkpoint))
+    return agent_domain_of(checkpoint_for("synthetic", checkpoint))

@@ -32,7 +32,7 @@ from l2s.net import messages
 from l2s.net.bus import Bus, env_number, run_key_parts, run_keys, run_service
 from l2s.net.owners import RunOwners
 from l2s.net.peers import PeerView
-from l2s.world_model.checkpoints import WORLDS, agent_domain_of, default_checkpoint
+from l2s.world_model.checkpoints import WORLDS, agent_domain_of, checkpoint_for
 from l2s.world_model.device import set_torch_threads
 from l2s.world_model.inference import BatchProposer
 
@@ -84,13 +84,14 @@ class WorldModelService:
         self.live: collections.OrderedDict = collections.OrderedDict()
         # run id -> simulator, first one wins: another simulator cannot feed or end a run
         self.owners = RunOwners(bus, 4 * self.max_runs, "observation_refused")
-        paths = {w: checkpoint or default_checkpoint(w) for w in WORLDS}
+        paths = {w: checkpoint_for(w, checkpoint) for w in WORLDS}
         loaded: dict[str, Agent] = {}
         for path in paths.values():
             if path not in loaded:
                 loaded[path] = Agent(path, device)
         self.agents = {w: loaded[p] for w, p in paths.items()}   # world -> its agent
-        shapes = {a.checkpoint: a.proposer.spec.shapes() for a in loaded.values()}
+        self.distinct_agents = list(loaded.values())   # each loaded checkpoint once
+        shapes = {a.checkpoint: a.proposer.spec.shapes() for a in self.distinct_agents}
         if len({repr(sorted(v.items())) for v in shapes.values()}) > 1:
             raise ValueError(f"the agents read different observations: {shapes}")
         self.obs_shapes = next(iter(shapes.values()))
@@ -98,7 +99,7 @@ class WorldModelService:
         self.finished = _RecentSet(4096)
         bus.subscribe(run_keys()["observation"], self.on_observation, "observation")
         bus.subscribe(run_keys()["result"], self.on_result, "result")
-        for agent in loaded.values():
+        for agent in self.distinct_agents:
             bus.log("checkpoint_loaded", checkpoint=agent.checkpoint,
                     id=agent.proposer.checkpoint_id, device=str(agent.proposer.device),
                     agent_domain=agent.domain,
@@ -108,9 +109,6 @@ class WorldModelService:
     def proposer(self) -> BatchProposer:
         """The synthetic suite's agent's proposer (the only one when a checkpoint is named)."""
         return self.agents["synthetic"].proposer
-
-    def _distinct_agents(self) -> list[Agent]:
-        return list({id(a): a for a in self.agents.values()}.values())
 
     def on_observation(self, key: str, msg: dict) -> None:
         # one malformed observation must not fail a whole batch: refused here, alone
@@ -167,7 +165,7 @@ class WorldModelService:
                                  error=f"{type(exc).__name__}: {exc}")
             for run_id in done:          # after the batch, so no late observation revives it
                 try:
-                    for agent in self._distinct_agents():
+                    for agent in self.distinct_agents:
                         agent.proposer.drop(run_id)
                     self.live.pop(run_id, None)
                     self.finished.add(run_id)
@@ -198,7 +196,7 @@ class WorldModelService:
             self.live.move_to_end(str(msg["run_id"]))
         while len(self.live) > self.max_runs:
             old, _ = self.live.popitem(last=False)
-            for other in self._distinct_agents():
+            for other in self.distinct_agents:
                 other.proposer.drop(old)
             self.bus.log("run_state_dropped", level="warning", run_id=old,
                          reason=f"more than L2S_WM_MAX_RUNS={self.max_runs} live runs")
