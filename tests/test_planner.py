@@ -522,3 +522,37 @@ def test_trajectory_clearance_is_the_exact_minimum_over_every_pair():
         assert trajectory_obstacle_distance(tr, tab, veh) == pytest.approx(ref, abs=1e-12)
         zeros += ref == 0.0
     assert 0 < zeros < 300
+
+
+def test_one_planner_reuses_its_buffers_and_plans_as_a_fresh_one():
+    # the candidates of one cycle are written over the last one's: what a cycle decides,
+    # and the candidates it kept, never depend on the cycles planned before it
+    scenes = [scene(name) for name in ("straight4", "straight4")]
+    reused = Planner()
+    fallback = reused.plan(scene("straight4"), "RL", (5.0, 15.0, 0.3))   # two goal sets
+    assert fallback.stats.fallback == "uniform"
+    kept = reused.plan(scenes[0], "B125", keep_candidates=True)
+    xy = [a.copy() for a in kept.candidate_xy]
+    for prob, setting in ((scenes[1], "B125"), (scenes[1], "B800"), (scenes[0], "RL2")):
+        goal = (0.0, 8.0, 1.0) if setting == "RL2" else None
+        a, b = reused.plan(prob, setting, goal), Planner().plan(prob, setting, goal)
+        assert a.stats.to_dict()["chosen_goal"] == b.stats.to_dict()["chosen_goal"]
+        assert np.array_equal(a.classes, b.classes)
+        assert a.stats.chosen_cost == b.stats.chosen_cost
+        assert all(np.array_equal(a.trajectory[k], b.trajectory[k]) for k in a.trajectory)
+    # the kept candidates are the result's own, not views of a buffer planned over since
+    assert all(np.array_equal(a, b) for a, b in zip(kept.candidate_xy, xy))
+
+
+def test_scratch_gives_each_take_of_a_cycle_its_own_buffer():
+    from l2s.planner.buffers import FIELDS, Scratch
+    scratch = Scratch()
+    outside = scratch.take(4, 31)
+    assert outside.shape == (len(FIELDS), 4, 31) and outside is not scratch.take(4, 31)
+    scratch.start()
+    a, b, c = scratch.take(4, 31), scratch.take(4, 31), scratch.take(2, 31)
+    assert len({id(a), id(b), id(c)}) == 3 and c.shape == (len(FIELDS), 2, 31)
+    scratch.finish()
+    scratch.start()
+    assert scratch.take(4, 31) is a and scratch.take(4, 31) is b and scratch.take(4, 31) is not a
+    scratch.finish()

@@ -6,8 +6,10 @@ buffer, and each field is a contiguous (N, T) slab.
 from __future__ import annotations
 
 import os
+import threading
 
 import numba
+import numpy as np
 
 FIELDS = ("s", "s_dot", "d", "x", "y", "cos", "sin", "v", "a_lon", "a_lat", "kappa",
           "one_m_kd", "kappa_ref", "cos_rel", "sin_rel")
@@ -16,6 +18,50 @@ TERMS_FROM_GENERATION = ("jerk_lat", "jerk_lon", "speed", "offset")
 
 
 PARALLEL_MIN_CANDIDATES = 200
+
+
+class Scratch:
+    """Candidate buffers kept from one planning cycle to the next, per thread.
+
+    Why: a B800 cycle's buffer is 3 MB (15 fields x 800 candidates x 31 steps), written
+    once and read a few times within the cycle. Allocated fresh every cycle, its pages are
+    new to the cache (and to the process, where the allocator hands large blocks back) each
+    time; kept, the same memory is written again. Nothing in it is read before it is
+    written, so decisions cannot depend on what a cycle left there. One cycle may hold
+    several goal sets at once (its own, the uniform fallback's, the braking answer's), so
+    each `take` within a cycle (between `start` and `finish`) gets its own buffer; buffers of one
+    shape are reused in the order they were taken. Per thread: a planner shared by threads
+    never hands one buffer to two cycles."""
+
+    def __init__(self):
+        self._local = threading.local()
+
+    def start(self) -> None:
+        """A cycle begins: every kept buffer may be taken again."""
+        local = self._local
+        if not hasattr(local, "pool"):
+            local.pool = {}
+        local.used = {}
+
+    def finish(self) -> None:
+        """The cycle ended: takes outside a cycle get fresh buffers again (what they hold
+        stays theirs)."""
+        self._local.used = None
+
+    def take(self, n: int, steps: int) -> np.ndarray:
+        """An uninitialised (F, n, steps) float buffer that no other take of this cycle has;
+        outside a cycle (between `finish` and `start`) a new one."""
+        local = self._local
+        used = getattr(local, "used", None)
+        if used is None:
+            return np.empty((len(FIELDS), n, steps))
+        key = (int(n), int(steps))
+        kept = local.pool.setdefault(key, [])
+        i = used.get(key, 0)
+        used[key] = i + 1
+        if i == len(kept):
+            kept.append(np.empty((len(FIELDS), key[0], key[1])))
+        return kept[i]
 
 
 def pick(serial, parallel, n: int):

@@ -186,16 +186,21 @@ _generate_parallel = njit(cache=True, parallel=True)(_generate)
 
 
 def generate(path: ReferencePath, ego, goals: np.ndarray, t: np.ndarray,
-             desired_speed: float, limits: np.ndarray, coarse: bool = True
-             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+             desired_speed: float, limits: np.ndarray, coarse: bool = True,
+             out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """All candidates on the time grid: buffer (F, N, T) (see buffers.FIELDS), the terms
     (N, 4) that need the whole series (buffers.TERMS_FROM_GENERATION) and which candidates
     break the car's limits (N,) (`limits`: `checks.check_limits`). With `coarse`, a
     candidate's steps after its first broken limit are coarse (the module's docstring);
     without, every step is worked out (the braking answer, whose cost is reported whatever
-    its class, screens its true footprint)."""
+    its class, screens its true footprint). `out`: the (F, N, T) buffer to fill (a
+    planner's `buffers.Scratch`), else a new one."""
     n = goals.shape[0]
-    buf = np.empty((len(FIELDS), n, t.shape[0]))
+    buf = np.empty((len(FIELDS), n, t.shape[0])) if out is None else out
+    if buf.shape != (len(FIELDS), n, t.shape[0]) or buf.dtype != np.float64 \
+            or not buf.flags.c_contiguous:
+        raise ValueError(f"out must be a C-contiguous float64 array of shape "
+                         f"{(len(FIELDS), n, t.shape[0])}, got {buf.dtype} {buf.shape}")
     terms = np.empty((n, 4))
     kinematic = np.empty(n, dtype=np.bool_)
     fn = pick(_generate_serial, _generate_parallel, n)

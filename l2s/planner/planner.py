@@ -18,7 +18,7 @@ import numpy as np
 from l2s.core.outcomes import CANDIDATE_CLASSES, FEASIBLE, OBSTACLE
 from l2s.core.setting import parse_setting
 from l2s.planner import checks
-from l2s.planner.buffers import X, Y
+from l2s.planner.buffers import X, Y, Scratch
 from l2s.planner.collision import (obstacle_table, screen, trajectory_obstacle_distance,
                                         verify_trajectory_fcl)
 from l2s.planner.config import PlannerConfig
@@ -117,11 +117,14 @@ class PlanResult:
 
 
 class Planner:
-    """Holds the configuration and its time grid; nothing that changes between cycles."""
+    """Holds the configuration and its time grid; nothing that changes between cycles but
+    the memory its candidates are written to (`buffers.Scratch`, never read before it is
+    written)."""
 
     def __init__(self, config: PlannerConfig | None = None):
         self.config = config or PlannerConfig()
         self.t = time_grid(self.config.horizon, self.config.dt)
+        self._scratch = Scratch()
 
     def evaluate(self, problem: PlanningProblem, goals: np.ndarray, timer: dict,
                  obs_table: np.ndarray, screen_all: bool = False) -> Evaluation:
@@ -133,9 +136,9 @@ class Planner:
         ego = np.array(problem.ego.as_tuple())
         t0 = time.perf_counter()
         limits = self._limits(problem)
-        buf, gen_terms, kinematic = generate(problem.path, ego, goals, self.t,
-                                             problem.desired_speed, limits,
-                                             coarse=not screen_all)
+        buf, gen_terms, kinematic = generate(
+            problem.path, ego, goals, self.t, problem.desired_speed, limits,
+            coarse=not screen_all, out=self._scratch.take(goals.shape[0], self.t.shape[0]))
         t1 = time.perf_counter()
         flags = checks.check(buf, problem.path, problem.road, limits, kinematic)
         to_footprint_centres(buf, veh)     # the screen sees the footprint where it stands
@@ -212,10 +215,18 @@ class Planner:
         """One cycle. `goal`: the agent's proposal (RL settings). `rng`: the run's generator
         for the `random` setting; without one, a fresh generator seeded with config.seed (so
         a single call reproduces alone, and a run that plans many cycles passes its own)."""
-        cfg = self.config
         start = time.perf_counter()
-        kind = parse_setting(setting).kind
         problem.validate(self.t.shape[0])
+        self._scratch.start()
+        try:
+            return self._plan(problem, setting, goal, rng, keep_candidates, start)
+        finally:
+            self._scratch.finish()
+
+    def _plan(self, problem: PlanningProblem, setting: str, goal, rng, keep_candidates: bool,
+              start: float) -> PlanResult:
+        cfg = self.config
+        kind = parse_setting(setting).kind
         timer: dict[str, float] = {}
         obs_table = obstacle_table(problem.obstacles.poses, problem.obstacles.dims)
         if rng is None and kind == "random":
@@ -280,6 +291,7 @@ class Planner:
             min_obstacle_distance=dist,
             fcl_verified=(fallback != "brake") if cfg.verify_with_fcl else None,
             runtime_ms={k: round(v, 4) for k, v in timer.items()}, layer=layer)
-        xy = (primary.states[X], primary.states[Y]) if keep_candidates else None
+        # copies: the next cycle writes its candidates over these buffers
+        xy = (primary.states[X].copy(), primary.states[Y].copy()) if keep_candidates else None
         return PlanResult(trajectory=traj, stats=stats, goals=primary.goals,
                           classes=primary.classes, candidate_xy=xy)
