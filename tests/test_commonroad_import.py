@@ -487,3 +487,25 @@ def test_static_obstacles_are_kept_once_and_drive_as_a_per_step_table_would():
         assert np.array_equal(pa.poses, pb.poses) and np.array_equal(pa.dims, pb.dims)
         for x, y in zip(sc.obstacle_state(step), ref.obstacle_state(step)):
             assert np.array_equal(x, y)
+
+
+def test_the_drivable_bounds_end_at_commonroads_own_road_boundary(shared_dir):
+    """DEU_A9-1_1: the on-ramp (lanelet 48969) runs beside the carriageway (48967), border
+    to border but not adjacent, until they merge. The lanelet union is drivable across that
+    border all the way; CommonRoad's road boundary (what its solution checker and the judge
+    test) walls off its last stretch. The planner's left bound ends wherever CommonRoad's
+    wall stands, and only there (a lane change across it was judged off the road)."""
+    from l2s.sim.commonroad_verdict import _quiet_import
+
+    pycrcc, _, _, checker = _quiet_import()
+    sc = load_commonroad(str(shared_dir / "scenarios" / "commonroad-pool" / "DEU_A9-1_1_T-1.xml"))
+    cr = sc.commonroad.scenario
+    road = checker._construct_boundary_checker(cr)
+    border = cr.lanelet_network.find_lanelet_by_id(48969).left_vertices[1:-1]   # not its ends
+    s, d = sc.path.to_curvilinear(border[:, 0], border[:, 1])
+    left, _ = sc.road.at(sc.path, s)
+    walled = np.array([road.collide(pycrcc.RectOBB(0.05, 0.05, 0.0, float(x), float(y)))
+                       for x, y in border])
+    assert walled.any() and not walled.all()
+    assert np.all(np.abs(left[walled] - d[walled]) < 0.05)     # the wall is the bound
+    assert np.all(left[~walled] > d[~walled] + 3.0)            # across the open border

@@ -556,3 +556,56 @@ def test_scratch_gives_each_take_of_a_cycle_its_own_buffer():
     scratch.start()
     assert scratch.take(4, 31) is a and scratch.take(4, 31) is b and scratch.take(4, 31) is not a
     scratch.finish()
+
+
+@settings(max_examples=40, deadline=None)
+@given(v=st.floats(0.0, 45.0), a0=st.floats(-6.0, 3.0), ks=st.booleans())
+def test_speeds_beyond_the_reachable_window_are_all_beyond_the_cars_limits(v, a0, ks):
+    # a uniform grid in a scene's domain samples only the speeds the car can reach: every
+    # goal it leaves out breaks the car's limits (or leaves Gamma), so no feasible one is lost
+    from l2s.core.action import ActionDomain
+    from l2s.planner.sampling import reachable_speeds
+    config = PlannerConfig(vehicle=planning_vehicle()) if ks else PlannerConfig()
+    veh = config.vehicle
+    domain = ActionDomain([-1.5, 0.0, 0.3], [3.5, 56.0, 1.5])
+    window = reachable_speeds(domain, v, veh.a_max, veh.v_switch)
+    assert window.low[1] >= domain.low[1] and window.high[1] <= domain.high[1]
+    assert window.low[1] <= v <= window.high[1] or v > domain.high[1]
+    speeds = np.linspace(0.0, 56.0, 113)
+    outside = speeds[(speeds < window.low[1]) | (speeds > window.high[1])]
+    if not outside.size:
+        return
+    goals = np.array([(d, s, tau) for d in (0.0, 1.0) for s in outside
+                      for tau in (0.3, 0.9, 1.5)])
+    prob = problem(length=500.0, ego=FrenetState(s=10.0, s_dot=v, s_ddot=a0))
+    planner = Planner(config)
+    ev = planner.evaluate(prob, goals, {}, obstacle_table(prob.obstacles.poses,
+                                                          prob.obstacles.dims))
+    assert not np.any(ev.classes == outcomes.FEASIBLE)
+
+
+def test_a_scene_grid_at_highway_speed_samples_reachable_speeds_the_papers_grid_is_kept():
+    from l2s.core.action import ActionDomain
+    from l2s.planner.sampling import reachable_speeds
+    veh = Vehicle()
+    assert reachable_speeds(PAPER_DOMAIN, 33.0, veh.a_max, veh.v_switch) is PAPER_DOMAIN
+    slow = ActionDomain([-1.5, 0.0, 0.3], [3.5, 15.0, 1.5])
+    assert reachable_speeds(slow, 5.0, veh.a_max, veh.v_switch) is slow
+    domain = ActionDomain([-1.5, 0.0, 0.3], [3.5, 41.25, 1.5])
+    prob = replace(problem(length=500.0, ego=FrenetState(s=10.0, s_dot=33.0)), domain=domain,
+                   desired_speed=33.0)
+    res = Planner().plan(prob, "B800")
+    window = reachable_speeds(domain, 33.0, veh.a_max, veh.v_switch)
+    assert 10.0 < window.low[1] < 33.0 < window.high[1] < 41.25
+    assert res.goals[:, 1].min() >= window.low[1] - 1e-9
+    assert res.goals[:, 1].max() <= window.high[1] + 1e-9
+    assert 33.0 in res.goals[:, 1]                 # the desired speed stays on the grid
+    # the same grid over all of [0, 41.25] m/s: fewer candidates the car can drive
+    full = Planner().evaluate(prob, np.asarray(uniform_goals_in(domain, 33.0)), {},
+                              obstacle_table(prob.obstacles.poses, prob.obstacles.dims))
+    assert res.stats.counts["feasible"] > 1.4 * int(np.sum(full.classes == outcomes.FEASIBLE))
+
+
+def uniform_goals_in(domain, anchor):
+    from l2s.planner.sampling import uniform_goals
+    return uniform_goals(800, domain, anchor)

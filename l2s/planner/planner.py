@@ -27,7 +27,8 @@ from l2s.planner.footprint import footprint_trajectory, to_footprint_centres, tr
 from l2s.planner.generation import generate, time_grid, trajectory
 from l2s.planner.problem import PlanningProblem
 from l2s.planner.sampling import (adaptive_layer_goals, clamp_proposal_speed, required_proposal,
-                                  sample_goals, uniform_goals, within_reach)
+                                  reachable_speeds, sample_goals, uniform_goals,
+                                  within_reach)
 
 
 @dataclass
@@ -184,6 +185,12 @@ class Planner:
             return None, None, None
         return chosen, traj, foot
 
+    def _reachable(self, domain, problem: PlanningProblem):
+        """A uniform grid's domain: a scene's with the speeds the car can reach
+        (`sampling.reachable_speeds`), the paper's as it is."""
+        veh = self.config.vehicle
+        return reachable_speeds(domain, problem.ego.s_dot, veh.a_max, veh.v_switch)
+
     def _footprint(self, traj: dict) -> tuple[dict, tuple[np.ndarray, np.ndarray]]:
         """The trajectory at the footprint centre and its heading's (cos, sin): what the
         exact check and the clearance read (worked out once per trajectory)."""
@@ -246,7 +253,8 @@ class Planner:
                                                         obs_table)
             goals = ev.goals
         else:
-            goals = np.asarray(sample_goals(setting, goal, rng, domain, problem.desired_speed),
+            grid = domain if kind != "uniform" else self._reachable(domain, problem)
+            goals = np.asarray(sample_goals(setting, goal, rng, grid, problem.desired_speed),
                                dtype=float)
             ev = self.evaluate(problem, goals, timer, obs_table)
             chosen, traj, foot = self._select(problem, ev, timer, obs_table)
@@ -259,7 +267,8 @@ class Planner:
                 if fb_domain is None:
                     continue
                 fb_goals = np.asarray(uniform_goals(parse_setting(cfg.fallback_setting).size,
-                                                    fb_domain, problem.desired_speed), float)
+                                                    self._reachable(fb_domain, problem),
+                                                    problem.desired_speed), float)
                 fb = self.evaluate(problem, fb_goals, timer, obs_table)
                 fb_chosen, fb_traj, fb_foot = self._select(problem, fb, timer, obs_table)
                 fallback, fb_n = "uniform", fb_n + int(fb_goals.shape[0])

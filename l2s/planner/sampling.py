@@ -163,6 +163,35 @@ def within_reach(goal, ego_d: float, ego_speed: float, reach, domain: ActionDoma
     return dom.clip(g)
 
 
+REACH_SLACK = 1.1          # the speed window's factor over the car's acceleration limits
+REACH_SLACK_SPEED = 0.5    # m/s more at each end
+
+
+def reachable_speeds(domain: ActionDomain, ego_speed: float, a_max: float, v_switch: float
+                     ) -> ActionDomain:
+    """`domain` with its s_dot range cut to the speeds the car can reach within the domain's
+    longest tau: a target speed changes by the integral of the acceleration, so no candidate
+    whose |a_lon| stays within a_max (and within a_max v_switch / v while it speeds up, a
+    bound that falls as v grows: CommonRoad's longitudinal model) gets farther than
+    [v - a_max tau_max, v + drive(v) tau_max]. Widened by REACH_SLACK and REACH_SLACK_SPEED
+    (the target is Gamma's s_dot, the limit is on the car's own speed); the paper's domain
+    is returned as it is. Why: a uniform grid over [0, 41] m/s at 33 m/s put 9 of its 10
+    speeds beyond the car's reach (705 of B800's 800 candidates broke a limit on DEU_A9-2)."""
+    if domain.is_paper:
+        return domain
+    v = max(float(ego_speed), 0.0)
+    tau = float(domain.high[2])
+    drive = a_max if v <= v_switch else a_max * v_switch / v
+    lo = max(float(domain.low[1]), v - REACH_SLACK * a_max * tau - REACH_SLACK_SPEED)
+    hi = min(float(domain.high[1]), v + REACH_SLACK * drive * tau + REACH_SLACK_SPEED)
+    if lo <= float(domain.low[1]) and hi >= float(domain.high[1]):
+        return domain
+    lo, hi = min(lo, float(domain.high[1])), max(hi, float(domain.low[1]))
+    low, high = domain.low.copy(), domain.high.copy()
+    low[1], high[1] = lo, max(lo, hi)
+    return ActionDomain(low, high)
+
+
 def sample_goals(name: str, goal=None, rng: np.random.Generator | None = None,
                  domain: ActionDomain | None = None, speed_anchor: float | None = None
                  ) -> np.ndarray:

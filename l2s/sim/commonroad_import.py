@@ -52,6 +52,28 @@ def road_area(lanes: list[Lane]):
     return area.buffer(SLIVER_M, join_style="mitre").buffer(-SLIVER_M, join_style="mitre")
 
 
+def judged_road(area, cr):
+    """`area` less CommonRoad's own road boundary: the triangles its solution checker builds
+    (`commonroad_dc.boundary.construction`, 'section_triangles' and 'triangulation'), which
+    the judge checks every step against. The lanelet union alone is wider: two lanelets
+    that share a border without being adjacent (DEU_A9-1's on-ramp beside the carriageway,
+    until they merge) are drivable side by side in the union, but their shared border is a
+    boundary for CommonRoad, and a plan that changed lanes across it was judged off the
+    road. The planner's bounds then end where the judge's road ends."""
+    import warnings
+
+    from shapely.geometry import Polygon
+    from shapely.ops import unary_union
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        from commonroad_dc.boundary import construction
+        boundary = construction.construct(cr, ["section_triangles", "triangulation"])
+    walls = unary_union([Polygon(np.array(t.vertices()))
+                         for t in boundary["triangulation"].unpack()])
+    return area.difference(walls)
+
+
 def speed_limits(net) -> dict[int, float]:
     """Each lanelet's lowest MAX_SPEED sign (m/s), for lanelets that reference one."""
     signs = {}
@@ -244,7 +266,7 @@ def build_scenario(cr, pps, pid: int, name: str, tables: bool = True) -> Scenari
               "planning_problems": sorted(int(k) for k in pps.planning_problem_dict),
               "initial_time_step": t0, "lane_changes": crroute.lane_changes(net, ids)},
         commonroad=CommonRoadSource(cr, pps, int(pid), t0), path=path,
-        road=open_behind(path, drivable_bounds(path, [road_area(lanes)],
+        road=open_behind(path, drivable_bounds(path, [judged_road(road_area(lanes), cr)],
                                                spacing=BOUNDS_SPACING_M), s_ego))
     try:
         return sc.prepare(tables=tables)   # the drivable bounds and the tables: fail here, not later
