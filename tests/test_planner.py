@@ -555,12 +555,24 @@ def test_scratch_gives_each_take_of_a_cycle_its_own_buffer():
     scratch.finish()
     scratch.start()
     assert scratch.take(4, 31) is a and scratch.take(4, 31) is b and scratch.take(4, 31) is not a
+    scratch.start()                     # a cycle inside it never gets a buffer it holds
+    inner = scratch.take(4, 31)
+    assert all(inner is not x for x in (a, b))
     scratch.finish()
+    assert scratch.take(4, 31) is not inner     # the outer cycle goes on counting
+    scratch.finish()
+    assert scratch.take(4, 31) is not a         # outside a cycle: fresh
+    import copy
+    planner = copy.deepcopy(Planner())          # a planner copies (without its buffers)
+    assert planner.plan(scene("straight4"), "B125").stats.chosen_class == "feasible"
 
 
 @settings(max_examples=40, deadline=None)
-@given(v=st.floats(0.0, 45.0), a0=st.floats(-6.0, 3.0), ks=st.booleans())
-def test_speeds_beyond_the_reachable_window_are_all_beyond_the_cars_limits(v, a0, ks):
+@given(v=st.floats(0.0, 45.0), a0=st.floats(-6.0, 3.0), ks=st.booleans(),
+       d0=st.floats(-1.0, 3.0), dd0=st.floats(-2.0, 2.0),
+       radius=st.sampled_from([None, 120.0, -200.0, 400.0]))
+def test_speeds_beyond_the_reachable_window_are_all_beyond_the_cars_limits(v, a0, ks, d0, dd0,
+                                                                           radius):
     # a uniform grid in a scene's domain samples only the speeds the car can reach: every
     # goal it leaves out breaks the car's limits (or leaves Gamma), so no feasible one is lost
     from l2s.core.action import ActionDomain
@@ -577,7 +589,10 @@ def test_speeds_beyond_the_reachable_window_are_all_beyond_the_cars_limits(v, a0
         return
     goals = np.array([(d, s, tau) for d in (0.0, 1.0) for s in outside
                       for tau in (0.3, 0.9, 1.5)])
-    prob = problem(length=500.0, ego=FrenetState(s=10.0, s_dot=v, s_ddot=a0))
+    path = None if radius is None else reference_path(
+        arc_polyline(abs(radius), 500.0, left=radius > 0))
+    prob = problem(length=500.0, ego=FrenetState(s=10.0, s_dot=v, s_ddot=a0, d=d0, d_dot=dd0),
+                   path=path)
     planner = Planner(config)
     ev = planner.evaluate(prob, goals, {}, obstacle_table(prob.obstacles.poses,
                                                           prob.obstacles.dims))

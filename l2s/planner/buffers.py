@@ -36,17 +36,31 @@ class Scratch:
     def __init__(self):
         self._local = threading.local()
 
+    def __getstate__(self) -> dict:
+        return {}                       # buffers are scratch: a copy starts without them
+
+    def __setstate__(self, state: dict) -> None:
+        self._local = threading.local()
+
     def start(self) -> None:
-        """A cycle begins: every kept buffer may be taken again."""
+        """A cycle begins: every kept buffer may be taken again. A cycle started inside
+        another one (on the same thread) shares the outer cycle's count, so it never gets a
+        buffer the outer cycle holds."""
         local = self._local
         if not hasattr(local, "pool"):
             local.pool = {}
-        local.used = {}
+        depth = getattr(local, "depth", 0)
+        if depth == 0:
+            local.used = {}
+        local.depth = depth + 1
 
     def finish(self) -> None:
-        """The cycle ended: takes outside a cycle get fresh buffers again (what they hold
-        stays theirs)."""
-        self._local.used = None
+        """The cycle ended: once the outermost one has, takes outside a cycle get fresh
+        buffers again (what they hold stays theirs)."""
+        local = self._local
+        local.depth = max(getattr(local, "depth", 1) - 1, 0)
+        if local.depth == 0:
+            local.used = None
 
     def take(self, n: int, steps: int) -> np.ndarray:
         """An uninitialised (F, n, steps) float buffer that no other take of this cycle has;

@@ -170,11 +170,16 @@ REACH_SLACK_SPEED = 0.5    # m/s more at each end
 def reachable_speeds(domain: ActionDomain, ego_speed: float, a_max: float, v_switch: float
                      ) -> ActionDomain:
     """`domain` with its s_dot range cut to the speeds the car can reach within the domain's
-    longest tau: a target speed changes by the integral of the acceleration, so no candidate
+    longest tau: a target speed changes by the integral of the acceleration, so a candidate
     whose |a_lon| stays within a_max (and within a_max v_switch / v while it speeds up, a
-    bound that falls as v grows: CommonRoad's longitudinal model) gets farther than
-    [v - a_max tau_max, v + drive(v) tau_max]. Widened by REACH_SLACK and REACH_SLACK_SPEED
-    (the target is Gamma's s_dot, the limit is on the car's own speed); the paper's domain
+    bound that falls as v grows: CommonRoad's longitudinal model) changes its speed by at
+    most a_max tau_max (drive(v) tau_max up). The quartic's acceleration runs from the start
+    value to 0 at tau, which leaves it about a third of that as margin; REACH_SLACK and
+    REACH_SLACK_SPEED cover the rest: the target is Gamma's s_dot while the limit is on the
+    car's own speed (s_dot (1 - kappa d) and the lateral rate), checked every step. Checked
+    rather than proven: on arcs and straights, with lateral speed and start acceleration,
+    no goal outside the window passes the car's limits (tests/test_planner.py, hypothesis;
+    none of 33,920 outside candidates of 288 recorded pool cycles did). The paper's domain
     is returned as it is. Why: a uniform grid over [0, 41] m/s at 33 m/s put 9 of its 10
     speeds beyond the car's reach (705 of B800's 800 candidates broke a limit on DEU_A9-2)."""
     if domain.is_paper:
