@@ -1,17 +1,18 @@
+import copy
 from dataclasses import replace
 
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from l2s.core.action import PAPER_DOMAIN, ActionError
+from l2s.core.action import PAPER_DOMAIN, ActionDomain, ActionError
 from l2s.core.boxes import box_corners, sat_overlap
 from l2s.core import outcomes
 from l2s.core.geometry import (ROAD_WIDE_CELLS, SPREAD_WINDOW_M, RoadBounds, arc_polyline,
                                poses_along, reference_path, straight_polyline)
 from l2s.core.outcomes import CANDIDATE_CLASSES
 from l2s.core.vehicle import Vehicle
-from l2s.planner.buffers import COS, D, S, SIN, X, Y
+from l2s.planner.buffers import COS, D, FIELDS, S, SIN, X, Y, Scratch
 from l2s.planner.collision import obstacle_table
 from l2s.planner.checks import (ESTIMATE_MAX_BEND, ESTIMATE_MAX_SPREAD, corner_on_circle,
                                 footprint_clears)
@@ -19,7 +20,7 @@ from l2s.planner.config import PlannerConfig, ProposalReach
 from l2s.planner.generation import trajectory
 from l2s.planner.planner import Planner
 from l2s.planner.problem import FrenetState, Obstacles, PlanningProblem, ProblemError
-from l2s.planner.sampling import within_reach
+from l2s.planner.sampling import reachable_speeds, uniform_goals, within_reach
 from l2s.planner.scenes import SCENES, scene
 from l2s.sim.ks_model import planning_vehicle
 
@@ -545,7 +546,6 @@ def test_one_planner_reuses_its_buffers_and_plans_as_a_fresh_one():
 
 
 def test_scratch_gives_each_take_of_a_cycle_its_own_buffer():
-    from l2s.planner.buffers import FIELDS, Scratch
     scratch = Scratch()
     outside = scratch.take(4, 31)
     assert outside.shape == (len(FIELDS), 4, 31) and outside is not scratch.take(4, 31)
@@ -562,7 +562,6 @@ def test_scratch_gives_each_take_of_a_cycle_its_own_buffer():
     assert scratch.take(4, 31) is not inner     # the outer cycle goes on counting
     scratch.finish()
     assert scratch.take(4, 31) is not a         # outside a cycle: fresh
-    import copy
     planner = copy.deepcopy(Planner())          # a planner copies (without its buffers)
     assert planner.plan(scene("straight4"), "B125").stats.chosen_class == "feasible"
 
@@ -575,8 +574,6 @@ def test_speeds_beyond_the_reachable_window_are_all_beyond_the_cars_limits(v, a0
                                                                            radius):
     # a uniform grid in a scene's domain samples only the speeds the car can reach: every
     # goal it leaves out breaks the car's limits (or leaves Gamma), so no feasible one is lost
-    from l2s.core.action import ActionDomain
-    from l2s.planner.sampling import reachable_speeds
     config = PlannerConfig(vehicle=planning_vehicle()) if ks else PlannerConfig()
     veh = config.vehicle
     domain = ActionDomain([-1.5, 0.0, 0.3], [3.5, 56.0, 1.5])
@@ -600,8 +597,6 @@ def test_speeds_beyond_the_reachable_window_are_all_beyond_the_cars_limits(v, a0
 
 
 def test_a_scene_grid_at_highway_speed_samples_reachable_speeds_the_papers_grid_is_kept():
-    from l2s.core.action import ActionDomain
-    from l2s.planner.sampling import reachable_speeds
     veh = Vehicle()
     assert reachable_speeds(PAPER_DOMAIN, 33.0, veh.a_max, veh.v_switch) is PAPER_DOMAIN
     slow = ActionDomain([-1.5, 0.0, 0.3], [3.5, 15.0, 1.5])
@@ -616,11 +611,6 @@ def test_a_scene_grid_at_highway_speed_samples_reachable_speeds_the_papers_grid_
     assert res.goals[:, 1].max() <= window.high[1] + 1e-9
     assert 33.0 in res.goals[:, 1]                 # the desired speed stays on the grid
     # the same grid over all of [0, 41.25] m/s: fewer candidates the car can drive
-    full = Planner().evaluate(prob, np.asarray(uniform_goals_in(domain, 33.0)), {},
+    full = Planner().evaluate(prob, np.asarray(uniform_goals(800, domain, 33.0)), {},
                               obstacle_table(prob.obstacles.poses, prob.obstacles.dims))
     assert res.stats.counts["feasible"] > 1.4 * int(np.sum(full.classes == outcomes.FEASIBLE))
-
-
-def uniform_goals_in(domain, anchor):
-    from l2s.planner.sampling import uniform_goals
-    return uniform_goals(800, domain, anchor)

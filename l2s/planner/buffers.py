@@ -49,30 +49,25 @@ class Scratch:
         local = self._local
         if not hasattr(local, "pool"):
             local.pool = {}
-        depth = getattr(local, "depth", 0)
-        if depth == 0:
+        local.depth = getattr(local, "depth", 0) + 1
+        if local.depth == 1:
             local.used = {}
-        local.depth = depth + 1
 
     def finish(self) -> None:
         """The cycle ended: once the outermost one has, takes outside a cycle get fresh
         buffers again (what they hold stays theirs)."""
-        local = self._local
-        local.depth = max(getattr(local, "depth", 1) - 1, 0)
-        if local.depth == 0:
-            local.used = None
+        self._local.depth = max(getattr(self._local, "depth", 1) - 1, 0)
 
     def take(self, n: int, steps: int) -> np.ndarray:
         """An uninitialised (F, n, steps) float buffer that no other take of this cycle has;
         outside a cycle (between `finish` and `start`) a new one."""
         local = self._local
-        used = getattr(local, "used", None)
-        if used is None:
+        if not getattr(local, "depth", 0):
             return np.empty((len(FIELDS), n, steps))
         key = (int(n), int(steps))
         kept = local.pool.setdefault(key, [])
-        i = used.get(key, 0)
-        used[key] = i + 1
+        i = local.used.get(key, 0)
+        local.used[key] = i + 1
         if i == len(kept):
             kept.append(np.empty((len(FIELDS), key[0], key[1])))
         return kept[i]

@@ -187,13 +187,14 @@ def reachable_speeds(domain: ActionDomain, ego_speed: float, a_max: float, v_swi
     v = max(float(ego_speed), 0.0)
     tau = float(domain.high[2])
     drive = a_max if v <= v_switch else a_max * v_switch / v
-    lo = max(float(domain.low[1]), v - REACH_SLACK * a_max * tau - REACH_SLACK_SPEED)
-    hi = min(float(domain.high[1]), v + REACH_SLACK * drive * tau + REACH_SLACK_SPEED)
-    if lo <= float(domain.low[1]) and hi >= float(domain.high[1]):
+    v_lo, v_hi = float(domain.low[1]), float(domain.high[1])
+    # within the domain; a car above its top gets the top alone
+    lo = min(max(v_lo, v - REACH_SLACK * a_max * tau - REACH_SLACK_SPEED), v_hi)
+    hi = max(min(v_hi, v + REACH_SLACK * drive * tau + REACH_SLACK_SPEED), lo)
+    if lo == v_lo and hi == v_hi:
         return domain
-    lo, hi = min(lo, float(domain.high[1])), max(hi, float(domain.low[1]))
     low, high = domain.low.copy(), domain.high.copy()
-    low[1], high[1] = lo, max(lo, hi)
+    low[1], high[1] = lo, hi
     return ActionDomain(low, high)
 
 
