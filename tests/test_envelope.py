@@ -442,11 +442,14 @@ def test_holding_ends_when_the_planner_finds_a_plan_again_and_is_off_for_generat
         EpisodeConfig("B800", hold_cycles=30).validate()
 
 
-@pytest.mark.parametrize("shift, turn, holds", [(0.0, 0.0, True), (0.1, 0.0, False),
-                                                (0.0, 0.05, False)])
+@pytest.mark.parametrize("shift, turn, holds", [(0.0, 0.0, True), (0.03, 0.0, True),
+                                                (0.1, 0.0, False), (0.0, 0.005, True),
+                                                (0.0, 0.02, False), (0.0, 0.05, False)])
 def test_a_plan_is_held_only_while_the_car_is_on_it(tmp_path, shift, turn, holds):
-    """A car that has slid off its last plan (0.1 m, or 0.05 rad) does not hold it: the
-    plan's checks assumed a car on it."""
+    """A car that has slid off its last plan (0.1 m), or whose heading lags it so far that
+    its front corner stands more than HOLD_MAX_OFFSET away (0.02 rad turns the footprint
+    about its centre: the rear axle moves 3 cm and the corner 3.76 m from it 7.5 cm more),
+    does not hold it: the plan's checks assumed a car on it."""
     sc = _straight_file(tmp_path, 10.0, (180.0, 190.0), 150)
     ep = Episode(sc, EpisodeConfig("B800"))
     ep.run_cycle()

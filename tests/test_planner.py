@@ -17,12 +17,13 @@ from l2s.planner.collision import obstacle_table
 from l2s.planner.checks import (ESTIMATE_MAX_BEND, ESTIMATE_MAX_SPREAD, corner_on_circle,
                                 footprint_clears)
 from l2s.planner.config import PlannerConfig, ProposalReach
-from l2s.planner.generation import trajectory
+from l2s.planner.generation import quintic_coefficients, trajectory
 from l2s.planner.planner import Planner
 from l2s.planner.problem import FrenetState, Obstacles, PlanningProblem, ProblemError
-from l2s.planner.sampling import reachable_speeds, uniform_goals, within_reach
+from l2s.planner.sampling import (reachable_speeds, steerable_offsets, uniform_goals,
+                                  within_reach)
 from l2s.planner.scenes import SCENES, scene
-from l2s.sim.ks_model import planning_vehicle
+from l2s.sim.ks_model import planning_config, planning_vehicle
 
 T = np.arange(31) * 0.1
 # the point model (the centre is planned) and CommonRoad's KS model (the rear axle, b behind)
@@ -434,6 +435,54 @@ def test_the_planner_lays_the_neighbourhood_around_the_proposal_within_reach():
         -1.8, 11.0, 1.5]
     # uniform settings ignore it
     assert np.array_equal(reach.plan(prob, "B125").goals, Planner().plan(prob, "B125").goals)
+
+
+def end_jerks(d0, d_dot0, d_ddot0, d1, tau):
+    """The planner's own lateral quintic's jerk at t = 0 and t = tau."""
+    _, _, _, c3, c4, c5 = quintic_coefficients(d0, d_dot0, d_ddot0, d1, tau)
+    return 6 * c3, 6 * c3 + 24 * c4 * tau + 60 * c5 * tau * tau
+
+
+@settings(max_examples=300, deadline=None)
+@given(d0=st.floats(-3, 3), d_dot0=st.floats(-2, 2), d_ddot0=st.floats(-2, 2),
+       v0=st.floats(0, 30), v1=st.floats(0, 30), tau=st.floats(0.3, 5.0),
+       kd=st.floats(0.05, 1.0))
+def test_steerable_offsets_keep_both_end_jerks_within_the_curvature_rate(d0, d_dot0, d_ddot0,
+                                                                         v0, v1, tau, kd):
+    lo, hi = steerable_offsets(d0, d_dot0, d_ddot0, v0, v1, tau, kd)
+    assert lo <= hi
+    j0_lo, j1_lo = end_jerks(d0, d_dot0, d_ddot0, lo, tau)
+    j0_hi, j1_hi = end_jerks(d0, d_dot0, d_ddot0, hi, tau)
+    tol = 1e-6 * (1 + abs(d0) + abs(d_dot0) + abs(d_ddot0)) / tau ** 3
+    within = all(abs(j0) <= kd * v0 ** 2 + tol and abs(j1) <= kd * v1 ** 2 + tol
+                 for j0, j1 in ((j0_lo, j1_lo), (j0_hi, j1_hi)))
+    if not within:     # the windows do not meet: the one offset that balances the two ends
+        assert lo == hi and j0_lo == pytest.approx(-j1_lo, abs=tol)
+        assert abs(j0_lo) > kd * v0 ** 2 - tol or abs(j1_lo) > kd * v1 ** 2 - tol
+    # at rest laterally the window is centred on the car's own offset
+    lo0, hi0 = steerable_offsets(d0, 0.0, 0.0, v0, v1, tau, kd)
+    assert lo0 == pytest.approx(d0 - kd * min(v0, v1) ** 2 * tau ** 3 / 60)
+    assert hi0 == pytest.approx(d0 + kd * min(v0, v1) ** 2 * tau ** 3 / 60)
+
+
+def test_a_slow_cars_proposal_is_moved_within_its_steering_rate():
+    """At 1.84 m/s (USA_US101-5_2) the speed-linear window let a proposal 0.19 m aside in
+    1.5 s through, which breaks the curvature-rate limit (on that file's curve every
+    candidate of its neighbourhood did); moved within the steering rate, the proposal itself
+    is feasible, and so are more of its neighbours."""
+    cfg = planning_config(PlannerConfig())
+    prob = problem(ego=FrenetState(s=10.0, s_dot=1.84, d=0.65), bounds=(3.0, -3.0))
+    goal = [-0.18, 10.5, 1.5]
+    moved = Planner(cfg).plan(prob, "RL2", goal=goal)
+    assert abs(moved.goals[0][0] - 0.65) < 0.19 - 0.1
+    assert CANDIDATE_CLASSES[moved.classes[0]] == "feasible"
+    assert moved.stats.fallback == "none"
+    # the speed-linear window alone (a steering share no limit binds) keeps 0.19 m and fails
+    loose = replace(cfg, proposal_reach=replace(cfg.proposal_reach, steer_share=1e9))
+    old = Planner(loose).plan(prob, "RL2", goal=goal)
+    assert old.goals[0][0] == pytest.approx(0.65 - (0.1 + 0.033 * 1.84 * 1.5))
+    assert CANDIDATE_CLASSES[old.classes[0]] == "kinematic"
+    assert old.stats.counts["feasible"] < moved.stats.counts["feasible"]
 
 
 def test_a_reach_travels_with_the_config_and_a_bad_one_names_its_field():

@@ -34,9 +34,10 @@ class ProposalReach:
     decel: float = 2.5          # m/s^2, mean over tau
     lateral_min: float = 0.1    # m
     lateral_rate: float = 0.033  # of v tau: a mean heading of about 1.9 degrees off Gamma
+    steer_share: float = 0.8    # of the curvature-rate limit a lateral move's jerk may use
 
     def __post_init__(self):
-        for name in ("accel", "decel", "lateral_min", "lateral_rate"):
+        for name in ("accel", "decel", "lateral_min", "lateral_rate", "steer_share"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"proposal_reach.{name} must be a finite number >= 0, "

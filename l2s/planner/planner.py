@@ -246,7 +246,9 @@ class Planner:
             if cfg.proposal_reach is not None:   # after the corner bound: a car above it
                 # slows towards it no faster than the reach's deceleration
                 goal = within_reach(goal, problem.ego.d, problem.ego.s_dot,
-                                    cfg.proposal_reach, domain)
+                                    cfg.proposal_reach, domain, ego_d_dot=problem.ego.d_dot,
+                                    ego_d_ddot=problem.ego.d_ddot,
+                                    kappa_dot_max=cfg.vehicle.kappa_dot_max)
         layer = None
         if kind == "adaptive":
             ev, chosen, traj, foot, layer = self._widen(problem, setting, goal, timer,

@@ -146,21 +146,55 @@ def clamp_proposal_speed(goal, max_speed: float, domain: ActionDomain | None = N
     return g
 
 
-def within_reach(goal, ego_d: float, ego_speed: float, reach, domain: ActionDomain | None = None
-                 ) -> np.ndarray:
+def within_reach(goal, ego_d: float, ego_speed: float, reach, domain: ActionDomain | None = None,
+                 *, ego_d_dot: float = 0.0, ego_d_ddot: float = 0.0,
+                 kappa_dot_max: float | None = None) -> np.ndarray:
     """The proposal (validated in `domain`) moved to the nearest goal the car can reach from
     its offset `ego_d` and speed `ego_speed` within the proposal's tau
     (`config.ProposalReach`): the target speed into [v - decel tau, v + accel tau], the
     offset into ego_d +- (lateral_min + lateral_rate v tau), each then kept in the domain
     (a reach beyond the domain's edge gives the edge). tau stays the agent's. A proposal
-    already within reach is returned unchanged."""
+    already within reach is returned unchanged.
+
+    With `kappa_dot_max` (the planning vehicle's curvature-rate limit) the offset is also
+    kept where the lateral quintic's jerk at both its ends stays within reach.steer_share
+    of what that limit allows (`steerable_offsets`). This bound wins where the two
+    disagree: it is the car's limit, the first a heuristic. Why: at 1.8 m/s the first
+    window still allowed 0.19 m in 1.5 s, whose first step needs 0.71 1/(m s) against the
+    limit 0.45; every candidate of RL2's neighbourhood broke it, and 42 of USA_US101-5_2's
+    100 RL2 cycles fell back to uniform sampling (docs/commonroad.md, "The proposal within
+    the steering rate")."""
     dom = PAPER_DOMAIN if domain is None else domain
     g = dom.validate(goal).copy()
     v, tau = max(float(ego_speed), 0.0), float(g[2])
     g[1] = min(max(g[1], v - reach.decel * tau), v + reach.accel * tau)
     lateral = reach.lateral_min + reach.lateral_rate * v * tau
     g[0] = min(max(g[0], float(ego_d) - lateral), float(ego_d) + lateral)
+    if kappa_dot_max is not None:
+        g[1] = min(max(g[1], float(dom.low[1])), float(dom.high[1]))
+        lo, hi = steerable_offsets(ego_d, ego_d_dot, ego_d_ddot, v, max(float(g[1]), 0.0), tau,
+                                   reach.steer_share * float(kappa_dot_max))
+        g[0] = min(max(g[0], lo), hi)
     return dom.clip(g)
+
+
+def steerable_offsets(d0: float, d_dot0: float, d_ddot0: float, v0: float, v1: float,
+                      tau: float, kappa_dot: float) -> tuple[float, float]:
+    """The end offsets d1 whose lateral quintic (from d0, d_dot0, d_ddot0 to rest at d1 in
+    tau) keeps its jerk at t = 0 within kappa_dot v0^2 and at t = tau within kappa_dot v1^2:
+    on a path of small heading the curvature is about d_ddot / v^2, so its rate is about
+    jerk / v^2. Both end jerks are 60 (d1 - d0 - c) / tau^3 with c = 0.6 d_dot0 tau + 0.15
+    d_ddot0 tau^2 at the start and 0.4 d_dot0 tau + 0.05 d_ddot0 tau^2 at the end; where the
+    two windows do not meet (a fast lateral motion already under way), the one offset that
+    balances them (c = 0.5 d_dot0 tau + 0.1 d_ddot0 tau^2)."""
+    c0 = 0.6 * d_dot0 * tau + 0.15 * d_ddot0 * tau * tau
+    c1 = 0.4 * d_dot0 * tau + 0.05 * d_ddot0 * tau * tau
+    w0 = kappa_dot * v0 * v0 * tau ** 3 / 60.0
+    w1 = kappa_dot * v1 * v1 * tau ** 3 / 60.0
+    lo, hi = max(c0 - w0, c1 - w1), min(c0 + w0, c1 + w1)
+    if lo > hi:
+        lo = hi = 0.5 * (c0 + c1)
+    return float(d0) + lo, float(d0) + hi
 
 
 REACH_SLACK = 1.1          # the speed window's factor over the car's acceleration limits

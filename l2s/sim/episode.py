@@ -87,8 +87,10 @@ class EpisodeConfig:
 
 HELD = "held"               # a cycle's fallback: it executed the rest of the last plan
 HOLD_CYCLES = 10            # CommonRoad runs: at most this many cycles in a row hold a plan
-HOLD_MAX_OFFSET = 0.05      # m; a plan is held only while the car is this close to it
-HOLD_MAX_HEADING = 0.03     # rad; and heads this close to its heading
+# m; a plan is held only while the car's footprint is this close to the plan's (its farthest
+# corner, see Episode._held_plan): half the tracking margin the plan was checked with, the
+# other half left for the step it is held
+HOLD_MAX_OFFSET = 0.5 * ks_model.TRACKING_MARGIN
 
 STANDSTILL_SPEED = 0.1      # m/s; below it the car is taken to stand (see at_rest)
 
@@ -334,9 +336,14 @@ class Episode:
     def _held_plan(self, steps: int) -> dict[str, np.ndarray] | None:
         """The rest of the last plan, from where the car should be on it now, or None where
         holding is off, there is none, it has been held HOLD_CYCLES cycles already, or the
-        car has left it (more than HOLD_MAX_OFFSET or HOLD_MAX_HEADING away: the plan was
-        checked with the tracking margin, and a car that slid off it while braking hard at a
-        walking pace, CHN_Sha-9, went off the road on it)."""
+        car has left it: its footprint's farthest corner more than HOLD_MAX_OFFSET (half the
+        tracking margin) from where the plan has it (the planned point's offset plus the heading error times that
+        corner's distance from the planned point, a bound for a small turn). Why a corner and
+        not the point: the plan was checked with the tracking margin, and a car that slid
+        off it while braking hard at a walking pace (CHN_Sha-9) or whose heading lagged 0.03
+        rad behind a plan that reversed its lateral motion (DEU_Muc-14_1, RL2: 2 cm at the
+        rear axle, 12 cm at the front corner, then 0.05 rad and 20 cm one step later) went off
+        the road on it."""
         limit = self.config.hold_cycles
         if limit is None:
             limit = HOLD_CYCLES if self.tracking == "ks" else 0
@@ -351,10 +358,16 @@ class Episode:
         px, py = self._planned_point()
         off = float(np.hypot(px - rest["x"][0], py - rest["y"][0]))
         turn = abs(float(np.angle(np.exp(1j * (self.cart["psi"] - rest["psi"][0])))))
-        if off > HOLD_MAX_OFFSET or turn > HOLD_MAX_HEADING:
+        if off + turn * self._corner_lever() > HOLD_MAX_OFFSET:
             return None                   # the car is no longer on that plan
         self._held += 1
         return rest
+
+    def _corner_lever(self) -> float:
+        """Distance from the planned point (`_planned_point`) to the footprint's farthest
+        corner: how far a heading error of one radian moves that corner."""
+        ahead = ks_model.bmw_320i().b if self.tracking == "ks" else 0.0
+        return float(np.hypot(ahead + 0.5 * self.vehicle.length, 0.5 * self.vehicle.width))
 
     def _planned_point(self) -> tuple[float, float]:
         """Where the planned point of `cart` (the centre state) is: the rear axle for the KS
