@@ -337,13 +337,13 @@ class Episode:
         """The rest of the last plan, from where the car should be on it now, or None where
         holding is off, there is none, it has been held HOLD_CYCLES cycles already, or the
         car has left it: its footprint's farthest corner more than HOLD_MAX_OFFSET (half the
-        tracking margin) from where the plan has it (the planned point's offset plus the heading error times that
-        corner's distance from the planned point, a bound for a small turn). Why a corner and
-        not the point: the plan was checked with the tracking margin, and a car that slid
-        off it while braking hard at a walking pace (CHN_Sha-9) or whose heading lagged 0.03
-        rad behind a plan that reversed its lateral motion (DEU_Muc-14_1, RL2: 2 cm at the
-        rear axle, 12 cm at the front corner, then 0.05 rad and 20 cm one step later) went off
-        the road on it."""
+        tracking margin) from where the plan has it, bounded for a small turn by the planned
+        point's offset plus the heading error times that corner's distance from the point.
+        Why a corner and not the point: the plan was checked with the tracking margin, and a
+        car that slid off it while braking hard at a walking pace (CHN_Sha-9) or whose
+        heading lagged 0.03 rad behind a plan that reversed its lateral motion (DEU_Muc-14_1,
+        RL2: 2 cm at the rear axle, 12 cm at the front corner, then 0.05 rad and 20 cm one
+        step later) went off the road on it."""
         limit = self.config.hold_cycles
         if limit is None:
             limit = HOLD_CYCLES if self.tracking == "ks" else 0
