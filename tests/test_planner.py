@@ -485,6 +485,36 @@ def test_a_slow_cars_proposal_is_moved_within_its_steering_rate():
     assert old.stats.counts["feasible"] < moved.stats.counts["feasible"]
 
 
+def test_a_commonroad_runs_neighbourhood_spreads_its_speeds_past_a_car_behind():
+    """USA_US101-13_4: at 12 m/s the agent proposes braking to 3 m/s with a faster car
+    behind. Moved within reach (8.25 m/s), the paper's speed offsets (+-2.25 m/s at most)
+    leave every neighbour braking into the follower, so the cycle falls back to uniform
+    sampling; with the offsets spread (+-4.5 m/s) the neighbourhood holds speeds that keep
+    ahead of it."""
+    cfg = planning_config(PlannerConfig())
+    assert cfg.proposal_reach.speed_spread == 2.0
+    paper = replace(cfg, proposal_reach=replace(cfg.proposal_reach, speed_spread=1.0))
+    prob = problem(ego=FrenetState(s=20.0, s_dot=12.0), obstacles=[(10.0, 0.0, 14.0)])
+    goal = [0.0, 3.0, 1.5]
+    spread, narrow = (Planner(c).plan(prob, "RL2", goal=goal) for c in (cfg, paper))
+    assert spread.goals[0] == pytest.approx([0.0, 8.25, 1.5])
+    assert np.array_equal(spread.goals[0], narrow.goals[0])
+    speeds = sorted(set(np.round(spread.goals[:, 1] - spread.goals[0, 1], 9)))
+    assert speeds == pytest.approx([-4.5, -1.5, 0.0, 1.5, 4.5])
+    assert narrow.stats.fallback == "uniform" and narrow.stats.counts["feasible"] == 0
+    assert spread.stats.fallback == "none" and spread.stats.counts["feasible"] > 0
+    assert spread.stats.chosen_goal[1] > 8.25 + 2.25
+    # the synthetic suite (no reach) keeps the paper's offsets
+    synthetic = Planner().plan(prob, "RL2", goal=goal)
+    assert sorted(set(np.round(synthetic.goals[:, 1] - synthetic.goals[0, 1], 9))) == (
+        pytest.approx([-2.25, -0.75, 0.0, 0.75, 2.25]))
+    # so does RLA, which widens on its own: ring by ring to +-4.5 m/s, here to a faster goal
+    adaptive = Planner(cfg).plan(prob, "RLA", goal=goal)
+    assert adaptive.stats.layer >= 1 and adaptive.stats.fallback == "none"
+    assert set(np.round(adaptive.goals[:, 1] - adaptive.goals[0, 1], 9)) <= {
+        0.0, 0.75, -0.75, 2.25, -2.25, 4.5, -4.5}
+
+
 def test_a_reach_travels_with_the_config_and_a_bad_one_names_its_field():
     cfg = PlannerConfig(proposal_reach=REACH)
     assert PlannerConfig.from_dict(cfg.to_dict()) == cfg
@@ -495,6 +525,8 @@ def test_a_reach_travels_with_the_config_and_a_bad_one_names_its_field():
         PlannerConfig.from_dict(bad)
     with pytest.raises(ValueError, match="proposal_reach.accel"):
         Planner(PlannerConfig(proposal_reach=replace(REACH, accel=float("nan"))))
+    with pytest.raises(ValueError, match="proposal_reach.speed_spread must be > 0"):
+        replace(REACH, speed_spread=0.0)
     bad["proposal_reach"] = {"accel": 1.0, "sideways": 2.0}
     with pytest.raises(ValueError, match="sideways"):
         PlannerConfig.from_dict(bad)

@@ -35,13 +35,22 @@ class ProposalReach:
     lateral_min: float = 0.1    # m
     lateral_rate: float = 0.033  # of v tau: a mean heading of about 1.9 degrees off Gamma
     steer_share: float = 0.8    # of the curvature-rate limit a lateral move's jerk may use
+    # the fixed neighbourhoods' speed offsets times this (RL2's layer 2: +-4.5 m/s instead
+    # of +-2.25; RLA widens on its own): with the paper's offsets the 125 neighbours of a
+    # proposal within reach missed a feasible speed on 256 of RL2's 513 fallback cycles of
+    # the pool's train side (docs/commonroad.md, "The neighbourhood's speeds")
+    speed_spread: float = 2.0
 
     def __post_init__(self):
-        for name in ("accel", "decel", "lateral_min", "lateral_rate", "steer_share"):
+        for name in ("accel", "decel", "lateral_min", "lateral_rate", "steer_share",
+                     "speed_spread"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"proposal_reach.{name} must be a finite number >= 0, "
                                  f"got {v!r}")
+        if self.speed_spread <= 0:
+            raise ValueError(f"proposal_reach.speed_spread must be > 0 (a factor on the "
+                             f"neighbourhood's speed offsets), got {self.speed_spread!r}")
 
 
 @dataclass(frozen=True)

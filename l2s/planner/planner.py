@@ -239,25 +239,28 @@ class Planner:
         if rng is None and kind == "random":
             rng = np.random.default_rng(cfg.seed)
         domain = problem.domain
+        reach = cfg.proposal_reach
+        spread = 1.0 if reach is None else reach.speed_spread
         if goal is not None:      # the agent speaks the paper's domain; this cycle may not
             goal = domain.map_proposal(goal)
             if problem.max_proposal_speed is not None:
                 goal = clamp_proposal_speed(goal, problem.max_proposal_speed, domain)
-            if cfg.proposal_reach is not None:   # after the corner bound: a car above it
-                # slows towards it no faster than the reach's deceleration
-                goal = within_reach(goal, problem.ego.d, problem.ego.s_dot,
-                                    cfg.proposal_reach, domain, ego_d_dot=problem.ego.d_dot,
-                                    ego_d_ddot=problem.ego.d_ddot,
+            if reach is not None:   # after the corner bound: a car above it slows
+                # towards it no faster than the reach's deceleration
+                goal = within_reach(goal, problem.ego.d, problem.ego.s_dot, reach, domain,
+                                    ego_d_dot=problem.ego.d_dot, ego_d_ddot=problem.ego.d_ddot,
                                     kappa_dot_max=cfg.vehicle.kappa_dot_max)
         layer = None
         if kind == "adaptive":
+            # its own widening reaches +-4.5 m/s by its last ring; spread, its first rings
+            # jumped further than needed (RLA 101 of 140 against 106; docs/commonroad.md)
             ev, chosen, traj, foot, layer = self._widen(problem, setting, goal, timer,
                                                         obs_table)
             goals = ev.goals
         else:
             grid = domain if kind != "uniform" else self._reachable(domain, problem)
-            goals = np.asarray(sample_goals(setting, goal, rng, grid, problem.desired_speed),
-                               dtype=float)
+            goals = np.asarray(sample_goals(setting, goal, rng, grid, problem.desired_speed,
+                                            spread), dtype=float)
             ev = self.evaluate(problem, goals, timer, obs_table)
             chosen, traj, foot = self._select(problem, ev, timer, obs_table)
         primary = ev

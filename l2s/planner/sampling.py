@@ -108,11 +108,17 @@ def through(axis: np.ndarray, low: float, high: float, value: float) -> np.ndarr
     return np.clip(axis + (value - axis[np.argmin(np.abs(axis - value))]), low, high)
 
 
+def neighbourhood_base(speed_spread: float = 1.0) -> np.ndarray:
+    """Layer 1's offsets (d m, s_dot m/s, tau s): the paper's, the speed's times
+    `speed_spread` (CommonRoad runs: `ProposalReach.speed_spread`)."""
+    return NEIGHBOURHOOD_BASE * np.array([1.0, float(speed_spread), 1.0])
+
+
 @lru_cache(maxsize=16)
-def neighbourhood_offsets(layers: int) -> np.ndarray:
+def neighbourhood_offsets(layers: int, speed_spread: float = 1.0) -> np.ndarray:
     """((2k+1)^3, 3) offsets, the zero offset first."""
     j = np.arange(1, layers + 1)
-    steps = (j * (j + 1) / 2)[:, None] * NEIGHBOURHOOD_BASE          # (k, 3)
+    steps = (j * (j + 1) / 2)[:, None] * neighbourhood_base(speed_spread)   # (k, 3)
     axes = [np.concatenate([[0.0], -steps[:, a], steps[:, a]]) for a in range(3)]
     off = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     off.setflags(write=False)
@@ -120,16 +126,16 @@ def neighbourhood_offsets(layers: int) -> np.ndarray:
 
 
 @lru_cache(maxsize=16)
-def neighbourhood_ring(layer: int) -> np.ndarray:
+def neighbourhood_ring(layer: int, speed_spread: float = 1.0) -> np.ndarray:
     """The offsets that layer `layer` adds to the neighbourhood of layer - 1 (layer 0: the
     zero offset alone); the rings 0..k together are `neighbourhood_offsets(k)`, nested, so the
     adaptive setting evaluates each goal once however far it widens."""
-    off = neighbourhood_offsets(layer)
+    off = neighbourhood_offsets(layer, speed_spread)
     if layer == 0:
         ring = off[:1].copy()
     else:
         inner = (np.arange(1, layer) * np.arange(2, layer + 1) / 2).max(initial=0.0)
-        inside = np.all(np.abs(off) <= inner * NEIGHBOURHOOD_BASE + 1e-9, axis=1)
+        inside = np.all(np.abs(off) <= inner * neighbourhood_base(speed_spread) + 1e-9, axis=1)
         ring = off[~inside]
     ring.setflags(write=False)
     return ring
@@ -233,11 +239,12 @@ def reachable_speeds(domain: ActionDomain, ego_speed: float, a_max: float, v_swi
 
 
 def sample_goals(name: str, goal=None, rng: np.random.Generator | None = None,
-                 domain: ActionDomain | None = None, speed_anchor: float | None = None
-                 ) -> np.ndarray:
+                 domain: ActionDomain | None = None, speed_anchor: float | None = None,
+                 speed_spread: float = 1.0) -> np.ndarray:
     """Candidate goals (N, 3) for a setting in `domain` (None: the paper's); RL settings need
     the agent's goal, already in that domain (`ActionDomain.map_proposal`); `speed_anchor`:
-    the speed a scenario domain's grid passes through (the cycle's desired speed)."""
+    the speed a scenario domain's grid passes through (the cycle's desired speed);
+    `speed_spread`: the factor on the neighbourhood's speed offsets (`neighbourhood_base`)."""
     dom = PAPER_DOMAIN if domain is None else domain
     setting = parse_setting(name)
     if setting.kind == "uniform":
@@ -248,9 +255,9 @@ def sample_goals(name: str, goal=None, rng: np.random.Generator | None = None,
     g = required_proposal(name, goal, domain)
     if setting.kind == "adaptive":      # every goal it may reach, ring by ring (the planner
         # evaluates them one ring at a time: Planner.plan)
-        return np.concatenate([adaptive_layer_goals(g, j, domain)
+        return np.concatenate([adaptive_layer_goals(g, j, domain, speed_spread)
                                for j in range(setting.size + 1)])
-    return around(g, neighbourhood_offsets(setting.size), dom)
+    return around(g, neighbourhood_offsets(setting.size, float(speed_spread)), dom)
 
 
 def around(goal: np.ndarray, offsets: np.ndarray, domain: ActionDomain) -> np.ndarray:
@@ -276,7 +283,8 @@ def required_proposal(name: str, goal, domain: ActionDomain | None = None) -> np
     return (PAPER_DOMAIN if domain is None else domain).validate(goal)
 
 
-def adaptive_layer_goals(goal: np.ndarray, layer: int, domain: ActionDomain | None = None
-                         ) -> np.ndarray:
+def adaptive_layer_goals(goal: np.ndarray, layer: int, domain: ActionDomain | None = None,
+                         speed_spread: float = 1.0) -> np.ndarray:
     """The goals that widening to `layer` adds around a (validated) proposal."""
-    return around(goal, neighbourhood_ring(layer), PAPER_DOMAIN if domain is None else domain)
+    return around(goal, neighbourhood_ring(layer, float(speed_spread)),
+                  PAPER_DOMAIN if domain is None else domain)
