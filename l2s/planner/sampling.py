@@ -7,7 +7,8 @@
 - `random`: one goal drawn uniformly from the action domain per cycle (seeded generator).
 - `RL`, `RL1`, `RL2`, `RL3` (`RL<k>` in general): the agent's goal g plus a (2k+1)^3 grid
   of offsets around it; layer j's offset is base * j(j+1)/2 per axis, so offsets grow with
-  each layer. Offsets are clipped to the domain, so the count is exact even at its edge.
+  each layer (on CommonRoad runs the speed's base is spread: `neighbourhood_base`). Offsets
+  are clipped to the domain, so the count is exact even at its edge.
 
 Every sampler takes the cycle's action domain (`l2s.core.action.ActionDomain`; None: the
 paper's). In a scenario's own domain a regular grid's d axis has the reference line d = 0 as one of its
