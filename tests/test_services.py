@@ -140,20 +140,20 @@ def test_a_commonroad_upload_gets_commonroads_verdict_through_the_stack(stack):
     assert np.allclose(run["trajectory"]["x"], [r["x"] for r in ref.ego_log], atol=1e-6)
 
 
-BICYCLE = Path(__file__).resolve().parents[2] / "shared/scenarios/commonroad-pool/RUS_Bicycle-9_1_T-1.xml"
+HIGHWAY = Path(__file__).resolve().parents[2] / "shared/scenarios/commonroad-pool/DEU_A9-2_1_T-1.xml"
 
 
 def _rl2_upload_matches_in_process(url: str, checkpoint: Path, agent_domain: str):
-    """RL2 on RUS_Bicycle-9_1 through the stack and in-process with the same agent: the same
+    """RL2 on DEU_A9-2_1 through the stack and in-process with the same agent: the same
     drive cycle for cycle; the in-process run's episodes, for the caller's checks."""
     from l2s.sim.commonroad_io import load_commonroad
     from l2s.world_model.inference import load_proposer
 
     r = httpx.post(f"{url}/scenarios", json={"setting": "RL2", "scenario": {
-        "commonroad_xml": BICYCLE.read_text(), "name": BICYCLE.name}}, timeout=30)
+        "commonroad_xml": HIGHWAY.read_text(), "name": HIGHWAY.name}}, timeout=30)
     assert r.status_code == 202, r.text
     run = wait_run(url, r.json()["run_id"], timeout=180)
-    ref = run_episode(load_commonroad(str(BICYCLE)),
+    ref = run_episode(load_commonroad(str(HIGHWAY)),
                       EpisodeConfig("RL2", agent_domain=agent_domain), Planner(),
                       load_proposer(str(checkpoint), "cpu"))
     assert run["outcome"] == ref.outcome
@@ -181,10 +181,10 @@ def test_an_rl_commonroad_upload_plans_in_the_agents_domain_as_in_process(tmp_pa
                                                                         agent_domain):
     """The simulator sends the problem built for an agent of the paper's domain (the scene's
     domain its second fallback); the world model's goal says where its agent proposes, and
-    the planner service turns the problem so (PlanningProblem.for_agent). On RUS_Bicycle-9_1
-    a paper agent needs that second fallback on its first cycles (5 of its 20 since a cycle
-    with nothing feasible holds the last plan; every cycle before); a scene agent never has
-    one. The scene agent is the stack's default for a CommonRoad file (no checkpoint named:
+    the planner service turns the problem so (PlanningProblem.for_agent). On DEU_A9-2_1, at
+    33 m/s, a paper agent (its domain ends at 15 m/s) needs that second fallback on every one
+    of its 13 cycles; a scene agent never has one. (RUS_Bicycle-9_1 served here until RL2's
+    neighbourhood spread its speeds: then a paper agent there needed it no more.) The scene agent is the stack's default for a CommonRoad file (no checkpoint named:
     the world model serves checkpoints/real's agent), as `l2s eval` drives it."""
     from l2s.world_model.checkpoints import default_checkpoint
 
