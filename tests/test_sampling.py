@@ -51,21 +51,21 @@ def test_neighbourhood_layers_grow_and_keep_goal_first():
 
 
 @pytest.mark.parametrize("spread", [1.0, 2.0, 2.5])
-def test_a_speed_spread_widens_only_the_speed_offsets_and_the_rings_still_nest(spread):
+def test_a_speed_spread_widens_only_a_fixed_neighbourhoods_speed_offsets(spread):
     paper, spread_off = neighbourhood_offsets(2), neighbourhood_offsets(2, spread)
     assert spread_off.shape == (125, 3) and np.all(spread_off[0] == 0)
     assert np.array_equal(spread_off[:, [0, 2]], paper[:, [0, 2]])
     assert np.allclose(spread_off[:, 1], spread * paper[:, 1])
     assert sorted(set(np.round(spread_off[:, 1], 9))) == pytest.approx(
         [-2.25 * spread, -0.75 * spread, 0.0, 0.75 * spread, 2.25 * spread])
-    # the adaptive setting's rings 0..3 are RL3's set, each goal once
-    rings = np.concatenate([neighbourhood_ring(j, spread) for j in range(4)])
-    assert rings.shape == (343, 3)
-    assert sorted(map(tuple, np.round(rings, 9))) == sorted(
-        map(tuple, np.round(neighbourhood_offsets(3, spread), 9)))
     g = np.array([0.0, 7.0, 0.9])
     assert np.allclose(sample_goals("RL2", g, speed_spread=spread), g + spread_off)
-    assert sample_goals("RLA", g, speed_spread=spread).shape == (343, 3)
+    # the adaptive setting's rings 0..3 keep the paper's offsets: RL3's set, each goal once
+    rings = np.concatenate([neighbourhood_ring(j) for j in range(4)])
+    assert rings.shape == (343, 3)
+    assert sorted(map(tuple, np.round(rings, 9))) == sorted(
+        map(tuple, np.round(neighbourhood_offsets(3), 9)))
+    assert np.array_equal(sample_goals("RLA", g, speed_spread=spread), sample_goals("RLA", g))
 
 
 def test_random_setting_uses_the_generator():

@@ -184,8 +184,9 @@ def test_an_rl_commonroad_upload_plans_in_the_agents_domain_as_in_process(tmp_pa
     the planner service turns the problem so (PlanningProblem.for_agent). On DEU_A9-2_1, at
     33 m/s, a paper agent (its domain ends at 15 m/s) needs that second fallback on every one
     of its 13 cycles; a scene agent never has one. (RUS_Bicycle-9_1 served here until RL2's
-    neighbourhood spread its speeds: then a paper agent there needed it no more.) The scene agent is the stack's default for a CommonRoad file (no checkpoint named:
-    the world model serves checkpoints/real's agent), as `l2s eval` drives it."""
+    neighbourhood spread its speeds: then a paper agent there needed it no more.) The scene
+    agent is the stack's default for a CommonRoad file (no checkpoint named: the world model
+    serves checkpoints/real's agent), as `l2s eval` drives it."""
     from l2s.world_model.checkpoints import default_checkpoint
 
     if agent_domain == "paper":

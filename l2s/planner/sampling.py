@@ -7,8 +7,9 @@
 - `random`: one goal drawn uniformly from the action domain per cycle (seeded generator).
 - `RL`, `RL1`, `RL2`, `RL3` (`RL<k>` in general): the agent's goal g plus a (2k+1)^3 grid
   of offsets around it; layer j's offset is base * j(j+1)/2 per axis, so offsets grow with
-  each layer (on CommonRoad runs the speed's base is spread: `neighbourhood_base`). Offsets
-  are clipped to the domain, so the count is exact even at its edge.
+  each layer (on CommonRoad runs the fixed neighbourhoods' speed base is spread:
+  `neighbourhood_offsets`). Offsets are clipped to the domain, so the count is exact even at
+  its edge.
 
 Every sampler takes the cycle's action domain (`l2s.core.action.ActionDomain`; None: the
 paper's). In a scenario's own domain a regular grid's d axis has the reference line d = 0 as one of its
@@ -109,17 +110,13 @@ def through(axis: np.ndarray, low: float, high: float, value: float) -> np.ndarr
     return np.clip(axis + (value - axis[np.argmin(np.abs(axis - value))]), low, high)
 
 
-def neighbourhood_base(speed_spread: float = 1.0) -> np.ndarray:
-    """Layer 1's offsets (d m, s_dot m/s, tau s): the paper's, the speed's times
-    `speed_spread` (CommonRoad runs: `ProposalReach.speed_spread`)."""
-    return NEIGHBOURHOOD_BASE * np.array([1.0, float(speed_spread), 1.0])
-
-
 @lru_cache(maxsize=16)
 def neighbourhood_offsets(layers: int, speed_spread: float = 1.0) -> np.ndarray:
-    """((2k+1)^3, 3) offsets, the zero offset first."""
+    """((2k+1)^3, 3) offsets, the zero offset first; the speed's times `speed_spread`
+    (CommonRoad runs: `ProposalReach.speed_spread`)."""
     j = np.arange(1, layers + 1)
-    steps = (j * (j + 1) / 2)[:, None] * neighbourhood_base(speed_spread)   # (k, 3)
+    base = NEIGHBOURHOOD_BASE * np.array([1.0, float(speed_spread), 1.0])
+    steps = (j * (j + 1) / 2)[:, None] * base                              # (k, 3)
     axes = [np.concatenate([[0.0], -steps[:, a], steps[:, a]]) for a in range(3)]
     off = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     off.setflags(write=False)
@@ -127,16 +124,17 @@ def neighbourhood_offsets(layers: int, speed_spread: float = 1.0) -> np.ndarray:
 
 
 @lru_cache(maxsize=16)
-def neighbourhood_ring(layer: int, speed_spread: float = 1.0) -> np.ndarray:
+def neighbourhood_ring(layer: int) -> np.ndarray:
     """The offsets that layer `layer` adds to the neighbourhood of layer - 1 (layer 0: the
     zero offset alone); the rings 0..k together are `neighbourhood_offsets(k)`, nested, so the
-    adaptive setting evaluates each goal once however far it widens."""
-    off = neighbourhood_offsets(layer, speed_spread)
+    adaptive setting evaluates each goal once however far it widens. Always the paper's
+    offsets: the rings widen on their own (RLA reaches +-4.5 m/s at its last)."""
+    off = neighbourhood_offsets(layer)
     if layer == 0:
         ring = off[:1].copy()
     else:
         inner = (np.arange(1, layer) * np.arange(2, layer + 1) / 2).max(initial=0.0)
-        inside = np.all(np.abs(off) <= inner * neighbourhood_base(speed_spread) + 1e-9, axis=1)
+        inside = np.all(np.abs(off) <= inner * NEIGHBOURHOOD_BASE + 1e-9, axis=1)
         ring = off[~inside]
     ring.setflags(write=False)
     return ring
@@ -245,7 +243,8 @@ def sample_goals(name: str, goal=None, rng: np.random.Generator | None = None,
     """Candidate goals (N, 3) for a setting in `domain` (None: the paper's); RL settings need
     the agent's goal, already in that domain (`ActionDomain.map_proposal`); `speed_anchor`:
     the speed a scenario domain's grid passes through (the cycle's desired speed);
-    `speed_spread`: the factor on the neighbourhood's speed offsets (`neighbourhood_base`)."""
+    `speed_spread`: the factor on a fixed neighbourhood's speed offsets (RL<k>; the adaptive
+    setting's rings keep the paper's)."""
     dom = PAPER_DOMAIN if domain is None else domain
     setting = parse_setting(name)
     if setting.kind == "uniform":
@@ -256,7 +255,7 @@ def sample_goals(name: str, goal=None, rng: np.random.Generator | None = None,
     g = required_proposal(name, goal, domain)
     if setting.kind == "adaptive":      # every goal it may reach, ring by ring (the planner
         # evaluates them one ring at a time: Planner.plan)
-        return np.concatenate([adaptive_layer_goals(g, j, domain, speed_spread)
+        return np.concatenate([adaptive_layer_goals(g, j, domain)
                                for j in range(setting.size + 1)])
     return around(g, neighbourhood_offsets(setting.size, float(speed_spread)), dom)
 
@@ -284,8 +283,7 @@ def required_proposal(name: str, goal, domain: ActionDomain | None = None) -> np
     return (PAPER_DOMAIN if domain is None else domain).validate(goal)
 
 
-def adaptive_layer_goals(goal: np.ndarray, layer: int, domain: ActionDomain | None = None,
-                         speed_spread: float = 1.0) -> np.ndarray:
+def adaptive_layer_goals(goal: np.ndarray, layer: int, domain: ActionDomain | None = None
+                         ) -> np.ndarray:
     """The goals that widening to `layer` adds around a (validated) proposal."""
-    return around(goal, neighbourhood_ring(layer, float(speed_spread)),
-                  PAPER_DOMAIN if domain is None else domain)
+    return around(goal, neighbourhood_ring(layer), PAPER_DOMAIN if domain is None else domain)
