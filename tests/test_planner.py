@@ -555,6 +555,43 @@ def test_the_adaptive_setting_widens_only_while_nothing_is_feasible():
             prob, f"RL{k - 1}", goal=[4.9, 8.0, 1.5]).stats.fallback == "brake"
 
 
+def test_a_commonroad_rla_starts_at_rl2s_rings_for_a_proposal_slower_than_it_could_be():
+    """USA_US101-27_1: the agent for real traffic proposes 1-2 m/s below the desired speed,
+    feasible, so RLA drove it alone and ran out of time. On a CommonRoad run such a
+    proposal starts at RL2's rings and the cost picks a faster goal among them; one at the
+    speed within reach still drives alone, and the synthetic suite (no reach) keeps the
+    paper's start."""
+    cfg = planning_config(PlannerConfig())
+    reach = cfg.proposal_reach
+    assert (reach.adaptive_slow_margin, reach.adaptive_slow_layer) == (0.75, 2)
+    prob = problem(ego=FrenetState(s=10.0, s_dot=9.0))     # desired speed 10 m/s
+    slow = [0.0, 8.0, 1.5]                                  # within reach: 9 - 2.5 tau .. 9 + 1.5 tau
+    wide = Planner(cfg).plan(prob, "RLA", goal=slow)
+    assert wide.stats.layer == 2 and wide.stats.candidates == 125
+    assert wide.goals[0] == pytest.approx(slow) and wide.stats.fallback == "none"
+    assert wide.stats.chosen_goal[1] > slow[1] + 0.5
+    # the same set as RL2 in the paper's offsets, so the same choice
+    paper = replace(cfg, proposal_reach=replace(reach, speed_spread=1.0))
+    fixed = Planner(paper).plan(prob, "RL2", goal=slow)
+    assert sorted(map(tuple, wide.goals)) == sorted(map(tuple, fixed.goals))
+    assert wide.stats.chosen_goal == fixed.stats.chosen_goal
+    for setting, layer, n in (("RLA1", 1, 27), ("RLA", 2, 125)):   # capped at the last layer
+        assert Planner(cfg).plan(prob, setting, goal=slow).stats.candidates == n
+    # a proposal as fast as it could ask (the desired speed) and one just within the margin
+    for speed in (10.0, 9.3):
+        alone = Planner(cfg).plan(prob, "RLA", goal=[0.0, speed, 1.5])
+        assert alone.stats.layer == 0 and alone.stats.candidates == 1
+    # the start is the paper's where the reach says 0 layers, and on the synthetic suite
+    off = replace(cfg, proposal_reach=replace(reach, adaptive_slow_layer=0))
+    for planner in (Planner(off), Planner()):
+        assert planner.plan(prob, "RLA", goal=slow).stats.candidates == 1
+    for bad in (-1, 1.5, True):
+        with pytest.raises(ValueError, match="proposal_reach.adaptive_slow_layer"):
+            replace(reach, adaptive_slow_layer=bad)
+    with pytest.raises(ValueError, match="proposal_reach.adaptive_slow_margin"):
+        replace(reach, adaptive_slow_margin=float("nan"))
+
+
 def test_an_adaptive_run_that_finds_nothing_falls_back_to_uniform():
     # a wall of obstacles across the road right ahead: no neighbour of the proposal survives
     prob = problem(ego=FrenetState(s=10.0, s_dot=10.0),

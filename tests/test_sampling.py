@@ -1,9 +1,12 @@
 import numpy as np
 import pytest
+from hypothesis import given, strategies as st
 
 from l2s.core.action import ACTION_HIGH, ACTION_LOW, PAPER_DOMAIN, ActionError, from_unit, to_unit, validate_goal
 from l2s.core.setting import needs_goal
-from l2s.planner.sampling import (SettingError, _goals_in, candidate_count, grid_shape,
+from l2s.planner.config import ProposalReach
+from l2s.planner.sampling import (SettingError, _goals_in, adaptive_start_layer, candidate_count,
+                                       grid_shape,
                                        neighbourhood_offsets, neighbourhood_ring, sample_goals,
                                        uniform_goals)
 
@@ -110,3 +113,16 @@ def test_a_scenario_speed_bound_clamps_only_the_proposals_speed():
     assert clamp_proposal_speed([1.0, 3.0, 1.2], -2.0)[1] == 0.0     # never below the domain
     with pytest.raises(ValueError, match="s_dot"):
         clamp_proposal_speed([1.0, 99.0, 1.2], 4.5)                  # still validated first
+
+
+@given(v=st.floats(0.0, 40.0), desired=st.floats(0.0, 45.0), speed=st.floats(0.0, 45.0),
+       tau=st.floats(0.3, 1.5), top=st.integers(0, 5))
+def test_an_adaptive_start_widens_exactly_for_a_proposal_below_what_it_could_ask(
+        v, desired, speed, tau, top):
+    """Layer 0 unless the proposal's speed is more than the margin below min(desired,
+    v + accel tau); then the reach's layer, never beyond the setting's last; no reach: 0."""
+    reach = ProposalReach()
+    layer = adaptive_start_layer([0.0, speed, tau], v, desired, reach, top)
+    short = min(desired, v + reach.accel * tau) - speed > reach.adaptive_slow_margin
+    assert layer == (min(reach.adaptive_slow_layer, top) if short else 0)
+    assert adaptive_start_layer([0.0, speed, tau], v, desired, None, top) == 0

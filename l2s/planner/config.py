@@ -40,10 +40,18 @@ class ProposalReach:
     # proposal within reach missed a feasible speed on 256 of RL2's 513 fallback cycles of
     # the pool's train side (docs/commonroad.md, "The neighbourhood's speeds")
     speed_spread: float = 2.0
+    # RLA: a proposal whose target speed lies more than `adaptive_slow_margin` below the
+    # fastest speed within reach towards the desired one (min(desired, v + accel tau))
+    # starts its widening at layer `adaptive_slow_layer` (RL2's rings at once) instead of
+    # the proposal alone. The agent for real traffic under-speeds, and RLA, which drives a
+    # feasible proposal as it is, ran out of time on 9 pool files that RL2 reaches with the
+    # same agent (docs/commonroad.md, "RLA's starting layer"); 0 layers: the paper's start
+    adaptive_slow_margin: float = 0.75
+    adaptive_slow_layer: int = 2
 
     def __post_init__(self):
         for name in ("accel", "decel", "lateral_min", "lateral_rate", "steer_share",
-                     "speed_spread"):
+                     "speed_spread", "adaptive_slow_margin"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"proposal_reach.{name} must be a finite number >= 0, "
@@ -51,6 +59,10 @@ class ProposalReach:
         if self.speed_spread <= 0:
             raise ValueError(f"proposal_reach.speed_spread must be > 0 (a factor on the "
                              f"neighbourhood's speed offsets), got {self.speed_spread!r}")
+        layer = self.adaptive_slow_layer
+        if isinstance(layer, bool) or not isinstance(layer, int) or layer < 0:
+            raise ValueError(f"proposal_reach.adaptive_slow_layer must be a whole number of "
+                             f"layers >= 0, got {layer!r}")
 
 
 @dataclass(frozen=True)

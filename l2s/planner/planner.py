@@ -26,9 +26,9 @@ from l2s.planner.cost import TERMS, cost_terms, cycle_cost
 from l2s.planner.footprint import footprint_trajectory, to_footprint_centres, trajectory_heading
 from l2s.planner.generation import generate, time_grid, trajectory
 from l2s.planner.problem import PlanningProblem
-from l2s.planner.sampling import (adaptive_layer_goals, clamp_proposal_speed, required_proposal,
-                                  reachable_speeds, sample_goals, uniform_goals,
-                                  within_reach)
+from l2s.planner.sampling import (adaptive_layer_goals, adaptive_start_layer,
+                                  clamp_proposal_speed, reachable_speeds, required_proposal,
+                                  sample_goals, uniform_goals, within_reach)
 
 
 @dataclass
@@ -199,16 +199,21 @@ class Planner:
 
     def _widen(self, problem: PlanningProblem, setting: str, goal, timer: dict, obs_table
                ) -> tuple[Evaluation, int | None, dict | None, tuple | None, int]:
-        """The adaptive setting: the proposal alone, then one more neighbourhood ring at a
-        time while nothing evaluated so far is feasible (each goal evaluated once). Returns
-        everything evaluated, the choice (None: no ring had a feasible candidate), its
-        trajectory and footprint, and the layer reached."""
+        """The adaptive setting: the proposal alone (or, on a CommonRoad run, the rings up to
+        `sampling.adaptive_start_layer` for a proposal slower than it could be), then one more
+        neighbourhood ring at a time while nothing evaluated so far is feasible (each goal
+        evaluated once). Returns everything evaluated, the choice (None: no ring had a
+        feasible candidate), its trajectory and footprint, and the layer reached."""
         g = required_proposal(setting, goal, problem.domain)
+        top = parse_setting(setting).size
+        start = adaptive_start_layer(g, problem.ego.s_dot, problem.desired_speed,
+                                     self.config.proposal_reach, top)
         parts: list[Evaluation] = []
         chosen, traj, foot, layer = None, None, None, 0
-        for layer in range(parse_setting(setting).size + 1):
-            parts.append(self.evaluate(problem, adaptive_layer_goals(g, layer, problem.domain),
-                                       timer, obs_table))
+        for layer in range(start, top + 1):
+            rings = range(layer + 1) if layer == start else (layer,)
+            goals = np.concatenate([adaptive_layer_goals(g, k, problem.domain) for k in rings])
+            parts.append(self.evaluate(problem, goals, timer, obs_table))
             ev = Evaluation.concat(parts)
             chosen, traj, foot = self._select(problem, ev, timer, obs_table)
             if chosen is not None:

@@ -183,6 +183,24 @@ def within_reach(goal, ego_d: float, ego_speed: float, reach, domain: ActionDoma
     return dom.clip(g)
 
 
+def adaptive_start_layer(goal, ego_speed: float, desired_speed: float, reach, top: int
+                         ) -> int:
+    """The layer an adaptive setting (widening up to `top`) starts at for a proposal `goal`
+    already within reach: `reach.adaptive_slow_layer` (at most `top`) where the proposal's
+    target speed lies more than `reach.adaptive_slow_margin` below the fastest speed within
+    reach towards the desired one, min(desired, v + accel tau); else 0, the proposal alone.
+    Why: an agent that under-speeds gets a neighbourhood with faster goals in it, and the
+    cost, which weighs the desired speed, picks among them; a proposal at the speed it
+    could ask for still drives alone (`config.ProposalReach`)."""
+    if reach is None:
+        return 0
+    v, tau = max(float(ego_speed), 0.0), float(goal[2])
+    wanted = min(float(desired_speed), v + reach.accel * tau)
+    if wanted - float(goal[1]) > reach.adaptive_slow_margin:
+        return min(int(reach.adaptive_slow_layer), int(top))
+    return 0
+
+
 def steerable_offsets(d0: float, d_dot0: float, d_ddot0: float, v0: float, v1: float,
                       tau: float, kappa_dot: float) -> tuple[float, float]:
     """The end offsets d1 whose lateral quintic (from d0, d_dot0, d_ddot0 to rest at d1 in
