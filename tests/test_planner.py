@@ -508,9 +508,10 @@ def test_a_commonroad_runs_neighbourhood_spreads_its_speeds_past_a_car_behind():
     synthetic = Planner().plan(prob, "RL2", goal=goal)
     assert sorted(set(np.round(synthetic.goals[:, 1] - synthetic.goals[0, 1], 9))) == (
         pytest.approx([-2.25, -0.75, 0.0, 0.75, 2.25]))
-    # so does RLA, which widens on its own: ring by ring to +-4.5 m/s, here to a faster goal
+    # so does RLA, which widens on its own, ring by ring to +-4.5 m/s (this proposal, 1.75 m/s
+    # below the desired speed, starts it at RL2's rings: the next test)
     adaptive = Planner(cfg).plan(prob, "RLA", goal=goal)
-    assert adaptive.stats.layer >= 1 and adaptive.stats.fallback == "none"
+    assert adaptive.stats.layer >= 2 and adaptive.stats.fallback == "none"
     assert set(np.round(adaptive.goals[:, 1] - adaptive.goals[0, 1], 9)) <= {
         0.0, 0.75, -0.75, 2.25, -2.25, 4.5, -4.5}
 
@@ -565,7 +566,7 @@ def test_a_commonroad_rla_starts_at_rl2s_rings_for_a_proposal_slower_than_it_cou
     reach = cfg.proposal_reach
     assert (reach.adaptive_slow_margin, reach.adaptive_slow_layer) == (0.75, 2)
     prob = problem(ego=FrenetState(s=10.0, s_dot=9.0))     # desired speed 10 m/s
-    slow = [0.0, 8.0, 1.5]                                  # within reach: 9 - 2.5 tau .. 9 + 1.5 tau
+    slow = [0.0, 8.0, 1.5]             # within reach: 9 - 2.5 tau .. 9 + 1.5 tau
     wide = Planner(cfg).plan(prob, "RLA", goal=slow)
     assert wide.stats.layer == 2 and wide.stats.candidates == 125
     assert wide.goals[0] == pytest.approx(slow) and wide.stats.fallback == "none"
@@ -576,11 +577,15 @@ def test_a_commonroad_rla_starts_at_rl2s_rings_for_a_proposal_slower_than_it_cou
     assert sorted(map(tuple, wide.goals)) == sorted(map(tuple, fixed.goals))
     assert wide.stats.chosen_goal == fixed.stats.chosen_goal
     for setting, layer, n in (("RLA1", 1, 27), ("RLA", 2, 125)):   # capped at the last layer
-        assert Planner(cfg).plan(prob, setting, goal=slow).stats.candidates == n
+        stats = Planner(cfg).plan(prob, setting, goal=slow).stats
+        assert (stats.layer, stats.candidates) == (layer, n)
     # a proposal as fast as it could ask (the desired speed) and one just within the margin
     for speed in (10.0, 9.3):
         alone = Planner(cfg).plan(prob, "RLA", goal=[0.0, speed, 1.5])
         assert alone.stats.layer == 0 and alone.stats.candidates == 1
+    # a proposal held under a corner's bound (8 m/s here) asks for all it may
+    cornering = replace(prob, max_proposal_speed=8.0)
+    assert Planner(cfg).plan(cornering, "RLA", goal=slow).stats.candidates == 1
     # the start is the paper's where the reach says 0 layers, and on the synthetic suite
     off = replace(cfg, proposal_reach=replace(reach, adaptive_slow_layer=0))
     for planner in (Planner(off), Planner()):

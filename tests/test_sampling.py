@@ -5,10 +5,10 @@ from hypothesis import given, strategies as st
 from l2s.core.action import ACTION_HIGH, ACTION_LOW, PAPER_DOMAIN, ActionError, from_unit, to_unit, validate_goal
 from l2s.core.setting import needs_goal
 from l2s.planner.config import ProposalReach
-from l2s.planner.sampling import (SettingError, _goals_in, adaptive_start_layer, candidate_count,
-                                       grid_shape,
-                                       neighbourhood_offsets, neighbourhood_ring, sample_goals,
-                                       uniform_goals)
+from l2s.core.action import ActionDomain
+from l2s.planner.sampling import (SettingError, _goals_in, adaptive_start_layer,
+                                  candidate_count, grid_shape, neighbourhood_offsets,
+                                  neighbourhood_ring, sample_goals, uniform_goals, within_reach)
 
 COUNTS = {"B800": 800, "B605": 605, "B236": 236, "B125": 125, "B1": 1, "random": 1,
           "RL": 1, "RL1": 27, "RL2": 125, "RL3": 343}
@@ -115,14 +115,28 @@ def test_a_scenario_speed_bound_clamps_only_the_proposals_speed():
         clamp_proposal_speed([1.0, 99.0, 1.2], 4.5)                  # still validated first
 
 
-@given(v=st.floats(0.0, 40.0), desired=st.floats(0.0, 45.0), speed=st.floats(0.0, 45.0),
-       tau=st.floats(0.3, 1.5), top=st.integers(0, 5))
+DOMAIN_WIDE = ActionDomain([-5.0, 0.0, 0.3], [5.0, 2000.0, 1.5])   # no speed is clipped
+
+
+@given(v=st.floats(0.0, 40.0), desired=st.floats(0.0, 45.0), tau=st.floats(0.3, 1.5),
+       below=st.floats(0.0, 20.0), top=st.integers(1, 5))
 def test_an_adaptive_start_widens_exactly_for_a_proposal_below_what_it_could_ask(
-        v, desired, speed, tau, top):
-    """Layer 0 unless the proposal's speed is more than the margin below min(desired,
-    v + accel tau); then the reach's layer, never beyond the setting's last; no reach: 0."""
+        v, desired, tau, below, top):
+    """A proposal `below` m/s under the fastest it could ask for (the desired speed, or the
+    top of its reach if lower) starts alone within the margin and at the reach's layer
+    (never beyond the setting's last) beyond it; a faster one never starts wider; a lower
+    ceiling (a corner's bound) counts as what it could ask for; no reach: always alone."""
     reach = ProposalReach()
-    layer = adaptive_start_layer([0.0, speed, tau], v, desired, reach, top)
-    short = min(desired, v + reach.accel * tau) - speed > reach.adaptive_slow_margin
-    assert layer == (min(reach.adaptive_slow_layer, top) if short else 0)
-    assert adaptive_start_layer([0.0, speed, tau], v, desired, None, top) == 0
+    top_of_reach = within_reach([0.0, 1e3, tau], 0.0, v, reach, DOMAIN_WIDE)[1]
+    wanted = min(desired, top_of_reach)
+    layer = adaptive_start_layer([0.0, wanted - below, tau], v, desired, reach, top)
+    if below <= reach.adaptive_slow_margin - 1e-9:
+        assert layer == 0
+    elif below >= reach.adaptive_slow_margin + 1e-9:
+        assert layer == min(reach.adaptive_slow_layer, top)
+    faster = adaptive_start_layer([0.0, wanted - below / 2, tau], v, desired, reach, top)
+    assert faster <= layer
+    capped = adaptive_start_layer([0.0, wanted - below, tau], v, desired, reach, top,
+                                  ceiling=wanted - below)
+    assert capped == 0
+    assert adaptive_start_layer([0.0, wanted - below, tau], v, desired, None, top) == 0

@@ -27,8 +27,10 @@ class ProposalReach:
     synthetic suite (every scenario's first obstacle blocks Gamma) proposes a swerve of
     1-2 m and speeds 5-8 m/s away from a slow car's own; at 0-5 m/s no candidate of that
     neighbourhood can steer or accelerate that far, and 531 of 1,172 recorded RL2 cycles fell
-    back to uniform sampling (docs/commonroad.md, "The proposal within reach"). A bad value
-    is a ValueError naming `proposal_reach.<field>` when the reach is made."""
+    back to uniform sampling (docs/commonroad.md, "The proposal within reach"). It also
+    holds what else a CommonRoad run does around a proposal: the fixed neighbourhoods'
+    speed spread and the adaptive setting's starting layer. A bad value is a ValueError
+    naming `proposal_reach.<field>` when the reach is made."""
 
     accel: float = 1.5          # m/s^2, mean over tau
     decel: float = 2.5          # m/s^2, mean over tau
@@ -41,11 +43,12 @@ class ProposalReach:
     # the pool's train side (docs/commonroad.md, "The neighbourhood's speeds")
     speed_spread: float = 2.0
     # RLA: a proposal whose target speed lies more than `adaptive_slow_margin` below the
-    # fastest speed within reach towards the desired one (min(desired, v + accel tau))
-    # starts its widening at layer `adaptive_slow_layer` (RL2's rings at once) instead of
-    # the proposal alone. The agent for real traffic under-speeds, and RLA, which drives a
-    # feasible proposal as it is, ran out of time on 9 pool files that RL2 reaches with the
-    # same agent (docs/commonroad.md, "RLA's starting layer"); 0 layers: the paper's start
+    # fastest it could ask for (min(desired, v + accel tau, the domain's top, a corner's
+    # bound)) starts its widening at layer `adaptive_slow_layer` (RL2's rings at once)
+    # instead of the proposal alone. The agent for real traffic under-speeds, and RLA, which
+    # drives a feasible proposal as it is, ran out of time on 9 pool files that RL2 reaches
+    # with the same agent (docs/commonroad.md, "RLA's starting layer"); 0 layers: the
+    # paper's start
     adaptive_slow_margin: float = 0.75
     adaptive_slow_layer: int = 2
 

@@ -206,10 +206,13 @@ class Planner:
         feasible candidate), its trajectory and footprint, and the layer reached."""
         g = required_proposal(setting, goal, problem.domain)
         top = parse_setting(setting).size
+        low, ceiling = float(problem.domain.low[1]), float(problem.domain.high[1])
+        if problem.max_proposal_speed is not None:   # as clamp_proposal_speed keeps it
+            ceiling = min(ceiling, max(float(problem.max_proposal_speed), low))
         start = adaptive_start_layer(g, problem.ego.s_dot, problem.desired_speed,
-                                     self.config.proposal_reach, top)
+                                     self.config.proposal_reach, top, ceiling)
         parts: list[Evaluation] = []
-        chosen, traj, foot, layer = None, None, None, 0
+        chosen, traj, foot = None, None, None
         for layer in range(start, top + 1):
             rings = range(layer + 1) if layer == start else (layer,)
             goals = np.concatenate([adaptive_layer_goals(g, k, problem.domain) for k in rings])

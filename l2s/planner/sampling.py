@@ -172,7 +172,8 @@ def within_reach(goal, ego_d: float, ego_speed: float, reach, domain: ActionDoma
     dom = PAPER_DOMAIN if domain is None else domain
     g = dom.validate(goal).copy()
     v, tau = max(float(ego_speed), 0.0), float(g[2])
-    g[1] = min(max(g[1], v - reach.decel * tau), v + reach.accel * tau)
+    low, high = reach_speed_window(v, tau, reach)
+    g[1] = min(max(g[1], low), high)
     lateral = reach.lateral_min + reach.lateral_rate * v * tau
     g[0] = min(max(g[0], float(ego_d) - lateral), float(ego_d) + lateral)
     if kappa_dot_max is not None:
@@ -183,22 +184,31 @@ def within_reach(goal, ego_d: float, ego_speed: float, reach, domain: ActionDoma
     return dom.clip(g)
 
 
-def adaptive_start_layer(goal, ego_speed: float, desired_speed: float, reach, top: int
-                         ) -> int:
+def adaptive_start_layer(goal, ego_speed: float, desired_speed: float, reach, top: int,
+                         ceiling: float | None = None) -> int:
     """The layer an adaptive setting (widening up to `top`) starts at for a proposal `goal`
     already within reach: `reach.adaptive_slow_layer` (at most `top`) where the proposal's
-    target speed lies more than `reach.adaptive_slow_margin` below the fastest speed within
-    reach towards the desired one, min(desired, v + accel tau); else 0, the proposal alone.
-    Why: an agent that under-speeds gets a neighbourhood with faster goals in it, and the
-    cost, which weighs the desired speed, picks among them; a proposal at the speed it
-    could ask for still drives alone (`config.ProposalReach`)."""
+    target speed lies more than `reach.adaptive_slow_margin` below the fastest it could ask
+    for, min(desired, v + accel tau, `ceiling`) (`ceiling`: the lowest of the domain's top
+    speed and the scene's bound on a proposal, which it was kept under); else 0, the
+    proposal alone. Why: an agent that under-speeds gets a neighbourhood with faster goals
+    in it, and the cost, which weighs the desired speed, picks among them; a proposal at the
+    speed it could ask for still drives alone (`config.ProposalReach`)."""
     if reach is None:
         return 0
-    v, tau = max(float(ego_speed), 0.0), float(goal[2])
-    wanted = min(float(desired_speed), v + reach.accel * tau)
+    wanted = min(float(desired_speed), reach_speed_window(ego_speed, float(goal[2]), reach)[1])
+    if ceiling is not None:
+        wanted = min(wanted, float(ceiling))
     if wanted - float(goal[1]) > reach.adaptive_slow_margin:
         return min(int(reach.adaptive_slow_layer), int(top))
     return 0
+
+
+def reach_speed_window(ego_speed: float, tau: float, reach) -> tuple[float, float]:
+    """The target speeds a proposal of horizon `tau` may ask for from `ego_speed`:
+    [v - decel tau, v + accel tau] (`config.ProposalReach`; a negative speed counts as 0)."""
+    v = max(float(ego_speed), 0.0)
+    return v - reach.decel * tau, v + reach.accel * tau
 
 
 def steerable_offsets(d0: float, d_dot0: float, d_ddot0: float, v0: float, v1: float,

@@ -320,7 +320,7 @@ def candidate_message(run_id: str, cycle: int, planner: str, setting: str, resul
     steps = view_steps(len(traj["x"]))
     chosen = np.stack([traj["x"][steps], traj["y"][steps]], axis=-1)
     # row 0 is the agent's proposal in both RL kinds (the neighbourhood's zero offset, and
-    # the adaptive setting's first layer, the proposal alone)
+    # the first goal of the adaptive setting's first layer, the proposal alone or its rings)
     proposal = 0 if parse_setting(setting).needs_goal else None
     return messages.candidates(
         run_id=run_id, cycle=cycle, planner=planner, setting=setting,
