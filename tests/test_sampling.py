@@ -2,10 +2,10 @@ import numpy as np
 import pytest
 from hypothesis import given, strategies as st
 
-from l2s.core.action import ACTION_HIGH, ACTION_LOW, PAPER_DOMAIN, ActionError, from_unit, to_unit, validate_goal
+from l2s.core.action import (ACTION_HIGH, ACTION_LOW, PAPER_DOMAIN, ActionDomain, ActionError,
+                             from_unit, to_unit, validate_goal)
 from l2s.core.setting import needs_goal
 from l2s.planner.config import ProposalReach
-from l2s.core.action import ActionDomain
 from l2s.planner.sampling import (SettingError, _goals_in, adaptive_start_layer,
                                   candidate_count, grid_shape, neighbourhood_offsets,
                                   neighbourhood_ring, sample_goals, uniform_goals, within_reach)

@@ -27,8 +27,9 @@ from l2s.planner.footprint import footprint_trajectory, to_footprint_centres, tr
 from l2s.planner.generation import generate, time_grid, trajectory
 from l2s.planner.problem import PlanningProblem
 from l2s.planner.sampling import (adaptive_layer_goals, adaptive_start_layer,
-                                  clamp_proposal_speed, reachable_speeds, required_proposal,
-                                  sample_goals, uniform_goals, within_reach)
+                                  clamp_proposal_speed, proposal_speed_ceiling,
+                                  reachable_speeds, required_proposal, sample_goals,
+                                  uniform_goals, within_reach)
 
 
 @dataclass
@@ -206,11 +207,9 @@ class Planner:
         feasible candidate), its trajectory and footprint, and the layer reached."""
         g = required_proposal(setting, goal, problem.domain)
         top = parse_setting(setting).size
-        low, ceiling = float(problem.domain.low[1]), float(problem.domain.high[1])
-        if problem.max_proposal_speed is not None:   # as clamp_proposal_speed keeps it
-            ceiling = min(ceiling, max(float(problem.max_proposal_speed), low))
-        start = adaptive_start_layer(g, problem.ego.s_dot, problem.desired_speed,
-                                     self.config.proposal_reach, top, ceiling)
+        start = adaptive_start_layer(
+            g, problem.ego.s_dot, problem.desired_speed, self.config.proposal_reach, top,
+            proposal_speed_ceiling(problem.max_proposal_speed, problem.domain))
         parts: list[Evaluation] = []
         chosen, traj, foot = None, None, None
         for layer in range(start, top + 1):

@@ -147,8 +147,19 @@ def clamp_proposal_speed(goal, max_speed: float, domain: ActionDomain | None = N
     agent's action domain before the neighbourhood is laid around the proposal."""
     dom = PAPER_DOMAIN if domain is None else domain
     g = dom.validate(goal).copy()
-    g[1] = min(g[1], max(float(max_speed), float(dom.low[1])))
+    g[1] = min(g[1], proposal_speed_ceiling(max_speed, dom))
     return g
+
+
+def proposal_speed_ceiling(max_speed: float | None, domain: ActionDomain | None = None
+                           ) -> float:
+    """The fastest target speed a proposal may have this cycle: the domain's top, or the
+    scene's bound `max_speed` (a CommonRoad corner; None: no bound) where lower, never below
+    the domain's lowest speed. What `clamp_proposal_speed` keeps a proposal under, and so
+    the most an adaptive start can ask of it (`adaptive_start_layer`)."""
+    dom = PAPER_DOMAIN if domain is None else domain
+    top = float(dom.high[1])
+    return top if max_speed is None else min(top, max(float(max_speed), float(dom.low[1])))
 
 
 def within_reach(goal, ego_d: float, ego_speed: float, reach, domain: ActionDomain | None = None,
@@ -189,11 +200,11 @@ def adaptive_start_layer(goal, ego_speed: float, desired_speed: float, reach, to
     """The layer an adaptive setting (widening up to `top`) starts at for a proposal `goal`
     already within reach: `reach.adaptive_slow_layer` (at most `top`) where the proposal's
     target speed lies more than `reach.adaptive_slow_margin` below the fastest it could ask
-    for, min(desired, v + accel tau, `ceiling`) (`ceiling`: the lowest of the domain's top
-    speed and the scene's bound on a proposal, which it was kept under); else 0, the
-    proposal alone. Why: an agent that under-speeds gets a neighbourhood with faster goals
-    in it, and the cost, which weighs the desired speed, picks among them; a proposal at the
-    speed it could ask for still drives alone (`config.ProposalReach`)."""
+    for, min(desired, v + accel tau, `ceiling`) (`ceiling`: `proposal_speed_ceiling`, what
+    the proposal was kept under); else 0, the proposal alone. Why: an agent that
+    under-speeds gets a neighbourhood with faster goals in it, and the cost, which weighs the
+    desired speed, picks among them; a proposal at the speed it could ask for still drives
+    alone (`config.ProposalReach`)."""
     if reach is None:
         return 0
     wanted = min(float(desired_speed), reach_speed_window(ego_speed, float(goal[2]), reach)[1])
