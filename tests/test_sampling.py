@@ -42,6 +42,34 @@ def test_stratified_design_is_deterministic_and_stratified():
         assert sorted(strata.tolist()) == list(range(236))
 
 
+def _numpy_grid(shape, dom, speed_anchor):
+    """The grid as numpy writes it (linspace, a shift through a value, meshgrid): what the
+    compiled `_goals_in` must equal bit for bit."""
+    def through(axis, low, high, value):
+        if axis.shape[0] < 2 or not low < value < high:
+            return axis
+        return np.clip(axis + (value - axis[np.argmin(np.abs(axis - value))]), low, high)
+    axes = [np.linspace(lo, hi, m) if m > 1 else np.array([(lo + hi) / 2])
+            for lo, hi, m in zip(dom.low, dom.high, shape)]
+    if not dom.is_paper:
+        axes[0] = through(axes[0], dom.low[0], dom.high[0], 0.0)
+        if speed_anchor is not None:
+            axes[1] = through(axes[1], dom.low[1], dom.high[1], float(speed_anchor))
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+
+
+@given(st.floats(-6.0, 0.0), st.floats(0.0, 6.0), st.floats(0.0, 30.0), st.floats(0.0, 20.0),
+       st.floats(0.1, 1.0), st.floats(0.0, 2.0), st.one_of(st.none(), st.floats(-1.0, 45.0)),
+       st.sampled_from([800, 605, 125, 27, 8, 1]))
+def test_a_scene_grid_is_numpys_linspace_meshgrid_bit_for_bit(d_lo, d_hi, v_lo, v_span, t_lo,
+                                                              t_span, anchor, n):
+    dom = ActionDomain([d_lo, v_lo, t_lo], [d_hi, v_lo + v_span, t_lo + t_span])
+    goals = _goals_in(n, dom, anchor)
+    assert goals.shape == (n, 3) and not goals.flags.writeable
+    assert np.array_equal(goals, _numpy_grid(grid_shape(n), dom, anchor))
+    assert np.array_equal(uniform_goals(n), _numpy_grid(grid_shape(n), PAPER_DOMAIN, anchor))
+
+
 def test_neighbourhood_layers_grow_and_keep_goal_first():
     off = neighbourhood_offsets(3)
     assert off.shape == (343, 3) and np.all(off[0] == 0)

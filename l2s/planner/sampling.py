@@ -14,7 +14,7 @@
 Every sampler takes the cycle's action domain (`l2s.core.action.ActionDomain`; None: the
 paper's). In a scenario's own domain a regular grid's d axis has the reference line d = 0 as one of its
 points and its s_dot axis the cycle's desired speed (`speed_anchor`), each shifted by at
-most half a spacing (`through`): a real road's lane centre is where a car
+most half a spacing (`_axis`): a real road's lane centre is where a car
 keeps driving, and a grid that straddles it (the paper's 10 points of [-5, 5] have +-0.56 m
 nearest) leaves a slow car only lateral moves its steering cannot make; a coarse speed axis
 (B125: 5 points of [0, 17.5] m/s) otherwise holds a 7.7 m/s car at 4.4 m/s. The agent's
@@ -79,17 +79,56 @@ def _paper_goals(n: int) -> np.ndarray:
 def _goals_in(n: int, dom: ActionDomain, speed_anchor: float | None) -> np.ndarray:
     shape = grid_shape(n)
     if shape is not None:
-        axes = [np.linspace(lo, hi, m) if m > 1 else np.array([(lo + hi) / 2])
-                for lo, hi, m in zip(dom.low, dom.high, shape)]
-        if not dom.is_paper:
-            axes[0] = through(axes[0], dom.low[0], dom.high[0], 0.0)
-            if speed_anchor is not None:
-                axes[1] = through(axes[1], dom.low[1], dom.high[1], float(speed_anchor))
-        goals = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+        goals = np.empty((n, 3))
+        anchor = np.nan if dom.is_paper or speed_anchor is None else float(speed_anchor)
+        _regular_grid(dom.low, dom.high, shape[0], shape[1], shape[2], not dom.is_paper,
+                      anchor, goals)
     else:
         goals = dom.low + _latin_hypercube(n) * (dom.high - dom.low)
     goals.setflags(write=False)
     return goals
+
+
+@njit(cache=True)
+def _axis(lo, hi, m, shift_to, out):
+    """`np.linspace(lo, hi, m)` (the midpoint for m = 1) into out, operation for operation;
+    unless shift_to is NaN, then shifted by at most half a spacing so that one point is
+    shift_to (the end point shifted out is clipped back onto its end). Measured against
+    keeping both ends (the other end put back): 24 against 25 of a 38-file B800 sample, 22
+    against 27 in B125 (docs/commonroad.md, "Operating envelope")."""
+    if m == 1:
+        out[0] = (lo + hi) / 2
+        return
+    step = (hi - lo) / (m - 1)
+    for i in range(m):
+        out[i] = i * step + lo if step != 0.0 else (i / (m - 1)) * (hi - lo) + lo
+    out[m - 1] = hi
+    if shift_to == shift_to and lo < shift_to < hi:
+        best = 0
+        for i in range(1, m):
+            if abs(out[i] - shift_to) < abs(out[best] - shift_to):
+                best = i
+        shift = shift_to - out[best]
+        for i in range(m):
+            out[i] = min(max(out[i] + shift, lo), hi)
+
+
+@njit(cache=True)
+def _regular_grid(low, high, n_d, n_v, n_t, through_zero, anchor, out):
+    """The (n_d n_v n_t, 3) grid of `_goals_in`, d slowest and tau fastest (meshgrid's "ij"
+    order), its d axis through 0 where `through_zero` and its speed axis through `anchor`
+    (NaN: none). Compiled: a scene's grid is new every cycle, and the array expressions
+    (three linspaces, two shifts, a meshgrid) cost 0.1-0.2 ms of B800's 2 ms."""
+    ad, av, at = np.empty(n_d), np.empty(n_v), np.empty(n_t)
+    _axis(low[0], high[0], n_d, 0.0 if through_zero else np.nan, ad)
+    _axis(low[1], high[1], n_v, anchor, av)
+    _axis(low[2], high[2], n_t, np.nan, at)
+    r = 0
+    for i in range(n_d):
+        for j in range(n_v):
+            for k in range(n_t):
+                out[r, 0], out[r, 1], out[r, 2] = ad[i], av[j], at[k]
+                r += 1
 
 
 @lru_cache(maxsize=64)
@@ -98,16 +137,6 @@ def _latin_hypercube(n: int) -> np.ndarray:
     unit = qmc.LatinHypercube(d=3, seed=0).random(n)
     unit.setflags(write=False)
     return unit
-
-
-def through(axis: np.ndarray, low: float, high: float, value: float) -> np.ndarray:
-    """The evenly spaced `axis` on [low, high] shifted by at most half a spacing so that one
-    point is `value` (the end point shifted out is clipped back onto its end). Measured
-    against keeping both ends (the other end put back): 24 against 25 of a 38-file B800
-    sample, 22 against 27 in B125 (docs/commonroad.md, "Operating envelope")."""
-    if axis.shape[0] < 2 or not low < value < high:
-        return axis
-    return np.clip(axis + (value - axis[np.argmin(np.abs(axis - value))]), low, high)
 
 
 @lru_cache(maxsize=16)
