@@ -296,7 +296,8 @@ def proposer_for(args):
     from l2s.world_model.inference import load_proposer
 
     proposer = load_proposer(args.checkpoint, device=getattr(args, "device", None))
-    return proposer, proposer.checkpoint_id
+    # the id a run records (and resumes by): the checkpoint and how its first step is filtered
+    return proposer, f"{proposer.checkpoint_id}+first-burn-in-{proposer.batch.first_burn_in}"
 
 
 def cmd_eval(args) -> int:

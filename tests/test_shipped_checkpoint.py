@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from l2s.world_model.checkpoints import DEFAULT_CHECKPOINT
+from l2s.world_model.checkpoints import first_burn_in_of
 from l2s.world_model.inference import BatchProposer
 
 REPO = Path(__file__).resolve().parents[1]
@@ -49,10 +50,50 @@ def synthetic_observations(seed: int, runs: int = 3, cycles: int = 5) -> list[li
 
 @pytest.mark.parametrize("compiled", [True, False])
 def test_the_shipped_checkpoint_gives_the_pinned_goals(compiled):
-    proposer = BatchProposer(DEFAULT_CHECKPOINT, "cpu", compiled=compiled)
+    # the model's own steps, as pinned: no burn-in of the first observation
+    proposer = BatchProposer(DEFAULT_CHECKPOINT, "cpu", compiled=compiled, first_burn_in=0)
     for cycle, observations in enumerate(synthetic_observations(7)):
         goals = proposer.propose(["a", "b", "c"], observations, [cycle == 0] * 3)
         assert goals == pytest.approx(np.array(PINNED_GOALS[cycle]), abs=1e-5)
+
+
+def test_a_runs_first_observation_is_burned_in_before_its_first_goal():
+    """With burn-in K a starting run's first goal is what K more filter steps on its first
+    observation give (each after the last goal), its later goals follow on from there, and
+    a run already under way in the same batch advances one step only."""
+    (o0, _, _), (o1, _, _) = synthetic_observations(7)[:2]
+    k = first_burn_in_of(DEFAULT_CHECKPOINT)
+    assert k == 4                          # measured for this agent, in its config.json
+    plain = BatchProposer(DEFAULT_CHECKPOINT, "cpu", first_burn_in=0)
+    first_plain = g = plain.propose(["a"], [o0], [True])
+    for _ in range(k):
+        g = plain.propose(["a"], [o0], [False])
+    later = plain.propose(["a"], [o1], [False])
+    burned = BatchProposer(DEFAULT_CHECKPOINT, "cpu")
+    first = burned.propose(["a"], [o0], [True])
+    assert first == pytest.approx(g, abs=1e-6)
+    assert not np.allclose(first, first_plain, atol=1e-3)     # the burn-in changes it here
+    assert burned.propose(["a"], [o1], [False]) == pytest.approx(later, abs=1e-6)
+    mixed = BatchProposer(DEFAULT_CHECKPOINT, "cpu")
+    mixed.propose(["x"], [o0], [True])
+    both = mixed.propose(["x", "y"], [o1, o0], [False, True])
+    assert both[0] == pytest.approx(later[0], abs=1e-6)       # under way: one step
+    assert both[1] == pytest.approx(first[0], abs=1e-6)       # starting: burned in
+    for bad in (-1, 1.5, True):
+        with pytest.raises(ValueError, match="first_burn_in"):
+            BatchProposer(DEFAULT_CHECKPOINT, "cpu", first_burn_in=bad)
+
+
+def test_the_burn_in_is_read_per_agent_from_its_config(tmp_path):
+    assert first_burn_in_of(str(REPO / "checkpoints" / "real")) == 0    # measured: no gain
+    assert first_burn_in_of(str(tmp_path)) == 0                          # no config.json
+    (tmp_path / "config.json").write_text(json.dumps({"seed": 0}))
+    assert first_burn_in_of(str(tmp_path / "model.pt")) == 0             # no entry
+    (tmp_path / "config.json").write_text(json.dumps({"inference": {"first_burn_in": 2}}))
+    assert first_burn_in_of(str(tmp_path)) == 2
+    (tmp_path / "config.json").write_text(json.dumps({"inference": {"first_burn_in": -1}}))
+    with pytest.raises(ValueError, match="inference.first_burn_in"):
+        first_burn_in_of(str(tmp_path))
 
 
 def test_the_default_checkpoint_is_found_from_the_package():

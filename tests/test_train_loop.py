@@ -83,11 +83,15 @@ def test_real_traffic_drives_some_environments_and_a_resume_keeps_it(tmp_path, s
         saved = json.load(fh)
     record = saved["real_traffic"]
     assert record["files"] == list(REAL) and record["envs"] == 1 and not record["refused"]
-    assert saved["env"]["agent_domain"] == "paper"
+    assert saved["env"]["agent_domain"] == "paper" and "inference" not in saved
+    saved["inference"] = {"first_burn_in": 3}       # measured after training, then resumed
+    with open(out / "config.json", "w") as fh:
+        json.dump(saved, fh)
     train.main((train.FINAL_SAVE_RESERVE_S + 1.5) / 60, str(out), "cpu", 3, resume=True)
     with open(out / "config.json") as fh:
         saved = json.load(fh)
     assert saved["real_traffic"] == record and saved["env"]["agent_domain"] == "paper"
+    assert saved["inference"] == {"first_burn_in": 3}      # the checkpoint writes keep it
     with open(out / "train_log.csv") as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == 2 and int(rows[0]["real_episodes"]) >= 1

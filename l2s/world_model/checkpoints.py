@@ -68,3 +68,22 @@ def agent_domain_for(setting: str, checkpoint: str | None) -> str:
     if not needs_goal(setting):
         return "paper"
     return agent_domain_of(checkpoint_for("synthetic", checkpoint))
+
+
+def first_burn_in_of(checkpoint: str) -> int:
+    """How many more times a run's first observation is filtered before the checkpoint's
+    agent proposes (`inference.BatchProposer`): config.json's "inference" / "first_burn_in",
+    a choice measured per agent and written beside its weights; 0 (the model's own first
+    step) where the file or the entry is missing. `checkpoint`: its folder or its model.pt."""
+    import json
+
+    folder = checkpoint if os.path.isdir(checkpoint) else os.path.dirname(checkpoint)
+    path = os.path.join(folder, "config.json")
+    if not os.path.exists(path):
+        return 0
+    with open(path) as fh:
+        value = json.load(fh).get("inference", {}).get("first_burn_in", 0)
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise ValueError(f"{path}: inference.first_burn_in must be a whole number >= 0, "
+                         f"got {value!r}")
+    return value

@@ -17,11 +17,13 @@ from l2s.core.action import from_unit
 from l2s.core.observation_spec import OBS_KEYS, OBSERVATION, ObservationSpec
 from l2s.world_model.build import build
 from l2s.world_model.checkpoints import DEFAULT_CHECKPOINT  # noqa: F401 - re-exported
+from l2s.world_model.checkpoints import first_burn_in_of
 from l2s.world_model.config import WMConfig
 from l2s.world_model.device import select_device
 from l2s.world_model.rssm import RSSM
 
 _WARM_UP = "\0warm-up"          # a run id no caller uses
+
 
 
 class CheckpointError(ValueError):
@@ -85,9 +87,24 @@ class BatchProposer:
     the eager module is used; `compiled=False` asks for it.
     """
 
-    def __init__(self, path: str, device=None, compiled: bool = True):
+    def __init__(self, path: str, device=None, compiled: bool = True,
+                 first_burn_in: int | None = None):
         self.wm, self.ac, self.cfg, self.device, self.checkpoint_id, self.counters = \
             load_checkpoint(path, device)
+        if first_burn_in is None:
+            first_burn_in = first_burn_in_of(path)
+        if isinstance(first_burn_in, bool) or not isinstance(first_burn_in, int) \
+                or first_burn_in < 0:
+            raise ValueError(f"first_burn_in must be a whole number >= 0, got {first_burn_in!r}")
+        # A run's first observation is filtered this many more times before its first
+        # proposal, as if the car had held that state for as many cycles (each pass with the
+        # last proposal as the previous action). Why: at a run's first step the recurrent
+        # state is the model's initial one, and the synthetic agent's first proposals
+        # collapsed onto a few goals whatever the scene: 61 of the 99 synthetic test episodes
+        # whose RL run needed the uniform fallback needed it at the first cycle, 49 only
+        # there (docs/world_model.md, "The first observation, burned in"). Per agent, from
+        # its config.json (`checkpoints.first_burn_in_of`).
+        self.first_burn_in = first_burn_in
         self.spec = self.wm.spec          # what arriving observations must match
         self.step = _FilterStep(self.wm, self.ac).eval()
         self.compiled = compiled
@@ -126,7 +143,21 @@ class BatchProposer:
     @torch.inference_mode()
     def propose(self, run_ids: list[str], observations: list[dict], is_first: list[bool]
                 ) -> np.ndarray:
-        """Goals (n, 3) in the domain for n runs, one forward pass; updates each run's state."""
+        """Goals (n, 3) in the domain for n runs, one forward pass (and `first_burn_in` more
+        for the runs that start here, on their first observation); updates each run's state."""
+        actions = self._filter(run_ids, observations, is_first)
+        starting = [i for i, f in enumerate(is_first) if f]
+        if starting and self.first_burn_in:
+            ids = [run_ids[i] for i in starting]
+            obs = [observations[i] for i in starting]
+            for _ in range(self.first_burn_in):
+                burned = self._filter(ids, obs, [False] * len(ids))
+            actions[starting] = burned
+        return from_unit(actions)
+
+    def _filter(self, run_ids: list[str], observations: list[dict], is_first: list[bool]
+                ) -> np.ndarray:
+        """One step of each run's filter: the actor's mode (n, 3) in the unit cube."""
         dev = self.device
         obs = [torch.as_tensor(np.stack([o[k] for o in observations]), dtype=torch.float32,
                                device=dev) for k in OBS_KEYS]
@@ -141,7 +172,7 @@ class BatchProposer:
         for i, r in enumerate(run_ids):
             self.states[r] = {"h": h[i:i + 1], "z": z[i:i + 1]}
             self.prev[r] = action[i]
-        return from_unit(action.cpu().numpy())
+        return action.cpu().numpy()
 
 
 class Proposer:
@@ -149,8 +180,8 @@ class Proposer:
 
     RUN = "run"
 
-    def __init__(self, path: str, device=None):
-        self.batch = BatchProposer(path, device)
+    def __init__(self, path: str, device=None, first_burn_in: int | None = None):
+        self.batch = BatchProposer(path, device, first_burn_in=first_burn_in)
         self.checkpoint_id = self.batch.checkpoint_id
 
     def reset(self) -> None:
@@ -160,6 +191,6 @@ class Proposer:
         return self.batch.propose([self.RUN], [observation], [is_first])[0]
 
 
-def load_proposer(path: str, device=None) -> Proposer:
-    return Proposer(path, device)
+def load_proposer(path: str, device=None, first_burn_in: int | None = None) -> Proposer:
+    return Proposer(path, device, first_burn_in)
 

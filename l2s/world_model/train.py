@@ -165,8 +165,14 @@ class Trainer:
                     "replay_rng": self.replay.rng.bit_generator.state},
                    os.path.join(self.out, "train_state.pt"))
         self.replay.save(os.path.join(self.out, "replay.npz"))
-        with open(os.path.join(self.out, "config.json"), "w") as fh:
-            json.dump({"world_model": self.cfg.to_dict(), "seed": self.seed,
+        config_path = os.path.join(self.out, "config.json")
+        inference = {}          # a choice measured after training (first_burn_in_of): kept
+        if os.path.exists(config_path):
+            with open(config_path) as fh:
+                inference = json.load(fh).get("inference", {})
+        with open(config_path, "w") as fh:
+            json.dump({**({"inference": inference} if inference else {}),
+                       "world_model": self.cfg.to_dict(), "seed": self.seed,
                        "minutes": self.minutes, "device": str(self.device),
                        "suite": "train", "setting": "RL",
                        "env": asdict(self.env_config),
