@@ -63,7 +63,7 @@ def test_a_runs_first_observation_is_burned_in_before_its_first_goal():
     a run already under way in the same batch advances one step only."""
     (o0, _, _), (o1, _, _) = synthetic_observations(7)[:2]
     k = first_burn_in_of(DEFAULT_CHECKPOINT)
-    assert k == 4                          # measured for this agent, in its config.json
+    assert k == 8                          # chosen for this agent, in its config.json
     plain = BatchProposer(DEFAULT_CHECKPOINT, "cpu", first_burn_in=0)
     first_plain = g = plain.propose(["a"], [o0], [True])
     for _ in range(k):

@@ -102,8 +102,9 @@ class BatchProposer:
         # state is the model's initial one, and the synthetic agent's first proposals
         # collapsed onto a few goals whatever the scene: 61 of the 99 synthetic test episodes
         # whose RL run needed the uniform fallback needed it at the first cycle, 49 only
-        # there (docs/world_model.md, "The first observation, burned in"). Per agent, from
-        # its config.json (`checkpoints.first_burn_in_of`).
+        # there. Per agent, from its config.json (`checkpoints.first_burn_in_of`): 8 for the
+        # synthetic one (chosen on the val suite), 0 for the one for real traffic
+        # (docs/world_model.md, "The first observation, burned in").
         self.first_burn_in = first_burn_in
         self.spec = self.wm.spec          # what arriving observations must match
         self.step = _FilterStep(self.wm, self.ac).eval()
