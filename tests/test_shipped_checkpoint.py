@@ -9,8 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from l2s.world_model.checkpoints import DEFAULT_CHECKPOINT
-from l2s.world_model.checkpoints import first_burn_in_of
+from l2s.world_model.checkpoints import DEFAULT_CHECKPOINT, first_burn_in_of
 from l2s.world_model.inference import BatchProposer
 
 REPO = Path(__file__).resolve().parents[1]

@@ -96,6 +96,10 @@ def test_real_traffic_drives_some_environments_and_a_resume_keeps_it(tmp_path, s
         rows = list(csv.DictReader(fh))
     assert len(rows) == 2 and int(rows[0]["real_episodes"]) >= 1
     assert int(rows[0]["real_episodes"]) < int(rows[0]["episodes"])    # synthetic ones too
+    train.Trainer(SMALL, str(out), seed=3, device="cpu", minutes=minutes,
+                  real=RealTraffic(str(pool), 1), agent_domain="paper").run()
+    with open(out / "config.json") as fh:
+        assert "inference" not in json.load(fh)     # a new agent in the folder: not measured
 
 
 def test_a_run_started_from_other_weights_keeps_them_until_its_first_update(tmp_path,

@@ -101,7 +101,7 @@ def _axis(lo, hi, m, shift_to, out):
         return
     step = (hi - lo) / (m - 1)
     for i in range(m):
-        out[i] = i * step + lo if step != 0.0 else (i / (m - 1)) * (hi - lo) + lo
+        out[i] = i * step + lo
     out[m - 1] = hi
     if shift_to == shift_to and lo < shift_to < hi:
         best = 0

@@ -83,7 +83,11 @@ def first_burn_in_of(checkpoint: str) -> int:
         return 0
     with open(path) as fh:
         value = json.load(fh).get("inference", {}).get("first_burn_in", 0)
+    return checked_burn_in(value, f"{path}: inference.first_burn_in")
+
+
+def checked_burn_in(value, name: str) -> int:
+    """`value` if it is a whole number of passes >= 0, else a ValueError naming `name`."""
     if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-        raise ValueError(f"{path}: inference.first_burn_in must be a whole number >= 0, "
-                         f"got {value!r}")
+        raise ValueError(f"{name} must be a whole number >= 0, got {value!r}")
     return value

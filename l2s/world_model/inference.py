@@ -16,14 +16,13 @@ import torch
 from l2s.core.action import from_unit
 from l2s.core.observation_spec import OBS_KEYS, OBSERVATION, ObservationSpec
 from l2s.world_model.build import build
-from l2s.world_model.checkpoints import DEFAULT_CHECKPOINT  # noqa: F401 - re-exported
-from l2s.world_model.checkpoints import first_burn_in_of
+from l2s.world_model.checkpoints import (DEFAULT_CHECKPOINT,  # noqa: F401 - re-exported
+                                         checked_burn_in, first_burn_in_of)
 from l2s.world_model.config import WMConfig
 from l2s.world_model.device import select_device
 from l2s.world_model.rssm import RSSM
 
 _WARM_UP = "\0warm-up"          # a run id no caller uses
-
 
 
 class CheckpointError(ValueError):
@@ -91,11 +90,8 @@ class BatchProposer:
                  first_burn_in: int | None = None):
         self.wm, self.ac, self.cfg, self.device, self.checkpoint_id, self.counters = \
             load_checkpoint(path, device)
-        if first_burn_in is None:
-            first_burn_in = first_burn_in_of(path)
-        if isinstance(first_burn_in, bool) or not isinstance(first_burn_in, int) \
-                or first_burn_in < 0:
-            raise ValueError(f"first_burn_in must be a whole number >= 0, got {first_burn_in!r}")
+        first_burn_in = (first_burn_in_of(path) if first_burn_in is None
+                         else checked_burn_in(first_burn_in, "first_burn_in"))
         # A run's first observation is filtered this many more times before its first
         # proposal, as if the car had held that state for as many cycles (each pass with the
         # last proposal as the previous action). Why: at a run's first step the recurrent

@@ -118,6 +118,9 @@ class Trainer:
         self.opt_actor = torch.optim.Adam(self.ac.actor.parameters(), cfg.lr_actor, eps=1e-5)
         self.opt_critic = torch.optim.Adam(self.ac.critic.parameters(), cfg.lr_critic, eps=1e-5)
         self.init_record = None          # set by run(): the weights the run started from
+        # how its agent is served (`checkpoints.first_burn_in_of`), measured after training
+        # and written into config.json: a resumed run keeps it, a fresh one starts without
+        self.inference_record: dict = {}
         self.replay = Replay(cfg.envs, cfg.replay_capacity, seed, self.spec)
         t0 = time.time()
         pool = [generate_scenario("train", seed, i).prepare() for i in range(cfg.scenario_pool)]
@@ -165,13 +168,9 @@ class Trainer:
                     "replay_rng": self.replay.rng.bit_generator.state},
                    os.path.join(self.out, "train_state.pt"))
         self.replay.save(os.path.join(self.out, "replay.npz"))
-        config_path = os.path.join(self.out, "config.json")
-        inference = {}          # a choice measured after training (first_burn_in_of): kept
-        if os.path.exists(config_path):
-            with open(config_path) as fh:
-                inference = json.load(fh).get("inference", {})
-        with open(config_path, "w") as fh:
-            json.dump({**({"inference": inference} if inference else {}),
+        with open(os.path.join(self.out, "config.json"), "w") as fh:
+            json.dump({**({"inference": self.inference_record} if self.inference_record
+                          else {}),
                        "world_model": self.cfg.to_dict(), "seed": self.seed,
                        "minutes": self.minutes, "device": str(self.device),
                        "suite": "train", "setting": "RL",
@@ -250,7 +249,9 @@ class Trainer:
         if resume:
             self.load()
             with open(os.path.join(self.out, "config.json")) as fh:
-                self.init_record = json.load(fh).get("init")
+                saved = json.load(fh)
+            self.init_record = saved.get("init")
+            self.inference_record = saved.get("inference", {})
             print(f"resumed at {self.env_steps} env steps, {self.updates} updates, "
                   f"{self.elapsed_before / 60:.1f} min", file=sys.stderr)
         elif self.init:
