@@ -737,3 +737,28 @@ def test_a_scene_grid_at_highway_speed_samples_reachable_speeds_the_papers_grid_
     full = Planner().evaluate(prob, np.asarray(uniform_goals(800, domain, 33.0)), {},
                               obstacle_table(prob.obstacles.poses, prob.obstacles.dims))
     assert res.stats.counts["feasible"] > 1.4 * int(np.sum(full.classes == outcomes.FEASIBLE))
+
+
+@pytest.mark.parametrize("setting", ["RL2", "RLA"])
+def test_repeated_goals_get_the_results_of_their_own_evaluation(setting):
+    """A neighbourhood clipped at the domain's edge repeats goals; the planner works each
+    distinct goal out once. Every candidate's class, terms, cost and states are the ones it
+    gets evaluated alone, and plan() chooses what it chose before."""
+    prob = problem(obstacles=[(30.0, 0.0, 6.0)], ego=FrenetState(s=10.0, s_dot=1.0))
+    planner = Planner()
+    obs_t = obstacle_table(prob.obstacles.poses, prob.obstacles.dims)
+    from l2s.planner.sampling import distinct_goals, sample_goals
+    goals = np.asarray(sample_goals(setting, (0.3, 0.5, 1.45)), float)
+    assert distinct_goals(goals) is not None                 # repeats to work out once
+    ev = planner.evaluate(prob, goals, {}, obs_t)
+    for i in range(goals.shape[0]):
+        one = planner.evaluate(prob, goals[i:i + 1], {}, obs_t)
+        assert ev.classes[i] == one.classes[0] and ev.cost[i] == one.cost[0]
+        assert all(ev.terms[k][i] == one.terms[k][0] for k in one.terms)
+        assert np.array_equal(ev.candidate_states(X)[i], one.states[X][0])
+    assert len(set(CANDIDATE_CLASSES[c] for c in ev.classes)) > 1
+    res = planner.plan(prob, setting, goal=np.array((0.3, 0.5, 1.45)), keep_candidates=True)
+    assert res.candidate_xy[0].shape[0] == res.goals.shape[0]
+    best = np.flatnonzero(ev.classes == outcomes.FEASIBLE)
+    if setting == "RL2":
+        assert res.stats.chosen_goal == goals[best[np.argmin(ev.cost[best])]].tolist()

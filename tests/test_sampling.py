@@ -7,7 +7,7 @@ from l2s.core.action import (ACTION_HIGH, ACTION_LOW, PAPER_DOMAIN, ActionDomain
 from l2s.core.setting import needs_goal
 from l2s.planner.config import ProposalReach
 from l2s.planner.sampling import (SettingError, _goals_in, adaptive_start_layer,
-                                  candidate_count, grid_shape, neighbourhood_offsets,
+                                  candidate_count, distinct_goals, grid_shape, neighbourhood_offsets,
                                   neighbourhood_ring, sample_goals, uniform_goals, within_reach)
 
 COUNTS = {"B800": 800, "B605": 605, "B236": 236, "B125": 125, "B1": 1, "random": 1,
@@ -168,3 +168,34 @@ def test_an_adaptive_start_widens_exactly_for_a_proposal_below_what_it_could_ask
                                   ceiling=wanted - below)
     assert capped == 0
     assert adaptive_start_layer([0.0, wanted - below, tau], v, desired, None, top) == 0
+
+
+@given(st.lists(st.tuples(*[st.sampled_from([-0.0, 0.0, 0.3, 1.5, 14.9, np.nan])] * 3),
+                min_size=1, max_size=60))
+def test_distinct_goals_finds_every_repeat_and_keeps_first_occurrences(rows):
+    """Against a plain dictionary over the rows' bytes: the same first occurrences in order
+    and the same row -> distinct-row map (bit patterns: -0.0 and 0.0 differ, a NaN equals
+    the same NaN)."""
+    goals = np.array(rows, dtype=float)
+    seen, first, rows_of = {}, [], []
+    for i, row in enumerate(goals):
+        key = row.tobytes()
+        if key not in seen:
+            seen[key] = len(first)
+            first.append(i)
+        rows_of.append(seen[key])
+    got = distinct_goals(goals)
+    if len(first) == len(goals):
+        assert got is None
+    else:
+        assert got[0].tolist() == first and got[1].tolist() == rows_of
+        assert np.array_equal(goals[got[0]][got[1]], goals, equal_nan=True)
+
+
+def test_a_neighbourhood_at_the_domain_edge_repeats_goals_a_grid_does_not():
+    rl2 = sample_goals("RL2", (0.0, 0.2, 1.45))           # slow and long: speeds, taus clip
+    first, rows = distinct_goals(rl2)
+    assert len(first) < 125 and rows.shape == (125,)
+    assert distinct_goals(uniform_goals(800)) is None
+    with pytest.raises(ValueError, match="shape"):
+        distinct_goals(np.zeros((4, 2)))

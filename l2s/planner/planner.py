@@ -27,7 +27,7 @@ from l2s.planner.footprint import footprint_trajectory, to_footprint_centres, tr
 from l2s.planner.generation import generate, time_grid, trajectory
 from l2s.planner.problem import PlanningProblem
 from l2s.planner.sampling import (adaptive_layer_goals, adaptive_start_layer,
-                                  clamp_proposal_speed, proposal_speed_ceiling,
+                                  clamp_proposal_speed, distinct_goals, proposal_speed_ceiling,
                                   reachable_speeds, required_proposal, sample_goals,
                                   uniform_goals, within_reach)
 
@@ -67,26 +67,39 @@ class Evaluation:
     """Every candidate of one goal set, generated, checked and costed (row i is goal i)."""
 
     goals: np.ndarray                      # (N, 3) d, s_dot, tau
-    states: np.ndarray                     # (F, N, T) per-step states, fields in buffers.FIELDS
+    states: np.ndarray                     # (F, U, T) per-step states of the distinct goals,
+                                           # fields in buffers.FIELDS
     classes: np.ndarray                    # (N,) int8 codes of core.outcomes.CANDIDATE_CLASSES
     terms: dict[str, np.ndarray]           # cost term name -> (N,); clearance 0 where unscreened
     cost: np.ndarray                       # (N,) weighted sum of the terms
+    rows: np.ndarray | None = None         # (N,) candidate i's column of `states` (None: i)
 
     def feasible(self) -> np.ndarray:
         """Indices of the feasible candidates."""
         return np.flatnonzero(self.classes == FEASIBLE)
+
+    def candidate_states(self, field_index: int) -> np.ndarray:
+        """One field's (N, T) series for every candidate, a new array."""
+        a = self.states[field_index]
+        return a.copy() if self.rows is None else a[self.rows]
 
     @staticmethod
     def concat(parts: list["Evaluation"]) -> "Evaluation":
         """Goal sets evaluated one after another, as one (the adaptive setting's rings)."""
         if len(parts) == 1:
             return parts[0]
+        rows = None
+        if any(p.rows is not None for p in parts):
+            columns = np.cumsum([0] + [p.states.shape[1] for p in parts])
+            rows = np.concatenate([
+                (np.arange(p.goals.shape[0]) if p.rows is None else p.rows) + columns[k]
+                for k, p in enumerate(parts)])
         return Evaluation(
             goals=np.concatenate([p.goals for p in parts]),
             states=np.concatenate([p.states for p in parts], axis=1),
             classes=np.concatenate([p.classes for p in parts]),
             terms={k: np.concatenate([p.terms[k] for p in parts]) for k in parts[0].terms},
-            cost=np.concatenate([p.cost for p in parts]))
+            cost=np.concatenate([p.cost for p in parts]), rows=rows)
 
 
 # what a viewer draws of a trajectory: every 5th of the 31 poses and the last (7 poses, 0.5 s
@@ -133,14 +146,18 @@ class Planner:
         """Generate, check and cost every candidate (the argmin is taken by the caller).
         Only candidates that pass the earlier checks are screened against the obstacles
         (the others' class is decided, and their cost has no clearance term) unless
-        `screen_all` (the braking answer reports its cost whatever its class)."""
+        `screen_all` (the braking answer reports its cost whatever its class). Equal goals
+        are worked out once (`sampling.distinct_goals`) and their results given to each:
+        the same classes, terms and costs as evaluating every row."""
         cfg, veh = self.config, self.config.vehicle
         ego = np.array(problem.ego.as_tuple())
         t0 = time.perf_counter()
+        repeats = distinct_goals(goals)
+        work = goals if repeats is None else goals[repeats[0]]
         limits = self._limits(problem)
         buf, gen_terms, kinematic = generate(
-            problem.path, ego, goals, self.t, problem.desired_speed, limits,
-            coarse=not screen_all, out=self._scratch.take(goals.shape[0], self.t.shape[0]))
+            problem.path, ego, work, self.t, problem.desired_speed, limits,
+            coarse=not screen_all, out=self._scratch.take(work.shape[0], self.t.shape[0]))
         t1 = time.perf_counter()
         flags = checks.check(buf, problem.path, problem.road, limits, kinematic)
         to_footprint_centres(buf, veh)     # the screen sees the footprint where it stands
@@ -151,11 +168,17 @@ class Planner:
         classes = checks.classify(flags[:, 0], flags[:, 1], flags[:, 2], obstacle)
         terms = cost_terms(gen_terms, penalty, cfg.dt)
         cost = cycle_cost(gen_terms, terms["clearance"], cfg.weights)
+        rows = None
+        if repeats is not None:            # every candidate gets its distinct goal's results
+            rows = repeats[1]
+            classes, cost = classes[rows], cost[rows]
+            terms = {k: v[rows] for k, v in terms.items()}
         t4 = time.perf_counter()
         for key, a, b in (("generate", t0, t1), ("check", t1, t2), ("collide", t2, t3),
                           ("cost", t3, t4)):
             timer[key] = timer.get(key, 0.0) + (b - a) * 1e3
-        return Evaluation(goals=goals, states=buf, classes=classes, terms=terms, cost=cost)
+        return Evaluation(goals=goals, states=buf, classes=classes, terms=terms, cost=cost,
+                          rows=rows)
 
     def _limits(self, problem: PlanningProblem) -> np.ndarray:
         return checks.check_limits(problem.path, self.config.vehicle,
@@ -313,6 +336,7 @@ class Planner:
             fcl_verified=(fallback != "brake") if cfg.verify_with_fcl else None,
             runtime_ms={k: round(v, 4) for k, v in timer.items()}, layer=layer)
         # copies: the next cycle writes its candidates over these buffers
-        xy = (primary.states[X].copy(), primary.states[Y].copy()) if keep_candidates else None
+        xy = (primary.candidate_states(X), primary.candidate_states(Y)) if keep_candidates \
+            else None
         return PlanResult(trajectory=traj, stats=stats, goals=primary.goals,
                           classes=primary.classes, candidate_xy=xy)

@@ -343,6 +343,55 @@ def _around(goal, offsets, low, high, out):
             out[i, k] = min(max(goal[k] + offsets[i, k], low[k]), high[k])
 
 
+def distinct_goals(goals) -> tuple[np.ndarray, np.ndarray] | None:
+    """None when no two rows of `goals` (N, 3) are equal; else (first, rows): the index of
+    each distinct row's first occurrence, in order, and for every row the position of its
+    distinct row in `first`. Rows are equal when their floats are bit for bit the same: a
+    candidate's trajectory, classes and cost depend on its goal alone (each candidate is
+    its own loop iteration in every kernel), so equal goals give equal results, and the
+    planner works each one out once. Why: a neighbourhood clipped to the domain's edge
+    repeats goals (a fifth of RL2's 125 on real files: a tau at 0.3 or 1.5 s, a speed at 0)."""
+    g = np.ascontiguousarray(goals, dtype=np.float64)
+    if g.ndim != 2 or g.shape[1] != 3:
+        raise ValueError(f"goals must have shape (N, 3), got {g.shape}")
+    n = g.shape[0]
+    first, rows = np.empty(n, np.int64), np.empty(n, np.int64)
+    u = _distinct_rows(g.view(np.uint64), first, rows)
+    return None if u == n else (first[:u], rows)
+
+
+@njit(cache=True)
+def _distinct_rows(bits, first, rows):
+    """Open addressing over the rows' bit patterns (linear probing, a table at least twice
+    the rows): O(N), 10-20 ns a row. Returns how many rows are distinct."""
+    n = bits.shape[0]
+    size = 4
+    while size < 2 * n:
+        size *= 2
+    mask = np.uint64(size - 1)
+    slots = np.full(size, -1, dtype=np.int64)
+    u = 0
+    for i in range(n):
+        a, b, c = bits[i, 0], bits[i, 1], bits[i, 2]
+        h = (a * np.uint64(0x9E3779B97F4A7C15)) ^ (b * np.uint64(0xC2B2AE3D27D4EB4F)) \
+            ^ (c * np.uint64(0x165667B19E3779F9))
+        k = np.int64((h ^ (h >> np.uint64(31))) & mask)
+        while True:
+            r = slots[k]
+            if r < 0:
+                slots[k] = u
+                first[u] = i
+                rows[i] = u
+                u += 1
+                break
+            f = first[r]
+            if bits[f, 0] == a and bits[f, 1] == b and bits[f, 2] == c:
+                rows[i] = r
+                break
+            k = (k + 1) & (size - 1)
+    return u
+
+
 def required_proposal(name: str, goal, domain: ActionDomain | None = None) -> np.ndarray:
     """The agent's goal for a setting that plans around one, validated in `domain`;
     SettingError if absent."""
