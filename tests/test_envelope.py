@@ -9,7 +9,7 @@ from hypothesis import given, settings, strategies as st
 
 from l2s.core.action import PAPER_DOMAIN, ActionDomain, ActionError, from_unit, to_unit
 from l2s.core.geometry import RoadBounds
-from l2s.planner.config import PlannerConfig, ProposalReach
+from l2s.planner.config import STEERING_ONLY_REACH, PlannerConfig, ProposalReach
 from l2s.planner.planner import Planner
 from l2s.planner.problem import FrenetState, PlanningProblem
 from l2s.planner.sampling import sample_goals, uniform_goals
@@ -207,9 +207,9 @@ def test_generated_scenarios_keep_the_paper_domain():
 
     ep = Episode(generate_scenario("test", 0, 4), EpisodeConfig("B800"))
     assert ep.problem().domain == PAPER_DOMAIN
-    # and the paper's rule for a proposal: anywhere in the domain
+    # and a proposal moved only where the car's steering rate asks (docs/world_model.md)
     assert Episode(generate_scenario("test", 0, 4), EpisodeConfig("RL2")
-                   ).planner.config.proposal_reach is None
+                   ).planner.config.proposal_reach == STEERING_ONLY_REACH
 
 
 def test_on_commonroad_files_uniform_settings_get_the_scene_domain_rl_settings_the_papers(
@@ -226,7 +226,8 @@ def test_on_commonroad_files_uniform_settings_get_the_scene_domain_rl_settings_t
         assert problem.fallback_domain == scene          # their second fallback
         # and the proposal is moved within the car's reach (docs/commonroad.md), the
         # config's own reach where it has one
-        assert Episode(sc, EpisodeConfig(setting)).planner.config.proposal_reach is not None
+        assert Episode(sc, EpisodeConfig(setting)).planner.config.proposal_reach == \
+            ProposalReach()
     own = PlannerConfig(proposal_reach=ProposalReach(accel=1.0))
     assert Episode(sc, EpisodeConfig("RL2", planner=own)).planner.config.proposal_reach == \
         own.proposal_reach

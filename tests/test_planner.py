@@ -430,9 +430,13 @@ def test_the_planner_lays_the_neighbourhood_around_the_proposal_within_reach():
     moved = reach.plan(prob, "RL2", goal=[-1.8, 11.0, 1.5])
     assert moved.goals[0] == pytest.approx([0.2 - 0.1 - 0.033 * 3.0 * 1.5, 5.25, 1.5])
     assert moved.stats.setting == "RL2" and moved.goals.shape == (125, 3)
-    # without a reach (the paper's rule, the synthetic suite) the proposal is the agent's
-    assert Planner().plan(prob, "RL2", goal=[-1.8, 11.0, 1.5]).goals[0].tolist() == [
+    # without a reach (the paper's rule) the proposal is the agent's; the synthetic default
+    # (STEERING_ONLY_REACH) keeps its speed and moves the offset to what the steering allows
+    paper = Planner(PlannerConfig(proposal_reach=None))
+    assert paper.plan(prob, "RL2", goal=[-1.8, 11.0, 1.5]).goals[0].tolist() == [
         -1.8, 11.0, 1.5]
+    steering = Planner().plan(prob, "RL2", goal=[-1.8, 11.0, 1.5]).goals[0]
+    assert steering[1:].tolist() == [11.0, 1.5] and -1.8 < steering[0] < 0.2
     # uniform settings ignore it
     assert np.array_equal(reach.plan(prob, "B125").goals, Planner().plan(prob, "B125").goals)
 
@@ -535,7 +539,7 @@ def test_a_reach_travels_with_the_config_and_a_bad_one_names_its_field():
 
 def test_the_adaptive_setting_widens_only_while_nothing_is_feasible():
     prob = problem(ego=FrenetState(s=10.0, s_dot=8.0))
-    planner = Planner()
+    planner = Planner(PlannerConfig(proposal_reach=None))     # the proposal as it comes
     good = planner.plan(prob, "RLA", goal=[0.0, 8.0, 1.5])
     assert good.stats.candidates == 1 and good.stats.layer == 0
     assert good.stats.chosen_class == "feasible" and good.stats.fallback == "none"
@@ -552,7 +556,7 @@ def test_the_adaptive_setting_widens_only_while_nothing_is_feasible():
     assert bad.stats.chosen_goal == fixed.stats.chosen_goal
     # one layer fewer had nothing feasible
     if k >= 1:
-        assert Planner(replace(PlannerConfig(), fallback_setting="")).plan(
+        assert Planner(replace(planner.config, fallback_setting="")).plan(
             prob, f"RL{k - 1}", goal=[4.9, 8.0, 1.5]).stats.fallback == "brake"
 
 
@@ -745,7 +749,7 @@ def test_repeated_goals_get_the_results_of_their_own_evaluation(setting):
     distinct goal out once. Every candidate's class, terms, cost and states are the ones it
     gets evaluated alone, and plan() chooses what it chose before."""
     prob = problem(obstacles=[(30.0, 0.0, 6.0)], ego=FrenetState(s=10.0, s_dot=1.0))
-    planner = Planner()
+    planner = Planner(PlannerConfig(proposal_reach=None))     # the neighbourhood as sampled
     obs_t = obstacle_table(prob.obstacles.poses, prob.obstacles.dims)
     from l2s.planner.sampling import distinct_goals, sample_goals
     goals = np.asarray(sample_goals(setting, (0.3, 0.5, 1.45)), float)

@@ -1,11 +1,11 @@
 import numpy as np
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import example, given, strategies as st
 
 from l2s.core.action import (ACTION_HIGH, ACTION_LOW, PAPER_DOMAIN, ActionDomain, ActionError,
                              from_unit, to_unit, validate_goal)
 from l2s.core.setting import needs_goal
-from l2s.planner.config import ProposalReach
+from l2s.planner.config import STEERING_ONLY_REACH, PlannerConfig, ProposalReach
 from l2s.planner.sampling import (SettingError, _goals_in, adaptive_start_layer,
                                   candidate_count, distinct_goals, grid_shape, neighbourhood_offsets,
                                   neighbourhood_ring, sample_goals, uniform_goals, within_reach)
@@ -61,6 +61,7 @@ def _numpy_grid(shape, dom, speed_anchor):
 @given(st.floats(-6.0, 0.0), st.floats(0.0, 6.0), st.floats(0.0, 30.0), st.floats(0.0, 20.0),
        st.floats(0.1, 1.0), st.floats(0.0, 2.0), st.one_of(st.none(), st.floats(-1.0, 45.0)),
        st.sampled_from([800, 605, 125, 27, 8, 1]))
+@example(-5e-324, 0.0, 0.0, 0.0, 1.0, 0.0, None, 800)   # a span that underflows the step
 def test_a_scene_grid_is_numpys_linspace_meshgrid_bit_for_bit(d_lo, d_hi, v_lo, v_span, t_lo,
                                                               t_span, anchor, n):
     dom = ActionDomain([d_lo, v_lo, t_lo], [d_hi, v_lo + v_span, t_lo + t_span])
@@ -199,3 +200,22 @@ def test_a_neighbourhood_at_the_domain_edge_repeats_goals_a_grid_does_not():
     assert distinct_goals(uniform_goals(800)) is None
     with pytest.raises(ValueError, match="shape"):
         distinct_goals(np.zeros((4, 2)))
+
+
+def test_the_synthetic_reach_moves_only_an_offset_the_steering_rate_cannot_make():
+    """Every synthetic run's default reach: no speed or offset window, only the steering
+    bound. A swerve of 4 m in 0.6 s at 10 m/s is cut to what 0.8 of the curvature-rate
+    limit allows; its speed, however far from the car's, stays the agent's; a gentle swerve
+    is kept as it is. The CommonRoad reach would also have cut the speed and the offset."""
+    assert PlannerConfig().proposal_reach == STEERING_ONLY_REACH
+    kd = 1.0
+    sharp = within_reach([4.0, 15.0, 0.6], 0.0, 10.0, STEERING_ONLY_REACH, kappa_dot_max=kd)
+    assert sharp[1] == 15.0 and sharp[2] == 0.6 and 0.0 < sharp[0] < 4.0
+    # the kept offset's end jerk 60 d / tau^3 is 0.8 kd v^2 at the start (v0 = 10 m/s)
+    assert 60.0 * sharp[0] / 0.6 ** 3 == pytest.approx(0.8 * kd * 10.0 ** 2)
+    gentle = within_reach([0.3, 10.0, 1.5], 0.0, 10.0, STEERING_ONLY_REACH, kappa_dot_max=kd)
+    assert gentle.tolist() == [0.3, 10.0, 1.5]
+    windows = within_reach([1.0, 3.0, 1.5], 0.0, 10.0, ProposalReach(), kappa_dot_max=kd)
+    assert windows[1] > 3.0 and windows[0] < 1.0
+    with pytest.raises(ValueError, match="proposal_reach.windows"):
+        ProposalReach(windows="no")

@@ -51,6 +51,10 @@ class ProposalReach:
     # paper's start
     adaptive_slow_margin: float = 0.75
     adaptive_slow_layer: int = 2
+    # False: neither the speed window nor the offset window, only the steering bound
+    # (`steer_share`): the paper's synthetic suite (`STEERING_ONLY_REACH`), whose agent
+    # proposes the swerves past a blocking obstacle that the offset window would cut
+    windows: bool = True
 
     def __post_init__(self):
         for name in ("accel", "decel", "lateral_min", "lateral_rate", "steer_share",
@@ -62,10 +66,23 @@ class ProposalReach:
         if self.speed_spread <= 0:
             raise ValueError(f"proposal_reach.speed_spread must be > 0 (a factor on the "
                              f"neighbourhood's speed offsets), got {self.speed_spread!r}")
+        if not isinstance(self.windows, bool):
+            raise ValueError(f"proposal_reach.windows must be true or false, got "
+                             f"{self.windows!r}")
         layer = self.adaptive_slow_layer
         if isinstance(layer, bool) or not isinstance(layer, int) or layer < 0:
             raise ValueError(f"proposal_reach.adaptive_slow_layer must be a whole number of "
                              f"layers >= 0, got {layer!r}")
+
+
+# The reach of a synthetic run (every PlannerConfig's default): the proposal's offset kept
+# where the lateral quintic's end jerks stay within 0.8 of what the curvature-rate limit
+# allows, nothing else moved; the paper's neighbourhoods and RLA's start. Chosen on the
+# validation suite (200, seed 0): RL's success with no fallback cycle 89.5 -> 92.0 %, RL1
+# 98.5 -> 99.0 %, RL2, RL3 and RLA as before; with the speed window as well, the same;
+# with the CommonRoad offset window (`ProposalReach()`), 33 % on the test suite
+# (docs/world_model.md, "The proposal within the steering rate on the synthetic suite")
+STEERING_ONLY_REACH = ProposalReach(windows=False, speed_spread=1.0, adaptive_slow_layer=0)
 
 
 @dataclass(frozen=True)
@@ -80,8 +97,9 @@ class PlannerConfig:
     # already does (checks.py); 0: never
     start_boundary_slack: float = 0.0
     # where an RL proposal may lie relative to the car (None: anywhere in the domain, the
-    # paper's rule); CommonRoad runs set it (ks_model.planning_config)
-    proposal_reach: ProposalReach | None = None
+    # paper's rule, and what a config recorded before the default existed replays); CommonRoad
+    # runs set their own (ks_model.planning_config)
+    proposal_reach: ProposalReach | None = STEERING_ONLY_REACH
     fallback_setting: str = "B800"
     brake_deceleration: float = 6.0     # m/s^2 of the last-resort braking trajectory
     verify_with_fcl: bool = True        # exact check of the selected trajectory

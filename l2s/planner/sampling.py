@@ -101,7 +101,9 @@ def _axis(lo, hi, m, shift_to, out):
         return
     step = (hi - lo) / (m - 1)
     for i in range(m):
-        out[i] = i * step + lo
+        # NumPy's own branch for a step that underflows (a span of a few subnormals):
+        # the fraction times the span
+        out[i] = (i / (m - 1)) * (hi - lo) + lo if step == 0.0 else i * step + lo
     out[m - 1] = hi
     if shift_to == shift_to and lo < shift_to < hi:
         best = 0
@@ -198,8 +200,9 @@ def within_reach(goal, ego_d: float, ego_speed: float, reach, domain: ActionDoma
     its offset `ego_d` and speed `ego_speed` within the proposal's tau
     (`config.ProposalReach`): the target speed into [v - decel tau, v + accel tau], the
     offset into ego_d +- (lateral_min + lateral_rate v tau), each then kept in the domain
-    (a reach beyond the domain's edge gives the edge). tau stays the agent's. A proposal
-    already within reach is returned unchanged.
+    (a reach beyond the domain's edge gives the edge); neither where `reach.windows` is
+    False (the synthetic suite's reach). tau stays the agent's. A proposal already within
+    reach is returned unchanged.
 
     With `kappa_dot_max` (the planning vehicle's curvature-rate limit) the offset is also
     kept where the lateral quintic's jerk at both its ends stays within reach.steer_share
@@ -212,10 +215,11 @@ def within_reach(goal, ego_d: float, ego_speed: float, reach, domain: ActionDoma
     dom = PAPER_DOMAIN if domain is None else domain
     g = dom.validate(goal).copy()
     v, tau = max(float(ego_speed), 0.0), float(g[2])
-    low, high = reach_speed_window(v, tau, reach)
-    g[1] = min(max(g[1], low), high)
-    lateral = reach.lateral_min + reach.lateral_rate * v * tau
-    g[0] = min(max(g[0], float(ego_d) - lateral), float(ego_d) + lateral)
+    if reach.windows:
+        low, high = reach_speed_window(v, tau, reach)
+        g[1] = min(max(g[1], low), high)
+        lateral = reach.lateral_min + reach.lateral_rate * v * tau
+        g[0] = min(max(g[0], float(ego_d) - lateral), float(ego_d) + lateral)
     if kappa_dot_max is not None:
         g[1] = min(max(g[1], float(dom.low[1])), float(dom.high[1]))
         lo, hi = steerable_offsets(ego_d, ego_d_dot, ego_d_ddot, v, max(float(g[1]), 0.0), tau,

@@ -36,7 +36,7 @@ import numpy as np
 from scipy.optimize import lsq_linear
 
 from l2s.core.vehicle import Vehicle
-from l2s.planner.config import PlannerConfig, ProposalReach
+from l2s.planner.config import STEERING_ONLY_REACH, PlannerConfig, ProposalReach
 
 PREVIEW_STEPS = 20    # steering preview: 2 s
 W_LAT = 1.0           # 1/m, weight of the predicted lateral error
@@ -120,12 +120,13 @@ def planning_config(config: PlannerConfig) -> PlannerConfig:
     it (`start_boundary_slack`, checks.py): recorded cars drive closer than 15 cm to a road
     edge, and with the full margin four pool files failed at their first cycle. An RL
     proposal is moved within the car's reach (`ProposalReach`; the config's own where it
-    has one) before its neighbourhood is laid around it."""
+    has one other than the synthetic default, `STEERING_ONLY_REACH`) before its neighbourhood is laid around it."""
     return replace(config, vehicle=planning_vehicle(),
                    min_speed_for_curvature=max(config.min_speed_for_curvature,
                                                CURVATURE_MIN_SPEED),
                    start_boundary_slack=TRACKING_MARGIN,
-                   proposal_reach=config.proposal_reach or ProposalReach())
+                   proposal_reach=(ProposalReach() if config.proposal_reach in
+                                   (None, STEERING_ONLY_REACH) else config.proposal_reach))
 
 
 def rear_axle(state: dict) -> tuple[float, float]:
