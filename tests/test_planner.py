@@ -766,3 +766,27 @@ def test_repeated_goals_get_the_results_of_their_own_evaluation(setting):
     best = np.flatnonzero(ev.classes == outcomes.FEASIBLE)
     if setting == "RL2":
         assert res.stats.chosen_goal == goals[best[np.argmin(ev.cost[best])]].tolist()
+
+
+def test_the_adaptive_rings_keep_each_candidates_own_results_across_repeats():
+    """RLA's rings, clipped at the domain's edge (a standing goal of 0.3 s), repeat goals
+    within and across rings; the rings are joined with their rows (`Evaluation.concat`).
+    At 10 m/s before a wall of standing cars it widens to layer 3, and every candidate's
+    class, cost and states are the ones it gets evaluated alone."""
+    from l2s.planner.sampling import distinct_goals
+
+    prob = problem(ego=FrenetState(s=10.0, s_dot=10.0),
+                   obstacles=[(35.0, d, 0.0) for d in (-1.0, 1.0, 3.0, 5.0)])
+    planner = Planner(PlannerConfig(proposal_reach=None))
+    obs_t = obstacle_table(prob.obstacles.poses, prob.obstacles.dims)
+    ev, chosen, _, _, layer = planner._widen(prob, "RLA", np.array([0.0, 0.0, 0.3]), {}, obs_t)
+    assert layer == 3 and chosen is not None and ev.goals.shape == (343, 3)
+    # repeats within a ring are worked out once, a goal an earlier ring had is again
+    assert ev.rows is not None and len(distinct_goals(ev.goals)[0]) < ev.states.shape[1] < 343
+    xs = ev.candidate_states(X)
+    for i in range(ev.goals.shape[0]):
+        one = planner.evaluate(prob, ev.goals[i:i + 1], {}, obs_t)
+        # (the exact check of a chosen candidate may have turned it into an obstacle case)
+        assert ev.classes[i] in (one.classes[0], outcomes.OBSTACLE)
+        assert ev.cost[i] == one.cost[0] and np.array_equal(xs[i], one.states[X][0])
+    assert ev.classes[chosen] == outcomes.FEASIBLE

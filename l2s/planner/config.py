@@ -97,8 +97,9 @@ class PlannerConfig:
     # already does (checks.py); 0: never
     start_boundary_slack: float = 0.0
     # where an RL proposal may lie relative to the car (None: anywhere in the domain, the
-    # paper's rule, and what a config recorded before the default existed replays); CommonRoad
-    # runs set their own (ks_model.planning_config)
+    # paper's rule, what a config recorded with "proposal_reach": null replays; a recorded
+    # config without the key gets this default); CommonRoad runs set their own
+    # (ks_model.planning_config)
     proposal_reach: ProposalReach | None = STEERING_ONLY_REACH
     fallback_setting: str = "B800"
     brake_deceleration: float = 6.0     # m/s^2 of the last-resort braking trajectory
@@ -111,8 +112,8 @@ class PlannerConfig:
     @classmethod
     def from_dict(cls, d: dict) -> "PlannerConfig":
         """The inverse of `to_dict` (the scene message carries a run's config when it is not
-        the default, e.g. the KS planning vehicle of a CommonRoad run). Unknown or missing
-        fields are a ValueError naming them."""
+        the default, e.g. the KS planning vehicle of a CommonRoad run). Unknown fields
+        are a ValueError naming them; missing ones take their defaults."""
         d = dict(d)
         try:
             d["weights"] = CostWeights(**d.get("weights", {}))

@@ -64,7 +64,8 @@ class CycleStats:
 
 @dataclass
 class Evaluation:
-    """Every candidate of one goal set, generated, checked and costed (row i is goal i)."""
+    """Every candidate of one goal set, generated, checked and costed (row i of goals,
+    classes, terms and cost is candidate i; its states are column rows[i] of `states`)."""
 
     goals: np.ndarray                      # (N, 3) d, s_dot, tau
     states: np.ndarray                     # (F, U, T) per-step states of the distinct goals,

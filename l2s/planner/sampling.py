@@ -367,7 +367,11 @@ def distinct_goals(goals) -> tuple[np.ndarray, np.ndarray] | None:
 @njit(cache=True)
 def _distinct_rows(bits, first, rows):
     """Open addressing over the rows' bit patterns (linear probing, a table at least twice
-    the rows): O(N), 10-20 ns a row. Returns how many rows are distinct."""
+    the rows): O(N), 10-20 ns a row. The three words are combined and then mixed
+    (MurmurHash3's 64-bit finalizer): a grid's floats (-5.0, 3.75, 1.5) have only zeros in
+    their low mantissa bits, and a product alone never moves high bits down, so without
+    the mixing B605's 605 goals fell into 3 slots (261 us). Returns how many rows are
+    distinct."""
     n = bits.shape[0]
     size = 4
     while size < 2 * n:
@@ -379,7 +383,12 @@ def _distinct_rows(bits, first, rows):
         a, b, c = bits[i, 0], bits[i, 1], bits[i, 2]
         h = (a * np.uint64(0x9E3779B97F4A7C15)) ^ (b * np.uint64(0xC2B2AE3D27D4EB4F)) \
             ^ (c * np.uint64(0x165667B19E3779F9))
-        k = np.int64((h ^ (h >> np.uint64(31))) & mask)
+        h ^= h >> np.uint64(33)
+        h *= np.uint64(0xFF51AFD7ED558CCD)
+        h ^= h >> np.uint64(33)
+        h *= np.uint64(0xC4CEB9FE1A85EC53)
+        h ^= h >> np.uint64(33)
+        k = np.int64(h & mask)
         while True:
             r = slots[k]
             if r < 0:

@@ -120,7 +120,8 @@ def planning_config(config: PlannerConfig) -> PlannerConfig:
     it (`start_boundary_slack`, checks.py): recorded cars drive closer than 15 cm to a road
     edge, and with the full margin four pool files failed at their first cycle. An RL
     proposal is moved within the car's reach (`ProposalReach`; the config's own where it
-    has one other than the synthetic default, `STEERING_ONLY_REACH`) before its neighbourhood is laid around it."""
+    has one; the synthetic default, `STEERING_ONLY_REACH`, is replaced like None) before
+    its neighbourhood is laid around it."""
     return replace(config, vehicle=planning_vehicle(),
                    min_speed_for_curvature=max(config.min_speed_for_curvature,
                                                CURVATURE_MIN_SPEED),
