@@ -20,8 +20,8 @@ from l2s.planner.config import PlannerConfig, ProposalReach
 from l2s.planner.generation import quintic_coefficients, trajectory
 from l2s.planner.planner import Planner
 from l2s.planner.problem import FrenetState, Obstacles, PlanningProblem, ProblemError
-from l2s.planner.sampling import (reachable_speeds, steerable_offsets, uniform_goals,
-                                  within_reach)
+from l2s.planner.sampling import (distinct_goals, reachable_speeds, sample_goals,
+                                  steerable_offsets, uniform_goals, within_reach)
 from l2s.planner.scenes import SCENES, scene
 from l2s.sim.ks_model import planning_config, planning_vehicle
 
@@ -751,7 +751,6 @@ def test_repeated_goals_get_the_results_of_their_own_evaluation(setting):
     prob = problem(obstacles=[(30.0, 0.0, 6.0)], ego=FrenetState(s=10.0, s_dot=1.0))
     planner = Planner(PlannerConfig(proposal_reach=None))     # the neighbourhood as sampled
     obs_t = obstacle_table(prob.obstacles.poses, prob.obstacles.dims)
-    from l2s.planner.sampling import distinct_goals, sample_goals
     goals = np.asarray(sample_goals(setting, (0.3, 0.5, 1.45)), float)
     assert distinct_goals(goals) is not None                 # repeats to work out once
     ev = planner.evaluate(prob, goals, {}, obs_t)
@@ -773,8 +772,6 @@ def test_the_adaptive_rings_keep_each_candidates_own_results_across_repeats():
     within and across rings; the rings are joined with their rows (`Evaluation.concat`).
     At 10 m/s before a wall of standing cars it widens to layer 3, and every candidate's
     class, cost and states are the ones it gets evaluated alone."""
-    from l2s.planner.sampling import distinct_goals
-
     prob = problem(ego=FrenetState(s=10.0, s_dot=10.0),
                    obstacles=[(35.0, d, 0.0) for d in (-1.0, 1.0, 3.0, 5.0)])
     planner = Planner(PlannerConfig(proposal_reach=None))

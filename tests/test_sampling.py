@@ -1,14 +1,15 @@
 import numpy as np
 import pytest
-from hypothesis import example, given, strategies as st
+from hypothesis import example, given, settings, strategies as st
 
 from l2s.core.action import (ACTION_HIGH, ACTION_LOW, PAPER_DOMAIN, ActionDomain, ActionError,
                              from_unit, to_unit, validate_goal)
 from l2s.core.setting import needs_goal
 from l2s.planner.config import STEERING_ONLY_REACH, PlannerConfig, ProposalReach
 from l2s.planner.sampling import (SettingError, _goals_in, adaptive_start_layer,
-                                  candidate_count, distinct_goals, grid_shape, neighbourhood_offsets,
-                                  neighbourhood_ring, sample_goals, uniform_goals, within_reach)
+                                  candidate_count, distinct_goals, grid_shape,
+                                  neighbourhood_offsets, neighbourhood_ring, sample_goals,
+                                  uniform_goals, within_reach)
 
 COUNTS = {"B800": 800, "B605": 605, "B236": 236, "B125": 125, "B1": 1, "random": 1,
           "RL": 1, "RL1": 27, "RL2": 125, "RL3": 343}
@@ -58,6 +59,9 @@ def _numpy_grid(shape, dom, speed_anchor):
     return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
 
 
+# no deadline where a compiled kernel is called: its first call compiles it wherever numba's
+# cache is stale (a changed source, a fresh clone), 0.7 s against hypothesis's 200 ms
+@settings(deadline=None)
 @given(st.floats(-6.0, 0.0), st.floats(0.0, 6.0), st.floats(0.0, 30.0), st.floats(0.0, 20.0),
        st.floats(0.1, 1.0), st.floats(0.0, 2.0), st.one_of(st.none(), st.floats(-1.0, 45.0)),
        st.sampled_from([800, 605, 125, 27, 8, 1]))
@@ -171,6 +175,7 @@ def test_an_adaptive_start_widens_exactly_for_a_proposal_below_what_it_could_ask
     assert adaptive_start_layer([0.0, wanted - below, tau], v, desired, None, top) == 0
 
 
+@settings(deadline=None)                   # compiled: see the grid's test above
 @given(st.lists(st.tuples(*[st.sampled_from([-0.0, 0.0, 0.3, 1.5, 14.9, np.nan])] * 3),
                 min_size=1, max_size=60))
 def test_distinct_goals_finds_every_repeat_and_keeps_first_occurrences(rows):

@@ -359,6 +359,8 @@ def distinct_goals(goals) -> tuple[np.ndarray, np.ndarray] | None:
     if g.ndim != 2 or g.shape[1] != 3:
         raise ValueError(f"goals must have shape (N, 3), got {g.shape}")
     n = g.shape[0]
+    if n < 2:           # RL's proposal, RLA's first layer, the braking answer: every cycle
+        return None
     first, rows = np.empty(n, np.int64), np.empty(n, np.int64)
     u = _distinct_rows(g.view(np.uint64), first, rows)
     return None if u == n else (first[:u], rows)
