@@ -11,9 +11,12 @@ import threading
 import numba
 import numpy as np
 
-FIELDS = ("s", "s_dot", "d", "x", "y", "cos", "sin", "v", "a_lon", "a_lat", "kappa",
-          "one_m_kd", "kappa_ref", "cos_rel", "sin_rel")
-(S, SD, D, X, Y, COS, SIN, V, ALON, ALAT, KAPPA, OMKD, KREF, CREL, SREL) = range(len(FIELDS))
+# what the stages after generation read (the checks, the screen, the footprint, a viewer's
+# candidates): s_dot and the accelerations are not kept, since the generation kernel checks
+# the car's limits as it computes them (a B800 buffer 3.0 -> 2.4 MB, written every cycle)
+FIELDS = ("s", "d", "x", "y", "cos", "sin", "v", "kappa", "one_m_kd", "kappa_ref", "cos_rel",
+          "sin_rel")
+(S, D, X, Y, COS, SIN, V, KAPPA, OMKD, KREF, CREL, SREL) = range(len(FIELDS))
 TERMS_FROM_GENERATION = ("jerk_lat", "jerk_lon", "speed", "offset")
 
 
@@ -23,7 +26,7 @@ PARALLEL_MIN_CANDIDATES = 200
 class Scratch:
     """Candidate buffers kept from one planning cycle to the next, per thread.
 
-    Why: a B800 cycle's buffer is 3 MB (15 fields x 800 candidates x 31 steps), written
+    Why: a B800 cycle's buffer is 2.4 MB (12 fields x 800 candidates x 31 steps), written
     once and read a few times within the cycle. Allocated fresh every cycle, its pages are
     new to the cache (and to the process, where the allocator hands large blocks back) each
     time; kept, the same memory is written again. Nothing in it is read before it is
@@ -106,3 +109,29 @@ def threading_layer() -> str:
         return numba.threading_layer()
     except ValueError:
         return f"{numba.config.THREADING_LAYER} (not started)"
+
+
+def field_indices(names: tuple[str, ...]) -> tuple[int, ...]:
+    """The buffer rows of `names` (FIELDS order)."""
+    return tuple(FIELDS.index(name) for name in names)
+
+
+def refresh_if_stale(namespace: dict, compiled: tuple[int, ...], names: tuple[str, ...]) -> bool:
+    """Empty the numba caches of a module's kernels where they were compiled with another
+    buffer layout than FIELDS; True if it did. Called once at the import of each module whose
+    kernels read the buffer (`namespace`: its globals; `compiled`: the indices of `names` as
+    its kernels see them, from a compiled function of its own).
+
+    Why: numba compiles the field indices into a kernel as constants and checks a cached
+    kernel only against its own source file. A change to FIELDS that leaves checks.py as it
+    is (a pull that edits buffers.py and generation.py) would load checks.py's kernels with
+    the old indices: every candidate of every cycle read as invalid, silently. Emptied, the
+    caches compile afresh at the kernels' first call (none has run at import)."""
+    if tuple(compiled) == field_indices(names):
+        return False
+    for obj in list(namespace.values()):
+        cache = getattr(obj, "_cache", None) if isinstance(obj, numba.core.dispatcher.Dispatcher) \
+            else None
+        if cache is not None and hasattr(cache, "flush"):
+            cache.flush()
+    return True

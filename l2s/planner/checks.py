@@ -53,7 +53,8 @@ from l2s.core.geometry import (ROAD_WIDE_CELLS, ROAD_WINDOW_CELLS, SPREAD_WINDOW
                                RoadBounds, grid_cell, lerp_row, project_point)
 from l2s.core.outcomes import BOUNDARY, CANDIDATE_CLASSES, FEASIBLE, INVALID, KINEMATIC, OBSTACLE
 from l2s.core.vehicle import Vehicle
-from l2s.planner.buffers import COS, CREL, D, KAPPA, KREF, OMKD, S, SIN, SREL, V, X, Y, pick
+from l2s.planner.buffers import (COS, CREL, D, KAPPA, KREF, OMKD, S, SIN, SREL, V, X, Y, pick,
+                                 refresh_if_stale)
 from l2s.planner.problem import NO_ARRIVAL, Arrival
 
 _TOL = 1e-9
@@ -277,3 +278,13 @@ def _classify(invalid, kinematic, boundary, obstacle, out):
 def class_counts(classes: np.ndarray) -> dict[str, int]:
     counts = np.bincount(classes, minlength=len(CANDIDATE_CLASSES))
     return {name: int(counts[i]) for i, name in enumerate(CANDIDATE_CLASSES)}
+
+
+@njit(cache=True)
+def _layout():
+    """The buffer rows this module's kernels read, as they were compiled with them."""
+    return (COS, CREL, D, KAPPA, KREF, OMKD, S, SIN, SREL, V, X, Y)
+
+
+refresh_if_stale(globals(), _layout(), ("cos", "cos_rel", "d", "kappa", "kappa_ref", "one_m_kd",
+                                        "s", "sin", "sin_rel", "v", "x", "y"))

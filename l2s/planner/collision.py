@@ -17,7 +17,7 @@ from numba import njit, prange
 
 from l2s.core.boxes import box_distance_scalar, fcl_overlap, sat_gaps
 from l2s.core.vehicle import Vehicle
-from l2s.planner.buffers import COS, SIN, X, Y, pick
+from l2s.planner.buffers import COS, SIN, X, Y, pick, refresh_if_stale
 from l2s.planner.footprint import trajectory_heading
 
 
@@ -184,3 +184,12 @@ def trajectory_obstacle_distance(traj: dict, obs_table: np.ndarray, vehicle: Veh
     return float(_min_box_distance(np.asarray(traj["x"], float), np.asarray(traj["y"], float),
                                    c, s, vehicle.half_length,
                                    vehicle.half_width, obs_table))
+
+
+@njit(cache=True)
+def _layout():
+    """The buffer rows this module's kernels read, as they were compiled with them."""
+    return (COS, SIN, X, Y)
+
+
+refresh_if_stale(globals(), _layout(), ("cos", "sin", "x", "y"))

@@ -15,7 +15,7 @@ import numpy as np
 from numba import njit
 
 from l2s.core.vehicle import Vehicle
-from l2s.planner.buffers import COS, SIN, X, Y
+from l2s.planner.buffers import COS, SIN, X, Y, refresh_if_stale
 
 
 def _shift(buf, offset):
@@ -52,3 +52,12 @@ def footprint_trajectory(traj: dict, vehicle: Vehicle, heading=None) -> dict:
         return traj
     c, s = trajectory_heading(traj, heading)
     return {**traj, "x": traj["x"] + b * c, "y": traj["y"] + b * s}
+
+
+@njit(cache=True)
+def _layout():
+    """The buffer rows this module's kernels read, as they were compiled with them."""
+    return (COS, SIN, X, Y)
+
+
+refresh_if_stale(globals(), _layout(), ("cos", "sin", "x", "y"))

@@ -13,7 +13,8 @@ The candidate kernel also checks the car's limits (`breaks_limits`; the classes 
 checks.py's) as it goes: they read the kinematics it has just computed. Once a candidate
 breaks one, its class can only be kinematic or invalid, and the rest of its steps get a
 coarse state (`coarse_point`): the exact Frenet state, position and speed, with Gamma's
-heading for its own and no accelerations. That is all the domain check still reads of them.
+heading for its own. That is all the domain check still reads of them (the buffer keeps no
+accelerations at all: the limits are checked here, where they are computed).
 On real files 82-88 % of B800's candidates break a limit, 9 in 10 of them by their second
 step (the curvature rate out of a slow or curving start), so most of the kinematics is never
 computed.
@@ -25,8 +26,8 @@ from numba import njit, prange
 
 from l2s.core.geometry import (ReferencePath, frenet_point, grid_cell, lerp_row,
                                parallel_curvature)
-from l2s.planner.buffers import (ALAT, ALON, COS, CREL, D, FIELDS, KAPPA, KREF, OMKD, S, SD, SIN,
-                                 SREL, V, X, Y, pick)
+from l2s.planner.buffers import (COS, CREL, D, FIELDS, KAPPA, KREF, OMKD, S, SIN, SREL, V, X,
+                                 Y, pick, refresh_if_stale)
 
 
 def time_grid(horizon: float, dt: float) -> np.ndarray:
@@ -119,8 +120,8 @@ def breaks_limits(j, v, alon, alat, s_dot, kap, k_prev, mv_prev, mv0, lim):
 @njit(cache=True, inline="always")
 def coarse_point(buf, i, j, table, s0, inv_ds, s_dot, d, d_dot):
     """Step j of candidate i once its class is decided (a limit broken): position, speed,
-    one_m_kd and kappa_ref as `frenet_point` computes them; Gamma's heading, the parallel
-    curve's curvature and no accelerations in place of the rest."""
+    one_m_kd and kappa_ref as `frenet_point` computes them; Gamma's heading and the parallel
+    curve's curvature in place of the rest."""
     g, f = grid_cell((buf[S, i, j] - s0) * inv_ds, table.shape[1] - 1)
     tc, ts, kr = lerp_row(table, 2, g, f), lerp_row(table, 3, g, f), lerp_row(table, 4, g, f)
     one_m_kd = 1.0 - kr * d
@@ -130,8 +131,6 @@ def coarse_point(buf, i, j, table, s0, inv_ds, s_dot, d, d_dot):
     buf[COS, i, j] = tc
     buf[SIN, i, j] = ts
     buf[V, i, j] = np.sqrt(vt * vt + d_dot * d_dot)
-    buf[ALON, i, j] = 0.0
-    buf[ALAT, i, j] = 0.0
     buf[KAPPA, i, j] = parallel_curvature(kr, one_m_kd)
     buf[OMKD, i, j] = one_m_kd
     buf[KREF, i, j] = kr
@@ -155,14 +154,15 @@ def _generate(goals, ego, t, table, s0, inv_ds, v_des, lim, coarse, buf, terms, 
             s, sd, sdd, d, dd, ddd = evaluate_polynomials(c0, c1, c2, c3, c4, q0, q1, q2, q3,
                                                           q4, q5, v1, tau, t[j])
             buf[S, i, j] = s
-            buf[SD, i, j] = sd
             buf[D, i, j] = d
             if broken and coarse:
                 coarse_point(buf, i, j, table, s0, inv_ds, sd, d, dd)
             else:
                 r = frenet_point(table, s0, inv_ds, s, sd, sdd, d, dd, ddd)
-                for m in range(12):            # x .. sin_rel, in FIELDS order
-                    buf[X + m, i, j] = r[m]
+                buf[X, i, j], buf[Y, i, j], buf[COS, i, j], buf[SIN, i, j] = r[0], r[1], r[2], r[3]
+                buf[V, i, j] = r[4]            # r[5], r[6]: the accelerations, checked below
+                buf[KAPPA, i, j], buf[OMKD, i, j], buf[KREF, i, j] = r[7], r[8], r[9]
+                buf[CREL, i, j], buf[SREL, i, j] = r[10], r[11]
                 if not broken:
                     broken, mv = breaks_limits(j, r[4], r[5], r[6], sd, r[7], k_prev,
                                                mv_prev, mv0, lim)
@@ -247,3 +247,13 @@ def trajectory(path: ReferencePath, ego, goal, t: np.ndarray) -> dict[str, np.nd
     for m, name in enumerate(TRAJECTORY_FIELDS):
         traj[name] = out[m]
     return traj
+
+
+@njit(cache=True)
+def _layout():
+    """The buffer rows this module's kernels read, as they were compiled with them."""
+    return (COS, CREL, D, KAPPA, KREF, OMKD, S, SIN, SREL, V, X, Y)
+
+
+refresh_if_stale(globals(), _layout(), ("cos", "cos_rel", "d", "kappa", "kappa_ref", "one_m_kd",
+                                        "s", "sin", "sin_rel", "v", "x", "y"))
