@@ -5,6 +5,7 @@ buffer, and each field is a contiguous (N, T) slab.
 """
 from __future__ import annotations
 
+import hashlib
 import os
 import threading
 
@@ -116,22 +117,42 @@ def field_indices(names: tuple[str, ...]) -> tuple[int, ...]:
     return tuple(FIELDS.index(name) for name in names)
 
 
-def refresh_if_stale(namespace: dict, compiled: tuple[int, ...], names: tuple[str, ...]) -> bool:
-    """Empty the numba caches of a module's kernels where they were compiled with another
-    buffer layout than FIELDS; True if it did. Called once at the import of each module whose
-    kernels read the buffer (`namespace`: its globals; `compiled`: the indices of `names` as
-    its kernels see them, from a compiled function of its own).
+def kernel_stamp(names: tuple[str, ...], depends=()) -> tuple[int, ...]:
+    """What a module's kernels are compiled with and numba's cache does not check: the
+    buffer rows of `names` and a digest of the source of each module in `depends` whose
+    compiled functions they call (inlined or linked into them: l2s.core.geometry's lookups,
+    l2s.core.boxes's box tests). A module keeps it as a global (`_STAMP`) and compiles a
+    function that returns it (`_layout`), so a cached kernel carries the stamp it was built
+    with; `refresh_if_stale` compares the two at import."""
+    digests = []
+    for module in depends:
+        with open(module.__file__, "rb") as f:
+            digests.append(int(hashlib.sha1(f.read()).hexdigest()[:15], 16))
+    return field_indices(names) + tuple(digests)
 
-    Why: numba compiles the field indices into a kernel as constants and checks a cached
-    kernel only against its own source file. A change to FIELDS that leaves checks.py as it
-    is (a pull that edits buffers.py and generation.py) would load checks.py's kernels with
-    the old indices: every candidate of every cycle read as invalid, silently. Emptied, the
-    caches compile afresh at the kernels' first call (none has run at import)."""
-    if tuple(compiled) == field_indices(names):
+
+def refresh_if_stale(namespace: dict, layout, expected: tuple[int, ...]) -> bool:
+    """Empty the numba caches of a module's kernels where they were compiled with another
+    stamp than `expected` (`kernel_stamp`); True if it did. Called once at the import of each
+    module whose kernels read the buffer or call another module's compiled functions
+    (`namespace`: its globals; `layout`: its compiled function that returns the stamp).
+
+    Why: numba compiles the field indices into a kernel as constants, and the code of the
+    compiled functions it calls into its own machine code, and checks a cached kernel only
+    against its own source file. A change to FIELDS that leaves checks.py as it is (a pull
+    that edits buffers.py and generation.py) would load checks.py's kernels with the old
+    indices: every candidate of every cycle read as invalid, silently; a change to
+    geometry's `lerp_row` would keep running the old one inside generation's kernels.
+    Emptied, the caches compile afresh at the kernels' first call (none has run at import);
+    `layout` is compiled again at once, so that its cache holds the stamp they are built
+    with (left empty, a later process would compile it with the current stamp, agree, and
+    keep kernels compiled with the one before: tried)."""
+    if tuple(layout()) == tuple(expected):
         return False
     for obj in list(namespace.values()):
         cache = getattr(obj, "_cache", None) if isinstance(obj, numba.core.dispatcher.Dispatcher) \
             else None
         if cache is not None and hasattr(cache, "flush"):
             cache.flush()
+    layout.recompile()
     return True

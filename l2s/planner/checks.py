@@ -49,12 +49,13 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from l2s.core import geometry
 from l2s.core.geometry import (ROAD_WIDE_CELLS, ROAD_WINDOW_CELLS, SPREAD_WINDOW_M, ReferencePath,
                                RoadBounds, grid_cell, lerp_row, project_point)
 from l2s.core.outcomes import BOUNDARY, CANDIDATE_CLASSES, FEASIBLE, INVALID, KINEMATIC, OBSTACLE
 from l2s.core.vehicle import Vehicle
 from l2s.planner.buffers import (COS, CREL, D, KAPPA, KREF, OMKD, S, SIN, SREL, V, X, Y, pick,
-                                 refresh_if_stale)
+                                 kernel_stamp, refresh_if_stale)
 from l2s.planner.problem import NO_ARRIVAL, Arrival
 
 _TOL = 1e-9
@@ -280,11 +281,16 @@ def class_counts(classes: np.ndarray) -> dict[str, int]:
     return {name: int(counts[i]) for i, name in enumerate(CANDIDATE_CLASSES)}
 
 
+
+# the buffer rows this module's kernels read and the modules whose compiled functions they call
+_STAMP = kernel_stamp(("cos", "cos_rel", "d", "kappa", "kappa_ref", "one_m_kd", "s", "sin",
+                      "sin_rel", "v", "x", "y"), (geometry,))
+
+
 @njit(cache=True)
 def _layout():
-    """The buffer rows this module's kernels read, as they were compiled with them."""
-    return (COS, CREL, D, KAPPA, KREF, OMKD, S, SIN, SREL, V, X, Y)
+    """`_STAMP` as this module's kernels were compiled with it (`buffers.refresh_if_stale`)."""
+    return _STAMP
 
 
-refresh_if_stale(globals(), _layout(), ("cos", "cos_rel", "d", "kappa", "kappa_ref", "one_m_kd",
-                                        "s", "sin", "sin_rel", "v", "x", "y"))
+refresh_if_stale(globals(), _layout, _STAMP)

@@ -15,9 +15,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from l2s.core import boxes
 from l2s.core.boxes import box_distance_scalar, fcl_overlap, sat_gaps
 from l2s.core.vehicle import Vehicle
-from l2s.planner.buffers import COS, SIN, X, Y, pick, refresh_if_stale
+from l2s.planner.buffers import COS, SIN, X, Y, pick, kernel_stamp, refresh_if_stale
 from l2s.planner.footprint import trajectory_heading
 
 
@@ -186,10 +187,15 @@ def trajectory_obstacle_distance(traj: dict, obs_table: np.ndarray, vehicle: Veh
                                    vehicle.half_width, obs_table))
 
 
+
+# the buffer rows this module's kernels read and the modules whose compiled functions they call
+_STAMP = kernel_stamp(("cos", "sin", "x", "y"), (boxes,))
+
+
 @njit(cache=True)
 def _layout():
-    """The buffer rows this module's kernels read, as they were compiled with them."""
-    return (COS, SIN, X, Y)
+    """`_STAMP` as this module's kernels were compiled with it (`buffers.refresh_if_stale`)."""
+    return _STAMP
 
 
-refresh_if_stale(globals(), _layout(), ("cos", "sin", "x", "y"))
+refresh_if_stale(globals(), _layout, _STAMP)

@@ -15,7 +15,7 @@ import numpy as np
 from numba import njit
 
 from l2s.core.vehicle import Vehicle
-from l2s.planner.buffers import COS, SIN, X, Y, refresh_if_stale
+from l2s.planner.buffers import COS, SIN, X, Y, kernel_stamp, refresh_if_stale
 
 
 def _shift(buf, offset):
@@ -54,10 +54,15 @@ def footprint_trajectory(traj: dict, vehicle: Vehicle, heading=None) -> dict:
     return {**traj, "x": traj["x"] + b * c, "y": traj["y"] + b * s}
 
 
+
+# the buffer rows this module's kernels read
+_STAMP = kernel_stamp(("cos", "sin", "x", "y"))
+
+
 @njit(cache=True)
 def _layout():
-    """The buffer rows this module's kernels read, as they were compiled with them."""
-    return (COS, SIN, X, Y)
+    """`_STAMP` as this module's kernels were compiled with it (`buffers.refresh_if_stale`)."""
+    return _STAMP
 
 
-refresh_if_stale(globals(), _layout(), ("cos", "sin", "x", "y"))
+refresh_if_stale(globals(), _layout, _STAMP)

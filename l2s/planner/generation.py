@@ -24,10 +24,11 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from l2s.core import geometry
 from l2s.core.geometry import (ReferencePath, frenet_point, grid_cell, lerp_row,
                                parallel_curvature)
 from l2s.planner.buffers import (COS, CREL, D, FIELDS, KAPPA, KREF, OMKD, S, SIN, SREL, V, X,
-                                 Y, pick, refresh_if_stale)
+                                 Y, pick, kernel_stamp, refresh_if_stale)
 
 
 def time_grid(horizon: float, dt: float) -> np.ndarray:
@@ -249,11 +250,16 @@ def trajectory(path: ReferencePath, ego, goal, t: np.ndarray) -> dict[str, np.nd
     return traj
 
 
+
+# the buffer rows this module's kernels read and the modules whose compiled functions they call
+_STAMP = kernel_stamp(("cos", "cos_rel", "d", "kappa", "kappa_ref", "one_m_kd", "s", "sin",
+                      "sin_rel", "v", "x", "y"), (geometry,))
+
+
 @njit(cache=True)
 def _layout():
-    """The buffer rows this module's kernels read, as they were compiled with them."""
-    return (COS, CREL, D, KAPPA, KREF, OMKD, S, SIN, SREL, V, X, Y)
+    """`_STAMP` as this module's kernels were compiled with it (`buffers.refresh_if_stale`)."""
+    return _STAMP
 
 
-refresh_if_stale(globals(), _layout(), ("cos", "cos_rel", "d", "kappa", "kappa_ref", "one_m_kd",
-                                        "s", "sin", "sin_rel", "v", "x", "y"))
+refresh_if_stale(globals(), _layout, _STAMP)
