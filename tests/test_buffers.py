@@ -4,7 +4,7 @@ from types import SimpleNamespace
 import numpy as np
 from numba import njit
 
-from l2s.core import boxes, geometry
+from l2s.core import boxes, geometry, outcomes
 from l2s.planner import buffers, checks, collision, footprint, generation
 from l2s.planner.buffers import FIELDS, kernel_stamp, refresh_if_stale
 from l2s.planner.checks import check_limits
@@ -20,22 +20,43 @@ class _RecordingCache:
         self.flushed += 1
 
 
+_STAMP_NOW = (1, 2)        # what a module's _layout compiles in (changed by the test)
+
+
+def _elsewhere(a):
+    return a
+
+
+_elsewhere.__module__ = "another.module"
+
+
 def test_a_kernel_compiled_with_another_stamp_has_its_cache_emptied():
-    """A module whose compiled stamp differs from the one it expects gets every kernel's
-    cache flushed (and only then), and its stamp function compiled again with the stamp
-    the kernels will now be built with."""
-    stamp = kernel_stamp(("x", "y"))
+    """A module whose compiled stamp differs from the one it expects gets its own kernels'
+    caches flushed (not those of kernels it imported from another module), and its stamp
+    function compiled again, so that it returns the stamp the kernels are now built with."""
+    global _STAMP_NOW
+    layout = njit(lambda: _STAMP_NOW)
     kernel = njit(lambda a: a + 1)
-    kernel._cache = cache = _RecordingCache()
-    layout = njit(lambda: (buffers.X, buffers.Y))
-    namespace = {"kernel": kernel, "not_a_kernel": object(), "layout": layout}
-    assert refresh_if_stale(namespace, layout, stamp) is False
-    assert cache.flushed == 0
-    stale = njit(lambda: (buffers.Y, buffers.X))
-    stale.recompile = lambda: recompiled.append(True)
-    recompiled = []
-    assert refresh_if_stale({**namespace, "layout": stale}, stale, stamp) is True
-    assert cache.flushed == 1 and recompiled == [True]
+    imported = njit(_elsewhere)
+    kernel._cache, imported._cache = _RecordingCache(), _RecordingCache()
+    namespace = {"__name__": kernel.py_func.__module__, "kernel": kernel,
+                 "imported": imported, "not_a_kernel": object(), "_layout": layout}
+    assert refresh_if_stale(namespace, layout, (1, 2)) is False
+    assert kernel._cache.flushed == 0
+    _STAMP_NOW = (3, 4)            # the source changed; the compiled stamp has not
+    assert layout() == (1, 2)
+    assert refresh_if_stale(namespace, layout, (3, 4)) is True
+    assert kernel._cache.flushed == 1 and imported._cache.flushed == 0
+    assert layout() == (3, 4)
+    assert refresh_if_stale(namespace, layout, (3, 4)) is False
+
+
+def test_the_guarded_kernels_have_a_cache_that_can_be_emptied():
+    """The guard reaches numba's own cache objects (a numba that renamed them would make
+    the import fail, not the guard do nothing)."""
+    for kernel in (checks._check_serial, checks._classify, generation._generate_serial,
+                   collision._screen_serial, footprint._shift_serial):
+        assert callable(kernel._cache.flush)
 
 
 def test_the_stamp_follows_the_layout_and_the_called_modules_source(tmp_path):
@@ -54,23 +75,33 @@ def test_the_stamp_follows_the_layout_and_the_called_modules_source(tmp_path):
 
 def test_the_buffer_keeps_only_what_the_later_stages_read():
     """s_dot and the accelerations are checked inside the generation kernel and not kept;
-    every module that reads the buffer in compiled code carries a stamp of what it reads and
-    of the modules it calls."""
+    the four modules whose kernels read the buffer carry a stamp of what they read and of
+    the modules whose compiled code or constants they use."""
     assert FIELDS == ("s", "d", "x", "y", "cos", "sin", "v", "kappa", "one_m_kd", "kappa_ref",
                       "cos_rel", "sin_rel")
-    assert generation._STAMP[-1] == checks._STAMP[-1] == kernel_stamp((), (geometry,))[0]
+    assert generation._STAMP[-1] == checks._STAMP[-2] == kernel_stamp((), (geometry,))[0]
+    assert checks._STAMP[-1] == kernel_stamp((), (outcomes,))[0]
     assert collision._STAMP[-1] == kernel_stamp((), (boxes,))[0]
     assert footprint._STAMP == kernel_stamp(("cos", "sin", "x", "y"))
 
 
 def test_generated_candidates_fill_every_kept_field():
-    """Every row of the buffer is written for every step (no slot left uninitialised)."""
+    """Every row of the buffer is written for every step (no slot left uninitialised), and a
+    candidate within the car's limits holds the kinematics of its trajectory."""
     problem = scene("curve4")
     cfg = PlannerConfig()
     t = generation.time_grid(cfg.horizon, cfg.dt)
     goals = np.array([[0.0, 8.0, 1.0], [1.5, 3.0, 0.5], [-2.0, 14.0, 1.5]])
     out = np.full((len(FIELDS), 3, t.shape[0]), np.nan)
     limits = check_limits(problem.path, cfg.vehicle, cfg.min_speed_for_curvature, cfg.dt)
-    buf, _, _ = generation.generate(problem.path, np.array(problem.ego.as_tuple()), goals, t,
-                                    problem.desired_speed, limits, out=out)
+    ego = np.array(problem.ego.as_tuple())
+    buf, _, kinematic = generation.generate(problem.path, ego, goals, t, problem.desired_speed,
+                                            limits, out=out)
     assert np.isfinite(buf).all()
+    assert not kinematic[0] and kinematic[1]          # both paths of the kernel ran
+    traj = generation.trajectory(problem.path, ego, goals[0], t)
+    for row, name in ((buffers.S, "s"), (buffers.D, "d"), (buffers.X, "x"), (buffers.Y, "y"),
+                      (buffers.V, "v"), (buffers.KAPPA, "kappa")):
+        np.testing.assert_allclose(buf[row, 0], traj[name], rtol=0, atol=1e-9, err_msg=name)
+    np.testing.assert_allclose(np.arctan2(buf[buffers.SIN, 0], buf[buffers.COS, 0]),
+                               np.angle(np.exp(1j * traj["psi"])), atol=1e-9)

@@ -146,13 +146,17 @@ def refresh_if_stale(namespace: dict, layout, expected: tuple[int, ...]) -> bool
     Emptied, the caches compile afresh at the kernels' first call (none has run at import);
     `layout` is compiled again at once, so that its cache holds the stamp they are built
     with (left empty, a later process would compile it with the current stamp, agree, and
-    keep kernels compiled with the one before: tried)."""
+    keep kernels compiled with the one before: tried). Not covered: a process started before
+    the change that compiles a kernel for the first time after it saves that kernel with the
+    old code (restart the services after a pull that changes a stamp)."""
     if tuple(layout()) == tuple(expected):
         return False
+    module = namespace.get("__name__")
     for obj in list(namespace.values()):
-        cache = getattr(obj, "_cache", None) if isinstance(obj, numba.core.dispatcher.Dispatcher) \
-            else None
-        if cache is not None and hasattr(cache, "flush"):
-            cache.flush()
+        # the module's own kernels; another module's (imported here) answer to their own
+        # source and stamp, and may hold a `_layout` of their own
+        if isinstance(obj, numba.core.dispatcher.Dispatcher) and \
+                getattr(obj.py_func, "__module__", None) == module:
+            obj._cache.flush()
     layout.recompile()
     return True

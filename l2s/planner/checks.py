@@ -49,7 +49,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from l2s.core import geometry
+from l2s.core import geometry, outcomes
 from l2s.core.geometry import (ROAD_WIDE_CELLS, ROAD_WINDOW_CELLS, SPREAD_WINDOW_M, ReferencePath,
                                RoadBounds, grid_cell, lerp_row, project_point)
 from l2s.core.outcomes import BOUNDARY, CANDIDATE_CLASSES, FEASIBLE, INVALID, KINEMATIC, OBSTACLE
@@ -282,9 +282,10 @@ def class_counts(classes: np.ndarray) -> dict[str, int]:
 
 
 
-# the buffer rows this module's kernels read and the modules whose compiled functions they call
+# the buffer rows this module's kernels read and the modules whose compiled functions or
+# constants they use (`_classify` compiles the outcome codes in)
 _STAMP = kernel_stamp(("cos", "cos_rel", "d", "kappa", "kappa_ref", "one_m_kd", "s", "sin",
-                      "sin_rel", "v", "x", "y"), (geometry,))
+                      "sin_rel", "v", "x", "y"), (geometry, outcomes))
 
 
 @njit(cache=True)
