@@ -59,30 +59,30 @@ def test_the_guarded_kernels_have_a_cache_that_can_be_emptied():
         assert callable(kernel._cache.flush)
 
 
-def test_the_stamp_follows_the_layout_and_the_called_modules_source(tmp_path):
-    """The buffer rows of the names, then one digest per module whose compiled functions a
-    kernel calls: a changed source (geometry's lookups edited) gives another stamp."""
-    assert kernel_stamp(("x", "y")) == (buffers.X, buffers.Y)
+def test_the_stamp_follows_the_source_of_the_modules_a_kernel_uses(tmp_path):
+    """One digest per module whose layout, compiled functions or constants a kernel uses: a
+    changed source (buffers.py's FIELDS, geometry's lookups edited) gives another stamp."""
     source = tmp_path / "helpers.py"
     source.write_text("def lerp(a, b, f):\n    return a + f * (b - a)\n")
     module = SimpleNamespace(__file__=str(source))
-    before = kernel_stamp(("x",), (module,))
-    assert len(before) == 2 and before[0] == buffers.X and 0 <= before[1] < 2 ** 63
-    assert kernel_stamp(("x",), (module,)) == before
+    before = kernel_stamp(module)
+    assert len(before) == 1 and 0 <= before[0] < 2 ** 63
+    assert kernel_stamp(module) == before
     source.write_text("def lerp(a, b, f):\n    return b - (1 - f) * (b - a)\n")
-    assert kernel_stamp(("x",), (module,)) != before
+    assert kernel_stamp(module) != before
+    assert kernel_stamp(buffers, module) == kernel_stamp(buffers) + kernel_stamp(module)
 
 
 def test_the_buffer_keeps_only_what_the_later_stages_read():
     """s_dot and the accelerations are checked inside the generation kernel and not kept;
-    the four modules whose kernels read the buffer carry a stamp of what they read and of
-    the modules whose compiled code or constants they use."""
+    the four modules whose kernels read the buffer carry a stamp of the buffer's module and
+    of the modules whose compiled code or constants they use."""
     assert FIELDS == ("s", "d", "x", "y", "cos", "sin", "v", "kappa", "one_m_kd", "kappa_ref",
                       "cos_rel", "sin_rel")
-    assert generation._STAMP[-1] == checks._STAMP[-2] == kernel_stamp((), (geometry,))[0]
-    assert checks._STAMP[-1] == kernel_stamp((), (outcomes,))[0]
-    assert collision._STAMP[-1] == kernel_stamp((), (boxes,))[0]
-    assert footprint._STAMP == kernel_stamp(("cos", "sin", "x", "y"))
+    assert generation._STAMP == kernel_stamp(buffers, geometry)
+    assert checks._STAMP == kernel_stamp(buffers, geometry, outcomes)
+    assert collision._STAMP == kernel_stamp(buffers, boxes)
+    assert footprint._STAMP == kernel_stamp(buffers)
 
 
 def test_generated_candidates_fill_every_kept_field():

@@ -112,23 +112,19 @@ def threading_layer() -> str:
         return f"{numba.config.THREADING_LAYER} (not started)"
 
 
-def field_indices(names: tuple[str, ...]) -> tuple[int, ...]:
-    """The buffer rows of `names` (FIELDS order)."""
-    return tuple(FIELDS.index(name) for name in names)
-
-
-def kernel_stamp(names: tuple[str, ...], depends=()) -> tuple[int, ...]:
-    """What a module's kernels are compiled with and numba's cache does not check: the
-    buffer rows of `names` and a digest of the source of each module in `depends` whose
-    compiled functions they call (inlined or linked into them: l2s.core.geometry's lookups,
-    l2s.core.boxes's box tests). A module keeps it as a global (`_STAMP`) and compiles a
-    function that returns it (`_layout`), so a cached kernel carries the stamp it was built
-    with; `refresh_if_stale` compares the two at import."""
+def kernel_stamp(*modules) -> tuple[int, ...]:
+    """What a module's kernels are compiled with and numba's cache does not check: a digest
+    of the source of each of `modules` (this one, for FIELDS's rows; l2s.core.geometry's
+    lookups and l2s.core.boxes's box tests, inlined or linked into the kernels that call
+    them; l2s.core.outcomes's class codes). A module keeps it as a global (`_STAMP`) and
+    compiles a function that returns it (`_layout`), so a cached kernel carries the stamp it
+    was built with; `refresh_if_stale` compares the two at import. Any edit of such a source
+    counts (a docstring's too): the kernels then compile once more than they must."""
     digests = []
-    for module in depends:
+    for module in modules:
         with open(module.__file__, "rb") as f:
             digests.append(int(hashlib.sha1(f.read()).hexdigest()[:15], 16))
-    return field_indices(names) + tuple(digests)
+    return tuple(digests)
 
 
 def refresh_if_stale(namespace: dict, layout, expected: tuple[int, ...]) -> bool:

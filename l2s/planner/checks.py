@@ -50,6 +50,7 @@ import numpy as np
 from numba import njit, prange
 
 from l2s.core import geometry, outcomes
+from l2s.planner import buffers
 from l2s.core.geometry import (ROAD_WIDE_CELLS, ROAD_WINDOW_CELLS, SPREAD_WINDOW_M, ReferencePath,
                                RoadBounds, grid_cell, lerp_row, project_point)
 from l2s.core.outcomes import BOUNDARY, CANDIDATE_CLASSES, FEASIBLE, INVALID, KINEMATIC, OBSTACLE
@@ -281,11 +282,9 @@ def class_counts(classes: np.ndarray) -> dict[str, int]:
     return {name: int(counts[i]) for i, name in enumerate(CANDIDATE_CLASSES)}
 
 
-
-# the buffer rows this module's kernels read and the modules whose compiled functions or
-# constants they use (`_classify` compiles the outcome codes in)
-_STAMP = kernel_stamp(("cos", "cos_rel", "d", "kappa", "kappa_ref", "one_m_kd", "s", "sin",
-                      "sin_rel", "v", "x", "y"), (geometry, outcomes))
+# the modules whose layout, compiled functions or constants this module's
+# kernels use (`_classify` compiles the outcome codes in)
+_STAMP = kernel_stamp(buffers, geometry, outcomes)
 
 
 @njit(cache=True)

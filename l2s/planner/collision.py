@@ -16,6 +16,7 @@ import numpy as np
 from numba import njit, prange
 
 from l2s.core import boxes
+from l2s.planner import buffers
 from l2s.core.boxes import box_distance_scalar, fcl_overlap, sat_gaps
 from l2s.core.vehicle import Vehicle
 from l2s.planner.buffers import COS, SIN, X, Y, pick, kernel_stamp, refresh_if_stale
@@ -187,9 +188,8 @@ def trajectory_obstacle_distance(traj: dict, obs_table: np.ndarray, vehicle: Veh
                                    vehicle.half_width, obs_table))
 
 
-
-# the buffer rows this module's kernels read and the modules whose compiled functions they call
-_STAMP = kernel_stamp(("cos", "sin", "x", "y"), (boxes,))
+# the modules whose layout or compiled functions this module's kernels use
+_STAMP = kernel_stamp(buffers, boxes)
 
 
 @njit(cache=True)

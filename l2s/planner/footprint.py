@@ -15,6 +15,7 @@ import numpy as np
 from numba import njit
 
 from l2s.core.vehicle import Vehicle
+from l2s.planner import buffers
 from l2s.planner.buffers import COS, SIN, X, Y, kernel_stamp, refresh_if_stale
 
 
@@ -54,9 +55,8 @@ def footprint_trajectory(traj: dict, vehicle: Vehicle, heading=None) -> dict:
     return {**traj, "x": traj["x"] + b * c, "y": traj["y"] + b * s}
 
 
-
-# the buffer rows this module's kernels read
-_STAMP = kernel_stamp(("cos", "sin", "x", "y"))
+# the module whose layout this module's kernels read
+_STAMP = kernel_stamp(buffers)
 
 
 @njit(cache=True)

@@ -25,6 +25,7 @@ import numpy as np
 from numba import njit, prange
 
 from l2s.core import geometry
+from l2s.planner import buffers
 from l2s.core.geometry import (ReferencePath, frenet_point, grid_cell, lerp_row,
                                parallel_curvature)
 from l2s.planner.buffers import (COS, CREL, D, FIELDS, KAPPA, KREF, OMKD, S, SIN, SREL, V, X,
@@ -250,10 +251,8 @@ def trajectory(path: ReferencePath, ego, goal, t: np.ndarray) -> dict[str, np.nd
     return traj
 
 
-
-# the buffer rows this module's kernels read and the modules whose compiled functions they call
-_STAMP = kernel_stamp(("cos", "cos_rel", "d", "kappa", "kappa_ref", "one_m_kd", "s", "sin",
-                      "sin_rel", "v", "x", "y"), (geometry,))
+# the modules whose layout or compiled functions this module's kernels use
+_STAMP = kernel_stamp(buffers, geometry)
 
 
 @njit(cache=True)
