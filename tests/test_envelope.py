@@ -349,15 +349,20 @@ def test_a_margin_never_asks_more_than_the_start_offers():
 def test_a_goal_at_the_end_of_the_map_is_entered_at_its_velocity(tmp_path, monkeypatch):
     """The goal region ends 10 m before the road does and asks for 10-15 m/s: a plan that
     must still be on the road 3 s later cannot be that fast there. With the arrival box the
-    run succeeds by CommonRoad's goal test; without it (patched out) it does not."""
+    run succeeds by CommonRoad's goal test, with the paper's taus as with the scene grid's
+    longer ones; without it (patched out) the paper's taus do not (the longer ones can brake
+    later and still make it)."""
     import l2s.sim.episode as episode_module
 
     sc = _straight_file(tmp_path, 12.0, (185.0, 200.0), 200, velocity=(10.0, 15.0))
-    ep = run_episode(sc, EpisodeConfig("B800"), Planner())
-    assert ep.outcome == "success", (ep.outcome, ep.reason, len(ep.cycles))
-    assert reached_steps(sc.commonroad.problem.goal, ks_states(sc, ep))
+    paper_taus = PlannerConfig(scene_grid_tau_max=1.5)
+    for planner in (Planner(), Planner(paper_taus)):
+        ep = run_episode(sc, EpisodeConfig("B800"), planner)
+        assert ep.outcome == "success", (ep.outcome, ep.reason, len(ep.cycles))
+        assert reached_steps(sc.commonroad.problem.goal, ks_states(sc, ep))
     monkeypatch.setattr(episode_module, "goal_arrival", lambda *a: None)
-    ep = run_episode(sc, EpisodeConfig("B800"), Planner())
+    ep = run_episode(sc, EpisodeConfig("B800"), Planner(paper_taus))
+    assert ep.planner.config.scene_grid_tau_max == 1.5
     assert ep.outcome != "success"
 
 

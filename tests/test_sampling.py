@@ -224,3 +224,54 @@ def test_the_synthetic_reach_moves_only_an_offset_the_steering_rate_cannot_make(
     assert windows[1] > 3.0 and windows[0] < 1.0
     with pytest.raises(ValueError, match="proposal_reach.windows"):
         ProposalReach(windows="no")
+
+
+def test_a_scene_grid_spans_tau_to_the_horizon_and_the_papers_domain_does_not():
+    """`longer_taus`: a scene's domain reaches the asked tau (its other bounds untouched); the
+    paper's domain, None and a domain already that long are returned as they are."""
+    from l2s.planner.sampling import longer_taus
+
+    scene = ActionDomain([-2.0, 0.0, 0.3], [1.5, 20.0, 1.5])
+    longer = longer_taus(scene, 3.0)
+    assert list(longer.low) == list(scene.low)
+    assert list(longer.high) == [1.5, 20.0, 3.0] and list(scene.high) == [1.5, 20.0, 1.5]
+    assert longer_taus(PAPER_DOMAIN, 3.0) is PAPER_DOMAIN
+    assert longer_taus(scene, None) is scene and longer_taus(longer, 2.0) is longer
+
+
+def test_only_a_uniform_grid_in_a_scenes_domain_gets_the_longer_taus():
+    """B800 in a scene's domain under a config with scene_grid_tau_max samples taus up to it
+    (still 800 goals); the same grid in the paper's domain, and an RL neighbourhood (the
+    agent's own domain), keep the paper's 1.5 s; without the setting nothing changes."""
+    from dataclasses import replace
+
+    from l2s.planner.planner import Planner
+    from l2s.planner.scenes import BENCH_GOAL, scene
+
+    problem = scene("straight4")
+    scene_dom = ActionDomain([-1.5, 0.0, 0.3], [1.5, 15.0, 1.5])
+    here = replace(problem, domain=scene_dom)
+    longer = Planner(PlannerConfig(scene_grid_tau_max=3.0))
+    for planner, prob, top in ((longer, here, 3.0), (longer, problem, 1.5),
+                               (Planner(), here, 1.5)):
+        res = planner.plan(prob, "B800")
+        assert res.goals.shape == (800, 3)
+        assert res.goals[:, 2].max() == pytest.approx(top) and res.goals[:, 2].min() == 0.3
+    rl = longer.plan(here, "RL2", BENCH_GOAL)        # the paper-domain proposal, mapped
+    assert rl.goals[:, 2].max() <= 1.5 + 1e-9
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, 3.5, float("nan"), "3"])
+def test_a_bad_scene_grid_tau_names_the_field(bad):
+    with pytest.raises(ValueError, match="scene_grid_tau_max"):
+        PlannerConfig(scene_grid_tau_max=bad)
+
+
+def test_a_commonroad_run_plans_its_grids_to_the_horizon():
+    from l2s.sim.ks_model import planning_config
+
+    assert planning_config(PlannerConfig()).scene_grid_tau_max == 3.0
+    assert planning_config(PlannerConfig(scene_grid_tau_max=1.5)).scene_grid_tau_max == 1.5
+    assert PlannerConfig().scene_grid_tau_max is None
+    assert PlannerConfig.from_dict(PlannerConfig(scene_grid_tau_max=2.0).to_dict()) \
+        == PlannerConfig(scene_grid_tau_max=2.0)

@@ -102,9 +102,21 @@ class PlannerConfig:
     # (ks_model.planning_config)
     proposal_reach: ProposalReach | None = STEERING_ONLY_REACH
     fallback_setting: str = "B800"
+    # s; the longest tau of a uniform grid in a scene's domain (the B settings and every
+    # uniform fallback of a CommonRoad run; the agent's proposal keeps its domain's own).
+    # None: the domain's own, the paper's 1.5 s; CommonRoad runs use the horizon
+    # (ks_model.planning_config; docs/commonroad.md, "Operating envelope")
+    scene_grid_tau_max: float | None = None
     brake_deceleration: float = 6.0     # m/s^2 of the last-resort braking trajectory
     verify_with_fcl: bool = True        # exact check of the selected trajectory
     seed: int = 0                       # for the `random` setting
+
+    def __post_init__(self):
+        tau = self.scene_grid_tau_max
+        if tau is not None and not (isinstance(tau, (int, float)) and math.isfinite(tau)
+                                    and 0.0 < tau <= self.horizon):
+            raise ValueError(f"scene_grid_tau_max must be null or a number of seconds in "
+                             f"(0, horizon = {self.horizon:g}], got {tau!r}")
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -278,6 +278,21 @@ REACH_SLACK = 1.1          # the speed window's factor over the car's accelerati
 REACH_SLACK_SPEED = 0.5    # m/s more at each end
 
 
+def longer_taus(domain: ActionDomain, tau_max: float | None) -> ActionDomain:
+    """`domain` with its tau range reaching `tau_max` (None, or the paper's domain: as it
+    is). Why a scene's uniform grid spans tau to the horizon: a lateral move within 1.5 s
+    asks more curvature rate than the KS car's steering has, one over 3 s does not
+    (RUS_Bicycle-6_2 at 10 m/s beside a cyclist: 704 of B800's 800 candidates broke a limit
+    at the first cycle, 447 with the longer taus, and the car passed instead of failing at
+    1 s). On the pool B800 and RL2 (its uniform fallback) gained 2 files each and lost none,
+    RLA lost 1 (docs/commonroad.md, "Operating envelope")."""
+    if tau_max is None or domain.is_paper or float(domain.high[2]) >= tau_max:
+        return domain
+    high = domain.high.copy()
+    high[2] = float(tau_max)
+    return ActionDomain(domain.low.copy(), high)
+
+
 def reachable_speeds(domain: ActionDomain, ego_speed: float, a_max: float, v_switch: float
                      ) -> ActionDomain:
     """`domain` with its s_dot range cut to the speeds the car can reach within the domain's

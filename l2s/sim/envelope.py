@@ -13,11 +13,13 @@ CommonRoad run samples, each cycle:
 - s_dot: 0 to SPEED_FACTOR times the fastest of the ego's speed, the cycle's desired speed
   and the cruise speed (the file's speed limit where it has one), at least the paper's
   15 m/s;
-- tau: the paper's [0.3, 1.5] s. Up to the 3 s horizon was tried: B800 on the pool's 141
-  files gained 4 successes (93 to 97, in a variant with the stop kept on the speed axis), but
-  DEU_Flensburg failed in B800 and B125 with it (docs/commonroad.md, "Operating envelope");
-  a slow car's lateral move is helped instead by the d grid passing through the lane
-  centre (`l2s.planner.sampling.through`).
+- tau: the paper's [0.3, 1.5] s, the range an agent's proposal is mapped into; a uniform
+  grid in this domain (the B settings, every uniform fallback) spans tau to the 3 s horizon
+  (`PlannerConfig.scene_grid_tau_max`, set by `ks_model.planning_config`;
+  `l2s.planner.sampling.longer_taus`): a lateral move over 3 s asks less curvature rate
+  than one within 1.5 s (docs/commonroad.md, "Operating envelope"). A slow car's lateral
+  move is also helped by the d grid passing through the lane centre
+  (`l2s.planner.sampling.through`).
 Generated scenarios keep the paper's domain (their table is the paper's), and so do the
 settings that plan around the agent's proposal (`Episode.problem`).
 

@@ -121,11 +121,14 @@ def planning_config(config: PlannerConfig) -> PlannerConfig:
     edge, and with the full margin four pool files failed at their first cycle. An RL
     proposal is moved within the car's reach (`ProposalReach`; the config's own where it
     has one; the synthetic default, `STEERING_ONLY_REACH`, is replaced like None) before
-    its neighbourhood is laid around it."""
+    its neighbourhood is laid around it. A uniform grid in the scene's domain spans tau to
+    the horizon (`scene_grid_tau_max`, the config's own where it has one)."""
     return replace(config, vehicle=planning_vehicle(),
                    min_speed_for_curvature=max(config.min_speed_for_curvature,
                                                CURVATURE_MIN_SPEED),
                    start_boundary_slack=TRACKING_MARGIN,
+                   scene_grid_tau_max=(config.horizon if config.scene_grid_tau_max is None
+                                       else config.scene_grid_tau_max),
                    proposal_reach=(ProposalReach() if config.proposal_reach in
                                    (None, STEERING_ONLY_REACH) else config.proposal_reach))
 
