@@ -227,16 +227,19 @@ def test_the_synthetic_reach_moves_only_an_offset_the_steering_rate_cannot_make(
 
 
 def test_a_scene_grid_spans_tau_to_the_horizon_and_the_papers_domain_does_not():
-    """`longer_taus`: a scene's domain reaches the asked tau (its other bounds untouched); the
-    paper's domain, None and a domain already that long are returned as they are."""
-    from l2s.planner.sampling import longer_taus
+    """`reachable_speeds` with a `tau_max`: a scene's domain reaches the asked tau (its d and
+    speed bounds untouched where the car can reach them all); the paper's domain, None and a
+    domain already that long are returned as they are."""
+    from l2s.planner.sampling import reachable_speeds
 
+    a_max, v_switch = 11.5, 7.319          # 10 m/s: the whole 0-20 m/s within reach
     scene = ActionDomain([-2.0, 0.0, 0.3], [1.5, 20.0, 1.5])
-    longer = longer_taus(scene, 3.0)
+    longer = reachable_speeds(scene, 10.0, a_max, v_switch, 3.0)
     assert list(longer.low) == list(scene.low)
     assert list(longer.high) == [1.5, 20.0, 3.0] and list(scene.high) == [1.5, 20.0, 1.5]
-    assert longer_taus(PAPER_DOMAIN, 3.0) is PAPER_DOMAIN
-    assert longer_taus(scene, None) is scene and longer_taus(longer, 2.0) is longer
+    assert reachable_speeds(PAPER_DOMAIN, 10.0, a_max, v_switch, 3.0) is PAPER_DOMAIN
+    assert reachable_speeds(scene, 10.0, a_max, v_switch, None) is scene
+    assert reachable_speeds(longer, 10.0, a_max, v_switch, 2.0) is longer
 
 
 def test_only_a_uniform_grid_in_a_scenes_domain_gets_the_longer_taus():
@@ -261,7 +264,7 @@ def test_only_a_uniform_grid_in_a_scenes_domain_gets_the_longer_taus():
     assert rl.goals[:, 2].max() <= 1.5 + 1e-9
 
 
-@pytest.mark.parametrize("bad", [0.0, -1.0, 3.5, float("nan"), "3"])
+@pytest.mark.parametrize("bad", [0.0, -1.0, 3.5, float("nan"), "3", True])
 def test_a_bad_scene_grid_tau_names_the_field(bad):
     with pytest.raises(ValueError, match="scene_grid_tau_max"):
         PlannerConfig(scene_grid_tau_max=bad)

@@ -113,7 +113,8 @@ class PlannerConfig:
 
     def __post_init__(self):
         tau = self.scene_grid_tau_max
-        if tau is not None and not (isinstance(tau, (int, float)) and math.isfinite(tau)
+        if tau is not None and not (isinstance(tau, (int, float)) and not isinstance(tau, bool)
+                                    and math.isfinite(tau)
                                     and 0.0 < tau <= self.horizon):
             raise ValueError(f"scene_grid_tau_max must be null or a number of seconds in "
                              f"(0, horizon = {self.horizon:g}], got {tau!r}")

@@ -27,8 +27,7 @@ from l2s.planner.footprint import footprint_trajectory, to_footprint_centres, tr
 from l2s.planner.generation import generate, time_grid, trajectory
 from l2s.planner.problem import PlanningProblem
 from l2s.planner.sampling import (adaptive_layer_goals, adaptive_start_layer,
-                                  clamp_proposal_speed, distinct_goals, longer_taus,
-                                  proposal_speed_ceiling,
+                                  clamp_proposal_speed, distinct_goals, proposal_speed_ceiling,
                                   reachable_speeds, required_proposal, sample_goals,
                                   uniform_goals, within_reach)
 
@@ -213,11 +212,11 @@ class Planner:
 
     def _reachable(self, domain, problem: PlanningProblem):
         """A uniform grid's domain: a scene's with its taus up to the config's
-        `scene_grid_tau_max` (`sampling.longer_taus`) and the speeds the car can reach
-        within them (`sampling.reachable_speeds`), the paper's as it is."""
+        `scene_grid_tau_max` and the speeds the car can reach within them
+        (`sampling.reachable_speeds`), the paper's as it is."""
         veh = self.config.vehicle
-        return reachable_speeds(longer_taus(domain, self.config.scene_grid_tau_max),
-                                problem.ego.s_dot, veh.a_max, veh.v_switch)
+        return reachable_speeds(domain, problem.ego.s_dot, veh.a_max, veh.v_switch,
+                                self.config.scene_grid_tau_max)
 
     def _footprint(self, traj: dict) -> tuple[dict, tuple[np.ndarray, np.ndarray]]:
         """The trajectory at the footprint centre and its heading's (cos, sin): what the

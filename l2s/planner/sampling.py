@@ -278,25 +278,15 @@ REACH_SLACK = 1.1          # the speed window's factor over the car's accelerati
 REACH_SLACK_SPEED = 0.5    # m/s more at each end
 
 
-def longer_taus(domain: ActionDomain, tau_max: float | None) -> ActionDomain:
-    """`domain` with its tau range reaching `tau_max` (None, or the paper's domain: as it
-    is). Why a scene's uniform grid spans tau to the horizon: a lateral move within 1.5 s
-    asks more curvature rate than the KS car's steering has, one over 3 s does not
-    (RUS_Bicycle-6_2 at 10 m/s beside a cyclist: 704 of B800's 800 candidates broke a limit
-    at the first cycle, 447 with the longer taus, and the car passed instead of failing at
-    1 s). On the pool B800 and RL2 (its uniform fallback) gained 2 files each and lost none,
-    RLA lost 1 (docs/commonroad.md, "Operating envelope")."""
-    if tau_max is None or domain.is_paper or float(domain.high[2]) >= tau_max:
-        return domain
-    high = domain.high.copy()
-    high[2] = float(tau_max)
-    return ActionDomain(domain.low.copy(), high)
-
-
-def reachable_speeds(domain: ActionDomain, ego_speed: float, a_max: float, v_switch: float
-                     ) -> ActionDomain:
-    """`domain` with its s_dot range cut to the speeds the car can reach within the domain's
-    longest tau: a target speed changes by the integral of the acceleration, so a candidate
+def reachable_speeds(domain: ActionDomain, ego_speed: float, a_max: float, v_switch: float,
+                     tau_max: float | None = None) -> ActionDomain:
+    """`domain` with its tau range reaching `tau_max` (None: the domain's own) and its s_dot
+    range cut to the speeds the car can reach within that longest tau (one domain built, at
+    most: a B800 cycle asks for it every time). Why a scene's uniform grid may span tau to
+    the horizon (`PlannerConfig.scene_grid_tau_max`): a lateral move within 1.5 s asks more
+    curvature rate than the KS car's steering has, one over 3 s does not (RUS_Bicycle-6_2 at
+    10 m/s beside a cyclist: 704 of B800's 800 candidates broke a limit at the first cycle,
+    447 with the longer taus; docs/commonroad.md, "Operating envelope"). The speeds: a target speed changes by the integral of the acceleration, so a candidate
     whose |a_lon| stays within a_max (and within a_max v_switch / v while it speeds up, a
     bound that falls as v grows: CommonRoad's longitudinal model) changes its speed by at
     most a_max tau_max (drive(v) tau_max up). The quartic's acceleration runs from the start
@@ -311,16 +301,17 @@ def reachable_speeds(domain: ActionDomain, ego_speed: float, a_max: float, v_swi
     if domain.is_paper:
         return domain
     v = max(float(ego_speed), 0.0)
-    tau = float(domain.high[2])
+    tau = float(domain.high[2]) if tau_max is None else max(float(domain.high[2]),
+                                                             float(tau_max))
     drive = a_max if v <= v_switch else a_max * v_switch / v
     v_lo, v_hi = float(domain.low[1]), float(domain.high[1])
     # within the domain; a car above its top gets the top alone
     lo = min(max(v_lo, v - REACH_SLACK * a_max * tau - REACH_SLACK_SPEED), v_hi)
     hi = max(min(v_hi, v + REACH_SLACK * drive * tau + REACH_SLACK_SPEED), lo)
-    if lo == v_lo and hi == v_hi:
+    if lo == v_lo and hi == v_hi and tau == float(domain.high[2]):
         return domain
     low, high = domain.low.copy(), domain.high.copy()
-    low[1], high[1] = lo, hi
+    low[1], high[1], high[2] = lo, hi, tau
     return ActionDomain(low, high)
 
 

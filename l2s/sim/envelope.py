@@ -16,7 +16,7 @@ CommonRoad run samples, each cycle:
 - tau: the paper's [0.3, 1.5] s, the range an agent's proposal is mapped into; a uniform
   grid in this domain (the B settings, every uniform fallback) spans tau to the 3 s horizon
   (`PlannerConfig.scene_grid_tau_max`, set by `ks_model.planning_config`;
-  `l2s.planner.sampling.longer_taus`): a lateral move over 3 s asks less curvature rate
+  `l2s.planner.sampling.reachable_speeds`): a lateral move over 3 s asks less curvature rate
   than one within 1.5 s (docs/commonroad.md, "Operating envelope"). A slow car's lateral
   move is also helped by the d grid passing through the lane centre
   (`l2s.planner.sampling.through`).
