@@ -295,6 +295,52 @@ def test_a_candidates_road_checks_end_at_its_arrival_its_limits_do_not():
                                                                           KINEMATIC]
 
 
+def test_a_plan_that_reaches_the_goal_box_beats_a_cheaper_one_that_does_not():
+    """A box 25-30 m ahead within 2 s at 10 m/s, a desired 10 m/s: keeping the speed is the
+    cheapest plan and is 20 m on at 2 s; speeding up costs more and arrives. With the box
+    a faster plan is chosen, without it the cheapest; a box no candidate reaches leaves the
+    cheapest. The flag is the check kernel's and agrees with the candidates' own states."""
+    from l2s.core.outcomes import FEASIBLE
+    from l2s.planner.buffers import D, S, V
+    from l2s.planner.collision import obstacle_table
+    from l2s.planner.problem import Arrival
+
+    path, road = _straight(200.0)
+    ego = FrenetState(s=10.0, s_dot=10.0)
+    goals = np.array([[0.0, 10.0, 1.5], [0.0, 15.0, 1.5], [0.0, 12.0, 1.5]])
+    box = Arrival(ego.s + 25.0, ego.s + 30.0, -1.0, 1.0, 0.0, 2.0, 0.0, 30.0)
+    far = Arrival(ego.s + 60.0, ego.s + 65.0, -1.0, 1.0, 0.0, 2.0, 0.0, 30.0)
+    chosen = {}
+    for name, arrival in (("none", None), ("box", box), ("far", far)):
+        problem = PlanningProblem(path=path, road=road, ego=ego, desired_speed=10.0,
+                                  arrival=arrival)
+        planner = Planner()
+        table = obstacle_table(problem.obstacles.poses, problem.obstacles.dims)
+        ev = planner.evaluate(problem, goals, {}, table)
+        assert (ev.classes == FEASIBLE).all()
+        chosen[name] = planner._select(problem, ev, {}, table)[0]
+        if arrival is None:
+            assert ev.arrives is None
+            continue
+        t = planner.t
+        inside = ((ev.states[S] >= arrival.s_lo) & (ev.states[S] <= arrival.s_hi)
+                  & (ev.states[D] >= arrival.d_lo) & (ev.states[D] <= arrival.d_hi)
+                  & (ev.states[V] >= arrival.v_lo) & (ev.states[V] <= arrival.v_hi)
+                  & (t <= arrival.t_hi)).any(axis=1)
+        assert list(ev.arrives) == list(inside)
+        assert inside.any() == (name == "box")
+    cheapest = 0                 # the desired speed kept: no speed and no jerk cost
+    assert chosen["none"] == cheapest and chosen["far"] == cheapest
+    assert chosen["box"] in (1, 2)
+    # the whole cycle: B800's grid has plans that arrive, and the one chosen does
+    for arrival, arrives in ((None, False), (box, True)):
+        problem = PlanningProblem(path=path, road=road, ego=ego, desired_speed=10.0,
+                                  arrival=arrival)
+        traj = Planner().plan(problem, "B800").trajectory
+        reached = (traj["s"] >= box.s_lo) & (traj["s"] <= box.s_hi) & (traj["t"] <= box.t_hi)
+        assert reached.any() == arrives
+
+
 def test_the_arrival_box_lies_inside_the_goal_and_a_time_only_goal_has_none():
     from l2s.sim.envelope import ARRIVAL_MARGIN_S, goal_arrival
     from l2s.sim.scenario import Goal

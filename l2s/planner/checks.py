@@ -226,9 +226,16 @@ def _check(buf, road, path, s0, inv_ds, lim, kinematic, window, wide, spread_m, 
                 slack = min(max(worst, 0.0), slack_cap)
             if not worst <= slack + _TOL:
                 bnd = True
+        if not arrived and not invalid:     # the last step: nothing after it to skip
+            last = buf.shape[2] - 1
+            arrived = (buf[S, i, last] >= a_slo and buf[S, i, last] <= a_shi
+                       and buf[D, i, last] >= a_dlo and buf[D, i, last] <= a_dhi
+                       and last * dt >= a_tlo - _TOL and last * dt <= a_thi + _TOL
+                       and buf[V, i, last] >= a_vlo and buf[V, i, last] <= a_vhi)
         flags[i, 0] = invalid
         flags[i, 1] = kin
         flags[i, 2] = bnd
+        flags[i, 3] = arrived
 
 
 _check_serial = njit(cache=True)(_check)
@@ -249,9 +256,11 @@ def check_limits(path: ReferencePath, vehicle: Vehicle, min_speed: float, dt: fl
 
 def check(buf: np.ndarray, path: ReferencePath, road: RoadBounds, limits: np.ndarray,
           kinematic: np.ndarray) -> np.ndarray:
-    """Flags (N, 3): invalid, kinematic (as generation found it), boundary."""
+    """Flags (N, 4): invalid, kinematic (as generation found it), boundary, and whether the
+    candidate arrives in the arrival box (a step inside it before the horizon's last; never
+    without a box), which the selection prefers (docs/planner.md, "Selection")."""
     n = buf.shape[1]
-    flags = np.empty((n, 3), dtype=np.bool_)
+    flags = np.empty((n, 4), dtype=np.bool_)
     fn = pick(_check_serial, _check_parallel, n)
     fn(buf, road.table, path.table, path.s_min, 1.0 / path.ds, limits,
        np.asarray(kinematic, dtype=np.bool_), (ROAD_WINDOW_CELLS - 1) * path.ds,

@@ -74,6 +74,8 @@ class Evaluation:
     terms: dict[str, np.ndarray]           # cost term name -> (N,); clearance 0 where unscreened
     cost: np.ndarray                       # (N,) weighted sum of the terms
     rows: np.ndarray | None = None         # (N,) candidate i's column of `states` (None: i)
+    arrives: np.ndarray | None = None      # (N,) bool: its plan reaches the arrival box
+                                           # (None: no candidate does)
 
     def feasible(self) -> np.ndarray:
         """Indices of the feasible candidates."""
@@ -100,7 +102,10 @@ class Evaluation:
             states=np.concatenate([p.states for p in parts], axis=1),
             classes=np.concatenate([p.classes for p in parts]),
             terms={k: np.concatenate([p.terms[k] for p in parts]) for k in parts[0].terms},
-            cost=np.concatenate([p.cost for p in parts]), rows=rows)
+            cost=np.concatenate([p.cost for p in parts]), rows=rows,
+            arrives=None if all(p.arrives is None for p in parts) else np.concatenate([
+                np.zeros(p.goals.shape[0], bool) if p.arrives is None else p.arrives
+                for p in parts]))
 
 
 # what a viewer draws of a trajectory: every 5th of the 31 poses and the last (7 poses, 0.5 s
@@ -164,22 +169,24 @@ class Planner:
         to_footprint_centres(buf, veh)     # the screen sees the footprint where it stands
         t2 = time.perf_counter()
         obstacle, penalty = screen(buf, obs_table, veh, cfg.clearance_margin,
-                                   None if screen_all else ~flags.any(axis=1))
+                                   None if screen_all else ~flags[:, :3].any(axis=1))
         t3 = time.perf_counter()
         classes = checks.classify(flags[:, 0], flags[:, 1], flags[:, 2], obstacle)
         terms = cost_terms(gen_terms, penalty, cfg.dt)
         cost = cycle_cost(gen_terms, terms["clearance"], cfg.weights)
         rows = None
+        arrives = flags[:, 3] if problem.arrival is not None else None
         if repeats is not None:            # every candidate gets its distinct goal's results
             rows = repeats[1]
             classes, cost = classes[rows], cost[rows]
+            arrives = None if arrives is None else arrives[rows]
             terms = {k: v[rows] for k, v in terms.items()}
         t4 = time.perf_counter()
         for key, a, b in (("generate", t0, t1), ("check", t1, t2), ("collide", t2, t3),
                           ("cost", t3, t4)):
             timer[key] = timer.get(key, 0.0) + (b - a) * 1e3
         return Evaluation(goals=goals, states=buf, classes=classes, terms=terms, cost=cost,
-                          rows=rows)
+                          rows=rows, arrives=arrives)
 
     def _limits(self, problem: PlanningProblem) -> np.ndarray:
         return checks.check_limits(problem.path, self.config.vehicle,
@@ -189,12 +196,20 @@ class Planner:
     def _select(self, problem: PlanningProblem, ev: Evaluation, timer: dict, obs_table
                 ) -> tuple[int | None, dict | None, tuple | None]:
         """Cheapest feasible candidate that also passes the exact (fcl) check: its index,
-        trajectory and footprint (`_footprint`), or Nones."""
+        trajectory and footprint (`_footprint`), or Nones. Where some feasible plans reach
+        the arrival box (`problem.Arrival`: the goal, in its window), the cheapest of those
+        comes first: the goal is the problem's, the cost only ranks ways to it (a cheaper
+        plan that keeps to the desired speed ended DEU_Muc-7_1 1.7 m short when its window
+        closed)."""
         t0 = time.perf_counter()
         feasible = ev.feasible()
         chosen, traj, foot = None, None, None
         if feasible.size:
             order = feasible[np.argsort(ev.cost[feasible], kind="stable")]
+            if ev.arrives is not None:
+                arrive = ev.arrives[order]
+                if arrive.any():
+                    order = np.concatenate([order[arrive], order[~arrive]])
             tries = order if self.config.verify_with_fcl else order[:1]
             for idx in tries:
                 traj = trajectory(problem.path, problem.ego.as_tuple(), ev.goals[idx], self.t)
