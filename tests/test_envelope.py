@@ -322,10 +322,10 @@ def test_a_plan_that_reaches_the_goal_box_beats_a_cheaper_one_that_does_not():
         if arrival is None:
             assert ev.arrives is None
             continue
-        t = planner.t
-        inside = ((ev.states[S] >= arrival.s_lo) & (ev.states[S] <= arrival.s_hi)
-                  & (ev.states[D] >= arrival.d_lo) & (ev.states[D] <= arrival.d_hi)
-                  & (ev.states[V] >= arrival.v_lo) & (ev.states[V] <= arrival.v_hi)
+        t = planner.t[:-1]        # a step before the horizon's last (checks.check)
+        s, d, v = (ev.states[k][:, :-1] for k in (S, D, V))
+        inside = ((s >= arrival.s_lo) & (s <= arrival.s_hi) & (d >= arrival.d_lo)
+                  & (d <= arrival.d_hi) & (v >= arrival.v_lo) & (v <= arrival.v_hi)
                   & (t <= arrival.t_hi)).any(axis=1)
         assert list(ev.arrives) == list(inside)
         assert inside.any() == (name == "box")

@@ -226,12 +226,6 @@ def _check(buf, road, path, s0, inv_ds, lim, kinematic, window, wide, spread_m, 
                 slack = min(max(worst, 0.0), slack_cap)
             if not worst <= slack + _TOL:
                 bnd = True
-        if not arrived and not invalid:     # the last step: nothing after it to skip
-            last = buf.shape[2] - 1
-            arrived = (buf[S, i, last] >= a_slo and buf[S, i, last] <= a_shi
-                       and buf[D, i, last] >= a_dlo and buf[D, i, last] <= a_dhi
-                       and last * dt >= a_tlo - _TOL and last * dt <= a_thi + _TOL
-                       and buf[V, i, last] >= a_vlo and buf[V, i, last] <= a_vhi)
         flags[i, 0] = invalid
         flags[i, 1] = kin
         flags[i, 2] = bnd
@@ -258,7 +252,7 @@ def check(buf: np.ndarray, path: ReferencePath, road: RoadBounds, limits: np.nda
           kinematic: np.ndarray) -> np.ndarray:
     """Flags (N, 4): invalid, kinematic (as generation found it), boundary, and whether the
     candidate arrives in the arrival box (a step inside it before the horizon's last; never
-    without a box), which the selection prefers (docs/planner.md, "Selection")."""
+    without a box), which the selection prefers (docs/planner.md, "Select")."""
     n = buf.shape[1]
     flags = np.empty((n, 4), dtype=np.bool_)
     fn = pick(_check_serial, _check_parallel, n)
