@@ -537,6 +537,27 @@ def test_a_reach_travels_with_the_config_and_a_bad_one_names_its_field():
         PlannerConfig.from_dict(bad)
 
 
+def test_the_adaptive_setting_widens_on_while_its_choice_misses_a_closing_goal_window():
+    """At 8 m/s the proposal (keep 8 m/s) is feasible but 30 m on at 2.5 s, short of a goal
+    box 30.5-40 m whose window closes then (within the 3 s horizon): RLA widens until a
+    plan arrives and takes it. The same box with a window that closes beyond the horizon,
+    or no box at all, leaves the proposal alone (the next cycles can still get there)."""
+    from l2s.planner.problem import Arrival
+
+    prob = problem(ego=FrenetState(s=10.0, s_dot=8.0))
+    planner = Planner(PlannerConfig(proposal_reach=None))
+    proposal = [0.0, 8.0, 1.5]
+    closing = replace(prob, arrival=Arrival(30.5, 40.0, -1.0, 1.0, 0.0, 2.5, 0.0, 30.0))
+    res = planner.plan(closing, "RLA", goal=proposal)
+    assert res.stats.layer >= 1 and res.stats.candidates > 1 and res.stats.fallback == "none"
+    traj = res.trajectory
+    assert ((traj["s"] >= 30.5) & (traj["s"] <= 40.0) & (traj["t"] <= 2.5)).any()
+    later = replace(prob, arrival=Arrival(30.5, 40.0, -1.0, 1.0, 0.0, 4.0, 0.0, 30.0))
+    for p in (later, prob):
+        alone = planner.plan(p, "RLA", goal=proposal)
+        assert alone.stats.layer == 0 and alone.stats.candidates == 1
+
+
 def test_the_adaptive_setting_widens_only_while_nothing_is_feasible():
     prob = problem(ego=FrenetState(s=10.0, s_dot=8.0))
     planner = Planner(PlannerConfig(proposal_reach=None))     # the proposal as it comes

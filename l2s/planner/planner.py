@@ -225,6 +225,15 @@ class Planner:
             return None, None, None
         return chosen, traj, foot
 
+    def _short_of_goal(self, problem: PlanningProblem, ev: Evaluation, chosen: int) -> bool:
+        """Does the choice miss a goal whose window closes within this plan's horizon? Then
+        the adaptive setting widens on (a plan that gets there may lie a ring further out):
+        with the proposal's ring alone RLA passed CHN_Sha-15_3's goal region 0.1 s before
+        the one moment it had to be in it, where B800 and RL2 were."""
+        box = problem.arrival
+        return (box is not None and box.t_hi <= self.config.horizon
+                and not (ev.arrives is not None and ev.arrives[chosen]))
+
     def _reachable(self, domain, problem: PlanningProblem):
         """A uniform grid's domain: a scene's with its taus up to the config's
         `scene_grid_tau_max` and the speeds the car can reach within them
@@ -243,8 +252,9 @@ class Planner:
                ) -> tuple[Evaluation, int | None, dict | None, tuple | None, int]:
         """The adaptive setting: the proposal alone (or, on a CommonRoad run, the rings up to
         `sampling.adaptive_start_layer` for a proposal slower than it could be), then one more
-        neighbourhood ring at a time while nothing evaluated so far is feasible (each goal
-        evaluated once). Returns everything evaluated, the choice (None: no ring had a
+        neighbourhood ring at a time while nothing evaluated so far is feasible, or while the
+        choice misses a goal whose window closes within the horizon (`_short_of_goal`; each
+        goal evaluated once). Returns everything evaluated, the choice (None: no ring had a
         feasible candidate), its trajectory and footprint, and the layer reached."""
         g = required_proposal(setting, goal, problem.domain)
         top = parse_setting(setting).size
@@ -259,7 +269,7 @@ class Planner:
             parts.append(self.evaluate(problem, goals, timer, obs_table))
             ev = Evaluation.concat(parts)
             chosen, traj, foot = self._select(problem, ev, timer, obs_table)
-            if chosen is not None:
+            if chosen is not None and not self._short_of_goal(problem, ev, chosen):
                 break
             parts = [ev]          # keep the classes _select updated (fcl rejections)
         return ev, chosen, traj, foot, layer
