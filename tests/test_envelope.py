@@ -355,10 +355,46 @@ def test_the_arrival_box_lies_inside_the_goal_and_a_time_only_goal_has_none():
     assert goal_arrival(goal, False, None, 0.0) is None
 
 
+def test_an_arrival_box_with_a_heading_counts_only_plans_that_fit_it():
+    """The straight road runs along +x, so every plan's heading is 0 where it enters the
+    box: a heading interval around 0 (also written around 2 pi: the angle wraps) leaves the
+    arrivals as they are, one 0.5 rad away (ZAM_Merge-1_1's goal asks the car to be
+    straight in its lane) lets none arrive. goal_arrival takes the goal state's interval
+    less its margin; a full circle does not bind."""
+    from l2s.planner.collision import obstacle_table
+    from l2s.planner.problem import UNBOUNDED, Arrival
+    from l2s.sim.envelope import ARRIVAL_MARGIN_YAW, goal_arrival
+    from l2s.sim.scenario import Goal
+
+    path, road = _straight(200.0)
+    ego = FrenetState(s=10.0, s_dot=10.0)
+    goals = np.array([[0.0, 10.0, 1.5], [0.0, 15.0, 1.5], [0.0, 12.0, 1.5]])
+    arrives = {}
+    for name, mid, half in (("none", 0.0, UNBOUNDED), ("fits", 0.0, 0.1),
+                            ("wrapped", 2.0 * np.pi, 0.1), ("turned", 0.5, 0.2)):
+        box = Arrival(35.0, 40.0, -1.0, 1.0, 0.0, 2.0, 0.0, 30.0, mid, half)
+        problem = PlanningProblem(path=path, road=road, ego=ego, desired_speed=10.0,
+                                  arrival=box)
+        planner = Planner()
+        ev = planner.evaluate(problem, goals, {},
+                              obstacle_table(problem.obstacles.poses, problem.obstacles.dims))
+        arrives[name] = list(ev.arrives)
+    assert any(arrives["none"]) and not all(arrives["none"])
+    assert arrives["fits"] == arrives["wrapped"] == arrives["none"]
+    assert not any(arrives["turned"])
+    goal = Goal(s_lo=40.0, s_hi=50.0, d_lo=-1.5, d_hi=1.5, t_lo=0.0, t_hi=3.0)
+    a = goal_arrival(goal, True, None, 0.0, (-0.2, 0.4))
+    assert a.yaw_mid == pytest.approx(0.1)
+    assert a.yaw_half == pytest.approx(0.3 - ARRIVAL_MARGIN_YAW)
+    assert goal_arrival(goal, True, None, 0.0).yaw_half == UNBOUNDED
+    assert goal_arrival(goal, True, None, 0.0, (-np.pi, np.pi)).yaw_half == UNBOUNDED
+
+
 @pytest.mark.parametrize("values, match", [
-    ([1.0, 0.0, 0, 0, 0, 1, 0, 1], "arrival.s_lo must be <= arrival.s_hi"),
-    ([0.0, 1.0, 0, 0, 0, 1, 0, float("nan")], "arrival.v_hi must be finite"),
-    ([0.0, 1.0, 0, 0, 0, 1, 0], "arrival must have 8 values")])
+    ([1.0, 0.0, 0, 0, 0, 1, 0, 1, 0, 1], "arrival.s_lo must be <= arrival.s_hi"),
+    ([0.0, 1.0, 0, 0, 0, 1, 0, float("nan"), 0, 1], "arrival.v_hi must be finite"),
+    ([0.0, 1.0, 0, 0, 0, 1, 0, 1, 0, -0.1], "arrival.yaw_half must be >= 0"),
+    ([0.0, 1.0, 0, 0, 0, 1, 0, 1], "arrival must have 10 values")])
 def test_a_bad_arrival_is_refused_naming_the_field(values, match):
     from l2s.planner.problem import Arrival, ProblemError
 

@@ -70,7 +70,7 @@ CASES["start"].append({**CASES["start"][0], "keep_candidates": True})
 # a CommonRoad cycle's own action domain (l2s.sim.envelope)
 CASES["observation"].append({**CASES["observation"][0], "max_proposal_speed": 6.0,
                              "action_domain": [[-0.4, 0.0, 0.3], [2.6, 37.5, 3.0]],
-                             "arrival": [40.0, 50.0, -1.5, 1.5, 2.0, 3.1, 5.0, 15.0],
+                             "arrival": [40.0, 50.0, -1.5, 1.5, 2.0, 3.1, 5.0, 15.0, -0.2, 0.1],
                              "fallback_domain": [[-0.4, 0.0, 0.3], [2.6, 37.5, 1.5]]})
 BUILT = [(name, i) for name, forms in CASES.items() for i in range(len(forms))]
 
@@ -128,6 +128,7 @@ def test_a_commonroad_scenario_travels_as_binary_xml():
 READERS = [
     (messages.read_start, "start", 0), (messages.read_start_reply, "start_reply", 1),
     (messages.read_scene, "scene", 0), (messages.read_observation, "observation", 0),
+    (messages.read_observation, "observation", 1),
     (messages.read_goal, "goal", 1), (messages.read_plan, "plan", 0),
     (messages.read_plan, "plan", 1), (messages.read_result, "result", 0),
     (messages.read_results, "results", 1), (messages.read_ack, "ack", 0),

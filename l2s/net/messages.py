@@ -173,7 +173,7 @@ def observation(*, run_id: str, cycle: int, t: float, setting: str, simulator: s
     """simulator -> planner, world model, every cycle: the planning problem (ego_frenet
     (s, s_dot, s_ddot, d, d_dot, d_ddot), obstacle predictions, the scenario's bound on an
     RL proposal's speed where it has one, the cycle's action domain (2, 3) where it is not
-    the paper's, the goal's arrival box (8,) where the run has one, a second domain (2, 3)
+    the paper's, the goal's arrival box (10,: problem.Arrival.FIELDS) where the run has one, a second domain (2, 3)
     for the uniform fallback where the run has one) and the features `obs`."""
     return wire.encode("observation", _optional({
         "run_id": str(run_id), "cycle": int(cycle), "t": float(t), "setting": str(setting),
@@ -395,7 +395,7 @@ def read_observation(msg: Mapping) -> Mapping:
     if msg.get("action_domain") is not None:
         _array(msg, "action_domain", "observation", (2, 3))
     if msg.get("arrival") is not None:
-        _array(msg, "arrival", "observation", (8,))
+        _array(msg, "arrival", "observation", (10,))
     if msg.get("fallback_domain") is not None:
         _array(msg, "fallback_domain", "observation", (2, 3))
     pred = _get(msg, "predictions", Mapping, "a map", "observation")

@@ -144,7 +144,8 @@ def _check(buf, road, path, s0, inv_ds, lim, kinematic, window, wide, spread_m, 
     """lim: s_min, s_max, domain half width, min radius factor, a_max, v_switch, kappa_max,
     kappa_dot_max, yaw_rate_max, min_speed, dt, half_length, half_width, no_slip_offset,
     start_boundary_slack, then the arrival box (problem.Arrival's fields, times from the
-    cycle's start): the steps after the first inside it skip the grid and road checks.
+    cycle's start, the heading interval as middle and half width): the steps after the
+    first inside it skip the grid and road checks.
     kinematic: which candidates broke the car's limits (the generation kernel's verdict).
     window, wide: the arc lengths (m) the road table's windowed rows cover; spread_m: the
     window of the path's curvature spread (arguments, not geometry's constants read at
@@ -157,6 +158,8 @@ def _check(buf, road, path, s0, inv_ds, lim, kinematic, window, wide, spread_m, 
     slack_cap = lim[14]
     a_slo, a_shi, a_dlo, a_dhi = lim[15], lim[16], lim[17], lim[18]
     a_tlo, a_thi, a_vlo, a_vhi = lim[19], lim[20], lim[21], lim[22]
+    a_ybinds = lim[24] < np.pi          # the heading interval: middle lim[23], half lim[24]
+    a_ycos, a_ysin, a_yhalf = np.cos(lim[23]), np.sin(lim[23]), lim[24]
     lon_max = abs(ahead) + hl
     for i in prange(buf.shape[1]):
         invalid = False
@@ -172,6 +175,10 @@ def _check(buf, road, path, s0, inv_ds, lim, kinematic, window, wide, spread_m, 
                 arrived = (sp >= a_slo and sp <= a_shi and dp >= a_dlo and dp <= a_dhi
                            and tp >= a_tlo - _TOL and tp <= a_thi + _TOL
                            and vp >= a_vlo and vp <= a_vhi)
+                if arrived and a_ybinds:     # the heading's angle from the interval's middle
+                    hc, hs = buf[COS, i, j - 1], buf[SIN, i, j - 1]
+                    arrived = abs(np.arctan2(hs * a_ycos - hc * a_ysin,
+                                             hc * a_ycos + hs * a_ysin)) <= a_yhalf
             if not arrived and not (s >= s_min and s <= s_max and abs(d) <= dom_hw
                                     and omkd >= min_rf and np.isfinite(kap)
                                     and np.isfinite(buf[COS, i, j])):

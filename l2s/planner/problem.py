@@ -106,7 +106,10 @@ class Arrival:
     Gamma's grid or the road edges: the run is over there. Without it, a goal just before
     the end of a map (RUS_Bicycle) could only be entered at a speed that stops before the
     map ends, below the goal's velocity interval. The car's limits and the obstacles are
-    still checked over the whole horizon (checks.py says why)."""
+    still checked over the whole horizon (checks.py says why). yaw_mid, yaw_half: the goal
+    state's orientation interval (world yaw, rad) as its middle and half width; a half
+    width of pi or more does not bind. Without it a plan "arrived" in ZAM_Merge-1_1's goal
+    shape 0.4 rad outside its orientation interval, which CommonRoad's goal test refuses."""
 
     s_lo: float
     s_hi: float
@@ -116,8 +119,11 @@ class Arrival:
     t_hi: float = UNBOUNDED
     v_lo: float = 0.0
     v_hi: float = UNBOUNDED
+    yaw_mid: float = 0.0
+    yaw_half: float = UNBOUNDED
 
-    FIELDS = ("s_lo", "s_hi", "d_lo", "d_hi", "t_lo", "t_hi", "v_lo", "v_hi")
+    FIELDS = ("s_lo", "s_hi", "d_lo", "d_hi", "t_lo", "t_hi", "v_lo", "v_hi", "yaw_mid",
+              "yaw_half")
 
     def validate(self) -> "Arrival":
         for name in self.FIELDS:
@@ -128,6 +134,8 @@ class Arrival:
             if getattr(self, lo) > getattr(self, hi):
                 raise ProblemError(f"arrival.{lo} must be <= arrival.{hi}, got "
                                    f"{getattr(self, lo)} > {getattr(self, hi)}")
+        if self.yaw_half < 0.0:
+            raise ProblemError(f"arrival.yaw_half must be >= 0, got {self.yaw_half}")
         return self
 
     def as_array(self) -> np.ndarray:
@@ -142,7 +150,7 @@ class Arrival:
         return cls(*(float(v) for v in a)).validate()
 
 
-NO_ARRIVAL = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])   # an empty box: never arrives
+NO_ARRIVAL = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])   # empty: never arrives
 
 
 @dataclass(frozen=True)

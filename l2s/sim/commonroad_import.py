@@ -284,4 +284,5 @@ def _speed_rule(net, path, ids: list[int], ego: EgoStart, target: crgoal.GoalSta
         margin = min(0.5, 0.25 * (hi - lo))
         cruise, velocity = float(np.clip(cruise, lo + margin, hi - margin)), None
     return SpeedRule(cruise=cruise, limits=_limit_rows(path, net, ids, speed_limits(net)),
-                     goal_velocity=velocity, positioned=target.positioned)
+                     goal_velocity=velocity, positioned=target.positioned,
+                     goal_orientation=target.orientation if target.positioned else None)

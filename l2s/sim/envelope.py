@@ -40,6 +40,10 @@ SPEED_FACTOR = 1.25          # headroom above the fastest relevant speed
 ARRIVAL_MARGIN_S = 1.0       # m
 ARRIVAL_MARGIN_D = 0.2       # m
 ARRIVAL_MARGIN_V = 0.5       # m/s
+# none for the heading: USA_US101-22_1's lane runs 0.018 rad inside its goal's orientation
+# interval, and a 0.05 rad margin left no plan arriving there
+ARRIVAL_MARGIN_YAW = 0.0     # rad
+FULL_TURN = 2.0 * np.pi - 0.01   # rad: an orientation interval this wide does not bind
 
 
 def scenario_domain(path, road, ego_s: float, ego_d: float, speeds: tuple[float, ...],
@@ -54,13 +58,14 @@ def scenario_domain(path, road, ego_s: float, ego_d: float, speeds: tuple[float,
     return ActionDomain([d_lo, ACTION_LOW[1], ACTION_LOW[2]], [d_hi, v_hi, ACTION_HIGH[2]])
 
 
-def goal_arrival(goal, positioned: bool, velocity, t_now: float) -> Arrival | None:
+def goal_arrival(goal, positioned: bool, velocity, t_now: float, orientation=None
+                 ) -> Arrival | None:
     """The goal box a CommonRoad cycle's candidates may end their road checks in
     (`l2s.planner.problem.Arrival`): the target's s/d box on Gamma, its time window from
-    `t_now` and the goal state's velocity interval (the speed rule's `positioned` and
-    `goal_velocity`). None for a time-only goal: it is met anywhere once its window opens,
-    so the box would be all of Gamma, and a plan unchecked beyond the window pulled
-    DEU_A9-1_2 off the road before it."""
+    `t_now`, the goal state's velocity interval and its orientation interval (the speed
+    rule's `positioned`, `goal_velocity` and `goal_orientation`). None for a time-only
+    goal: it is met anywhere once its window opens, so the box would be all of Gamma, and a
+    plan unchecked beyond the window pulled DEU_A9-1_2 off the road before it."""
     if not positioned:
         return None
     t_lo, t_hi = goal.t_lo - t_now, goal.t_hi - t_now
@@ -68,7 +73,11 @@ def goal_arrival(goal, positioned: bool, velocity, t_now: float) -> Arrival | No
     s_lo, s_hi = _shrunk(goal.s_lo, goal.s_hi, ARRIVAL_MARGIN_S)
     d_lo, d_hi = _shrunk(goal.d_lo, goal.d_hi, ARRIVAL_MARGIN_D)
     v_lo, v_hi = _shrunk(v_lo, v_hi, ARRIVAL_MARGIN_V)
-    return Arrival(s_lo, s_hi, d_lo, d_hi, t_lo, t_hi, v_lo, v_hi)
+    yaw_mid, yaw_half = 0.0, UNBOUNDED
+    if orientation is not None and float(orientation[1]) - float(orientation[0]) < FULL_TURN:
+        lo, hi = _shrunk(float(orientation[0]), float(orientation[1]), ARRIVAL_MARGIN_YAW)
+        yaw_mid, yaw_half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    return Arrival(s_lo, s_hi, d_lo, d_hi, t_lo, t_hi, v_lo, v_hi, yaw_mid, yaw_half)
 
 
 def _shrunk(lo: float, hi: float, margin: float) -> tuple[float, float]:

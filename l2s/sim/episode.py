@@ -242,7 +242,8 @@ class Episode:
         arrival = None
         if self.scenario.commonroad is not None and rule is not None:
             # the run ends in the goal (envelope.py); the rule knows its kind and velocity
-            arrival = goal_arrival(self.goal, rule.positioned, rule.goal_velocity, self.t)
+            arrival = goal_arrival(self.goal, rule.positioned, rule.goal_velocity, self.t,
+                                   rule.goal_orientation)
         problem = PlanningProblem(path=self.path, road=self.road, ego=FrenetState(*self.frenet),
                                   obstacles=obstacles, desired_speed=v_des,
                                   max_proposal_speed=max_proposal, domain=domain,

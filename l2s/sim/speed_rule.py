@@ -49,6 +49,9 @@ class SpeedRule:
     # False for a time-only goal (be safe until its window; its region is only the end of
     # the survival route l2s drives towards), whose arrival speed stays below the cruise
     positioned: bool = True
+    # the target goal state's orientation interval (rad), if it has one: the arrival box's
+    # heading (envelope.goal_arrival); the speed rule itself does not read it
+    goal_orientation: tuple[float, float] | None = None
 
     def cruise_at(self, s: float) -> float:
         """The signed limit at s (else the cruise speed), and no faster than a braking at
