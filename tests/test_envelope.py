@@ -360,7 +360,7 @@ def test_an_arrival_box_with_a_heading_counts_only_plans_that_fit_it():
     box: a heading interval around 0 (also written around 2 pi: the angle wraps) leaves the
     arrivals as they are, one 0.5 rad away (ZAM_Merge-1_1's goal asks the car to be
     straight in its lane) lets none arrive. goal_arrival takes the goal state's interval
-    less its margin; a full circle does not bind."""
+    less its margin; a full circle (or a reversed interval) does not bind."""
     from l2s.planner.collision import obstacle_table
     from l2s.planner.problem import UNBOUNDED, Arrival
     from l2s.sim.envelope import ARRIVAL_MARGIN_YAW, goal_arrival
@@ -388,6 +388,7 @@ def test_an_arrival_box_with_a_heading_counts_only_plans_that_fit_it():
     assert a.yaw_half == pytest.approx(0.3 - ARRIVAL_MARGIN_YAW)
     assert goal_arrival(goal, True, None, 0.0).yaw_half == UNBOUNDED
     assert goal_arrival(goal, True, None, 0.0, (-np.pi, np.pi)).yaw_half == UNBOUNDED
+    assert goal_arrival(goal, True, None, 0.0, (0.4, -0.2)).yaw_half == UNBOUNDED   # reversed
 
 
 @pytest.mark.parametrize("values, match", [

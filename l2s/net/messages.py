@@ -173,8 +173,9 @@ def observation(*, run_id: str, cycle: int, t: float, setting: str, simulator: s
     """simulator -> planner, world model, every cycle: the planning problem (ego_frenet
     (s, s_dot, s_ddot, d, d_dot, d_ddot), obstacle predictions, the scenario's bound on an
     RL proposal's speed where it has one, the cycle's action domain (2, 3) where it is not
-    the paper's, the goal's arrival box (10,: problem.Arrival.FIELDS) where the run has one, a second domain (2, 3)
-    for the uniform fallback where the run has one) and the features `obs`."""
+    the paper's, the goal's arrival box (10,: problem.Arrival.FIELDS) where the run has
+    one, a second domain (2, 3) for the uniform fallback where the run has one) and the
+    features `obs`."""
     return wire.encode("observation", _optional({
         "run_id": str(run_id), "cycle": int(cycle), "t": float(t), "setting": str(setting),
         "simulator": str(simulator), "planner": str(planner), "is_first": int(cycle) == 0,

@@ -74,7 +74,7 @@ def goal_arrival(goal, positioned: bool, velocity, t_now: float, orientation=Non
     d_lo, d_hi = _shrunk(goal.d_lo, goal.d_hi, ARRIVAL_MARGIN_D)
     v_lo, v_hi = _shrunk(v_lo, v_hi, ARRIVAL_MARGIN_V)
     yaw_mid, yaw_half = 0.0, UNBOUNDED
-    if orientation is not None and float(orientation[1]) - float(orientation[0]) < FULL_TURN:
+    if orientation is not None and 0.0 <= float(orientation[1]) - float(orientation[0]) < FULL_TURN:
         lo, hi = _shrunk(float(orientation[0]), float(orientation[1]), ARRIVAL_MARGIN_YAW)
         yaw_mid, yaw_half = 0.5 * (lo + hi), 0.5 * (hi - lo)
     return Arrival(s_lo, s_hi, d_lo, d_hi, t_lo, t_hi, v_lo, v_hi, yaw_mid, yaw_half)
